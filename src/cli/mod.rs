@@ -1,0 +1,2 @@
+//! Implementations of the command-line subcommands: argument types (clap) and the code that
+//! runs them on files. Kept in the library so tests can call them directly.

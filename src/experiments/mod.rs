@@ -1,0 +1,2 @@
+//! The thesis's experiments, sized as commands (not tests): data generators, runners and
+//! the tables and figures they print.

@@ -1,0 +1,9 @@
+//! pushlearn: learning how objects behave when pushed.
+//!
+//! The numeric core (quantizers, machines, learning, geometry, simulation) is plain
+//! synchronous Rust, usable from tests, the command line and the service alike.
+//! See `DESIGN.md` in the shared folder and the thesis for the science.
+
+pub mod cli;
+pub mod experiments;
+pub mod trial;
