@@ -6,4 +6,5 @@
 
 pub mod cli;
 pub mod experiments;
+pub mod learning;
 pub mod trial;

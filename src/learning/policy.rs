@@ -1,0 +1,169 @@
+//! Choosing the next push: the near-greedy active-learning rule of thesis §4.1.2 (Algorithm 3,
+//! line 2, after the Intelligent Adaptive Curiosity of Oudeyer et al.).
+//!
+//! A set of candidate actions (1000 by default) is drawn from the scene's action space. With
+//! probability ε one of them is returned at random; otherwise the candidates are routed to
+//! their regions and one from the region with the highest intrinsic reward, the normErrorL of
+//! its input quantizer (Def. 15), is returned. ε = 1 is plain online learning with random
+//! actions; the thesis used ε = 0.3.
+//!
+//! Readings where the thesis is silent:
+//! - A region without a reward yet (no quantizer trained) counts as more rewarding than any
+//!   trained one: nothing is known there.
+//! - Among the candidates of the chosen region, the first drawn is returned; since the draws
+//!   are uniform, this is a uniform choice within the region.
+//! - Equal rewards go to the lowest region id, so that the choice is reproducible.
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::regions::RegionId;
+
+/// Whether a choice was the exploratory random one or the greedy one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    Random,
+    Greedy,
+}
+
+/// Which candidate was chosen and why.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Choice {
+    /// Index into the candidate list.
+    pub candidate: usize,
+    pub region: RegionId,
+    pub mode: Mode,
+    /// The chosen region's reward (normErrorL) at the time of the choice, if it had one.
+    pub reward: Option<f64>,
+}
+
+/// Parameters of the rule.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicyParams {
+    /// Probability of a random action (thesis: 0.3; 1 = online random learning).
+    pub epsilon: f64,
+    /// Number of candidate actions drawn per choice (thesis: 1000).
+    pub candidates: usize,
+}
+
+impl Default for PolicyParams {
+    fn default() -> Self {
+        PolicyParams {
+            epsilon: 0.3,
+            candidates: 1000,
+        }
+    }
+}
+
+/// Chooses among candidates already routed to their regions (`candidate_regions[k]` is the
+/// region of candidate k). `reward(region)` is the region's normErrorL, `None` if untrained.
+/// Returns `None` only for an empty candidate list.
+pub fn choose(
+    candidate_regions: &[RegionId],
+    reward: impl Fn(RegionId) -> Option<f64>,
+    epsilon: f64,
+    rng: &mut impl Rng,
+) -> Option<Choice> {
+    if candidate_regions.is_empty() {
+        return None;
+    }
+    // Draw the coin even when ε is 0 or 1, so that the random stream does not depend on ε.
+    let explore = rng.random::<f64>() < epsilon;
+    let pick = rng.random_range(0..candidate_regions.len());
+    if explore {
+        let region = candidate_regions[pick];
+        return Some(Choice {
+            candidate: pick,
+            region,
+            mode: Mode::Random,
+            reward: reward(region),
+        });
+    }
+    // Rank: untrained regions first, then by reward, then by lower id.
+    let key = |r: RegionId| match reward(r) {
+        None => (1u8, f64::INFINITY),
+        Some(v) => (0u8, v),
+    };
+    let mut best: Option<(usize, RegionId, (u8, f64))> = None;
+    for (k, &region) in candidate_regions.iter().enumerate() {
+        let kr = key(region);
+        let better = match &best {
+            None => true,
+            Some((_, br, bk)) => {
+                kr.0 > bk.0 || (kr.0 == bk.0 && (kr.1 > bk.1 || (kr.1 == bk.1 && region < *br)))
+            }
+        };
+        if better {
+            best = Some((k, region, kr));
+        }
+    }
+    let (candidate, region, _) = best?;
+    Some(Choice {
+        candidate,
+        region,
+        mode: Mode::Greedy,
+        reward: reward(region),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn epsilon_zero_always_picks_the_most_rewarding_region() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let rewards = [0.5, 2.5, 1.0];
+        for _ in 0..200 {
+            let regions: Vec<RegionId> = (0..30).map(|_| rng.random_range(0..3)).collect();
+            if !regions.contains(&1) {
+                continue;
+            }
+            let c = choose(&regions, |r| Some(rewards[r]), 0.0, &mut rng).unwrap();
+            assert_eq!(c.region, 1);
+            assert_eq!(c.mode, Mode::Greedy);
+            assert_eq!(regions[c.candidate], 1);
+            assert_eq!(c.reward, Some(2.5));
+        }
+    }
+
+    #[test]
+    fn untrained_regions_come_first() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let regions = [0, 1, 2, 1];
+        let c = choose(&regions, |r| (r != 2).then_some(9.0), 0.0, &mut rng).unwrap();
+        assert_eq!((c.region, c.candidate, c.reward), (2, 2, None));
+    }
+
+    #[test]
+    fn epsilon_one_is_uniform_over_candidates() {
+        // 18 equally likely candidates; over 18 000 draws each count should be near 1000
+        // (binomial s.d. ≈ 31; 5 s.d. bound).
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let regions: Vec<RegionId> = (0..18).collect();
+        let mut counts = [0usize; 18];
+        for _ in 0..18_000 {
+            let c = choose(&regions, |r| Some(r as f64), 1.0, &mut rng).unwrap();
+            assert_eq!(c.mode, Mode::Random);
+            counts[c.candidate] += 1;
+        }
+        for &n in &counts {
+            assert!((845..=1155).contains(&n), "counts {counts:?}");
+        }
+    }
+
+    #[test]
+    fn epsilon_mixes_in_the_stated_proportion() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let regions = [0, 1];
+        let random = (0..10_000)
+            .filter(|_| {
+                choose(&regions, |_| Some(1.0), 0.3, &mut rng).unwrap().mode == Mode::Random
+            })
+            .count();
+        assert!((2800..=3200).contains(&random), "{random}");
+        assert_eq!(choose(&[], |_| None, 0.3, &mut rng), None);
+    }
+}
