@@ -1,0 +1,100 @@
+//! `pushlearn experiment push`: the thesis's pushing experiment on simulated trials.
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::experiments::push::{LearningMode, PushExperiment, format_table};
+use crate::learning::learner::LearnerParams;
+use crate::sim::ObjectKind;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Training-set sizes (trials) at which the learners are evaluated, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "100,200,500")]
+    pub trials: Vec<usize>,
+    /// Learning modes, comma-separated: `online` (ε = 1, random actions) and/or `active`
+    /// (ε-greedy on the regions' normErrorL).
+    #[arg(long, value_delimiter = ',', default_value = "online,active")]
+    pub mode: Vec<LearningMode>,
+    /// Independent learners per mode (the thesis: 3).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Validation sets (the thesis: 10).
+    #[arg(long, default_value_t = 10)]
+    pub validation_sets: usize,
+    /// Trials per validation set (the thesis: 500).
+    #[arg(long, default_value_t = 500)]
+    pub validation_trials: usize,
+    /// Probability of a random action in active mode.
+    #[arg(long, default_value_t = 0.3)]
+    pub epsilon: f64,
+    /// Split a region when it holds this many trials (φ, the thesis: 10).
+    #[arg(long, default_value_t = 10)]
+    pub phi: usize,
+    /// Master seed: same seed, same results.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Add tracker noise (Gaussian jitter and rare outliers) to the object poses.
+    #[arg(long)]
+    pub noise: bool,
+    /// The pushed object.
+    #[arg(long, value_enum, default_value = "polyflap")]
+    pub object: ObjectArg,
+    /// Print one JSON object `{"results": [...]}` instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write SVG figures (normErrorL and action frequencies per region, error against
+    /// training-set size, predicted against true trajectories) into this directory.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum ObjectArg {
+    Polyflap,
+    Box,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    anyhow::ensure!(!args.trials.is_empty(), "--trials needs at least one size");
+    anyhow::ensure!(args.trials.iter().all(|&n| n > 0), "--trials sizes must be positive");
+    anyhow::ensure!(args.repeats > 0, "--repeats must be at least 1");
+    anyhow::ensure!(args.validation_sets > 0, "--validation-sets must be at least 1");
+    anyhow::ensure!(args.validation_trials > 0, "--validation-trials must be at least 1");
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.epsilon),
+        "--epsilon must be between 0 and 1"
+    );
+    anyhow::ensure!(args.phi >= 2, "--phi must be at least 2");
+    let params = LearnerParams {
+        phi: args.phi,
+        ..LearnerParams::default()
+    };
+    let experiment = PushExperiment {
+        sizes: args.trials.clone(),
+        modes: args.mode.clone(),
+        repeats: args.repeats,
+        validation_sets: args.validation_sets,
+        validation_trials: args.validation_trials,
+        epsilon: args.epsilon,
+        seed: args.seed,
+        noise: args.noise,
+        object: match args.object {
+            ObjectArg::Polyflap => ObjectKind::Polyflap,
+            ObjectArg::Box => ObjectKind::Box,
+        },
+        params,
+    };
+    let report = experiment.run(|msg| eprintln!("{msg}"));
+    if let Some(dir) = &args.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        crate::experiments::push_plots::write_all(&report, dir)?;
+        eprintln!("figures written to {}", dir.display());
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", format_table(&report.results));
+    }
+    Ok(())
+}

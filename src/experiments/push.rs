@@ -1,0 +1,316 @@
+//! The thesis's pushing experiment (§6.2.2–6.2.3, Fig. 38, Tables 7, 9, 11, 12): learn from
+//! simulated polyflap pushes, online (ε = 1, random actions) or active (ε-greedy on the
+//! regions' normErrorL), trial by trial as the service does (quantizers after every trial,
+//! machines rebuilt for the regions that changed), and evaluate at given training-set sizes on
+//! fresh validation sets.
+//!
+//! The validation sets are simulated once from their own seeds and shared by every mode and
+//! repeat, so that differences between modes are differences of the learners. Each figure is
+//! the mean over (repeat × validation set) with the thesis's interval 1.96·s/√n.
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::learning::evaluate::{Evaluation, evaluate};
+use crate::learning::learner::{Learner, LearnerParams};
+use crate::learning::policy::{self};
+use crate::learning::stats::mean_ci;
+use crate::sim::{ObjectKind, SceneConfig, Simulator, TrackerNoise};
+use crate::trial::{Pose, Trial};
+
+/// How the next action is chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum LearningMode {
+    /// ε = 1: random actions (the thesis's online incremental learning).
+    Online,
+    /// ε-greedy on the regions' normErrorL (the thesis's active learning).
+    Active,
+}
+
+impl LearningMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LearningMode::Online => "online",
+            LearningMode::Active => "active",
+        }
+    }
+}
+
+/// What one run of the experiment is asked to do.
+#[derive(Clone, Debug)]
+pub struct PushExperiment {
+    pub sizes: Vec<usize>,
+    pub modes: Vec<LearningMode>,
+    pub repeats: usize,
+    pub validation_sets: usize,
+    pub validation_trials: usize,
+    pub epsilon: f64,
+    pub seed: u64,
+    pub noise: bool,
+    pub object: ObjectKind,
+    pub params: LearnerParams,
+}
+
+/// One row of the results: a training-set size and a mode.
+#[derive(Clone, Debug, Serialize)]
+pub struct PushResult {
+    pub trials: usize,
+    pub mode: LearningMode,
+    pub nrmse_step: f64,
+    pub nrmse_step_ci: f64,
+    pub nrmse_long: f64,
+    pub nrmse_long_ci: f64,
+    pub persistence_step: f64,
+    pub persistence_long: f64,
+    pub velocity_step: f64,
+    pub position_mm_step: f64,
+    pub orientation_deg_step: f64,
+    pub position_mm_long: f64,
+    pub orientation_deg_long: f64,
+    pub persistence_position_mm_step: f64,
+    pub persistence_orientation_deg_step: f64,
+    pub misclass_fine: f64,
+    pub misclass_fine_ci: f64,
+    pub misclass_coarse: f64,
+    pub misclass_coarse_ci: f64,
+    pub misclass_fine_long: f64,
+    pub misclass_coarse_long: f64,
+    pub reanchor_rate_long: f64,
+    /// Mean total states of the leaves' trajectory machines.
+    pub states: f64,
+    pub regions: f64,
+    /// Mean training time to reach this size (s), evaluation excluded.
+    pub seconds: f64,
+}
+
+/// Per-repeat traces for the plots.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PushTrace {
+    pub mode: Option<LearningMode>,
+    pub repeat: usize,
+    /// (iteration, region, normErrorL) for every recorded reward.
+    pub rewards: Vec<(usize, usize, f64)>,
+    /// (iteration, start pose) of every chosen action.
+    pub actions: Vec<(usize, usize)>,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PushReport {
+    pub results: Vec<PushResult>,
+    #[serde(skip)]
+    pub traces: Vec<PushTrace>,
+    /// A learner at the largest size of the first mode and repeat, for trajectory plots.
+    #[serde(skip)]
+    pub example: Option<Learner>,
+    #[serde(skip)]
+    pub validation_example: Vec<Trial>,
+}
+
+fn mix(seed: u64, a: u64, b: u64) -> u64 {
+    let mut z = seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Simulates `n` random pushes from `seed` (with tracker noise when asked).
+pub fn random_trials(sim: &Simulator, n: usize, seed: u64, noise: Option<&TrackerNoise>) -> Vec<Trial> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|k| {
+            let action = sim.action_space().sample(&mut rng);
+            let mut t = sim.run(&action, mix(seed, 7, k as u64));
+            if let Some(noise) = noise {
+                noise.apply(&mut t, &mut rng);
+            }
+            t
+        })
+        .collect()
+}
+
+struct Checkpoint {
+    evals: Vec<Evaluation>,
+    states: usize,
+    regions: usize,
+    seconds: f64,
+}
+
+impl PushExperiment {
+    pub fn run(&self, mut progress: impl FnMut(&str)) -> PushReport {
+        let sim = Simulator::new(self.object, SceneConfig::default());
+        let noise = self.noise.then(TrackerNoise::default);
+        let validation: Vec<Vec<Trial>> = (0..self.validation_sets)
+            .map(|v| random_trials(&sim, self.validation_trials, mix(self.seed, 1, v as u64), noise.as_ref()))
+            .collect();
+        let mut sizes = self.sizes.clone();
+        sizes.sort_unstable();
+        sizes.dedup();
+        let max = sizes.last().copied().unwrap_or(0);
+        let mut report = PushReport {
+            validation_example: validation.first().cloned().unwrap_or_default(),
+            ..PushReport::default()
+        };
+        for &mode in &self.modes {
+            let mut per_size: Vec<Vec<Checkpoint>> = (0..sizes.len()).map(|_| Vec::new()).collect();
+            for repeat in 0..self.repeats {
+                let run_seed = mix(self.seed, 2, repeat as u64);
+                let mut params = self.params.clone();
+                params.seed = run_seed;
+                params.policy.epsilon = match mode {
+                    LearningMode::Online => 1.0,
+                    LearningMode::Active => self.epsilon,
+                };
+                let mut learner = Learner::new(params);
+                let mut rng = ChaCha8Rng::seed_from_u64(mix(run_seed, 3, 0));
+                let mut trace = PushTrace {
+                    mode: Some(mode),
+                    repeat,
+                    ..PushTrace::default()
+                };
+                let mut seconds = 0.0;
+                let mut next_size = 0;
+                for i in 0..max {
+                    let started = Instant::now();
+                    let space = sim.action_space();
+                    let candidates: Vec<_> = (0..learner.params().policy.candidates.max(1))
+                        .map(|_| space.sample(&mut rng))
+                        .collect();
+                    let motors: Vec<Pose> = candidates.iter().map(|a| space.motor_command(a)).collect();
+                    let regions = learner.route_all(&motors);
+                    let choice = policy::choose(
+                        &regions,
+                        |r| learner.reward(r),
+                        learner.params().policy.epsilon,
+                        &mut rng,
+                    )
+                    .expect("candidates are never empty");
+                    let action = candidates[choice.candidate];
+                    learner.log_action(action, &choice);
+                    trace.actions.push((i, action.start_pose));
+                    let mut trial = sim.run(&action, mix(run_seed, 4, i as u64));
+                    if let Some(noise) = &noise {
+                        noise.apply(&mut trial, &mut rng);
+                    }
+                    if let Err(e) = learner.learn(trial) {
+                        progress(&format!("trial {i} refused: {e}"));
+                        continue;
+                    }
+                    if let Err(e) = learner.rebuild_stale() {
+                        progress(&format!("machine rebuild failed after trial {i}: {e}"));
+                    }
+                    seconds += started.elapsed().as_secs_f64();
+                    while next_size < sizes.len() && i + 1 == sizes[next_size] {
+                        progress(&format!(
+                            "{} repeat {}: {} trials learnt in {:.1} s, {} regions, {} states; evaluating",
+                            mode.as_str(),
+                            repeat + 1,
+                            i + 1,
+                            seconds,
+                            learner.leaves().len(),
+                            learner.machine_states()
+                        ));
+                        let evals = validation
+                            .iter()
+                            .filter_map(|set| evaluate(&learner, set).ok())
+                            .collect();
+                        per_size[next_size].push(Checkpoint {
+                            evals,
+                            states: learner.machine_states(),
+                            regions: learner.leaves().len(),
+                            seconds,
+                        });
+                        next_size += 1;
+                    }
+                }
+                for (r, model) in learner.regions().iter().enumerate() {
+                    for p in &model.rewards {
+                        trace.rewards.push((p.iteration, r, p.norm_error_l));
+                    }
+                }
+                report.traces.push(trace);
+                if report.example.is_none() {
+                    report.example = Some(learner);
+                }
+            }
+            for (k, checkpoints) in per_size.iter().enumerate() {
+                report.results.push(summarise(sizes[k], mode, checkpoints));
+            }
+        }
+        report
+    }
+}
+
+fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResult {
+    let evals: Vec<&Evaluation> = cps.iter().flat_map(|c| c.evals.iter()).collect();
+    let col = |f: &dyn Fn(&Evaluation) -> f64| -> Vec<f64> {
+        evals.iter().map(|e| f(e)).filter(|v| v.is_finite()).collect()
+    };
+    let mean = |f: &dyn Fn(&Evaluation) -> f64| mean_ci(&col(f)).mean;
+    let step = mean_ci(&col(&|e| e.step.nrmse()));
+    let long = mean_ci(&col(&|e| e.long.nrmse()));
+    let fine = mean_ci(&col(&|e| e.fine_step.rate()));
+    let coarse = mean_ci(&col(&|e| e.coarse_step.rate()));
+    let n = cps.len().max(1) as f64;
+    PushResult {
+        trials,
+        mode,
+        nrmse_step: step.mean,
+        nrmse_step_ci: step.ci,
+        nrmse_long: long.mean,
+        nrmse_long_ci: long.ci,
+        persistence_step: mean(&|e| e.persistence_step.nrmse()),
+        persistence_long: mean(&|e| e.persistence_long.nrmse()),
+        velocity_step: mean(&|e| e.velocity_step.nrmse()),
+        position_mm_step: mean(&|e| e.step.position_mm()),
+        orientation_deg_step: mean(&|e| e.step.orientation_deg()),
+        position_mm_long: mean(&|e| e.long.position_mm()),
+        orientation_deg_long: mean(&|e| e.long.orientation_deg()),
+        persistence_position_mm_step: mean(&|e| e.persistence_step.position_mm()),
+        persistence_orientation_deg_step: mean(&|e| e.persistence_step.orientation_deg()),
+        misclass_fine: fine.mean,
+        misclass_fine_ci: fine.ci,
+        misclass_coarse: coarse.mean,
+        misclass_coarse_ci: coarse.ci,
+        misclass_fine_long: mean(&|e| e.fine_long.rate()),
+        misclass_coarse_long: mean(&|e| e.coarse_long.rate()),
+        reanchor_rate_long: mean(&|e| e.reanchored as f64 / e.long_steps.max(1) as f64),
+        states: cps.iter().map(|c| c.states as f64).sum::<f64>() / n,
+        regions: cps.iter().map(|c| c.regions as f64).sum::<f64>() / n,
+        seconds: cps.iter().map(|c| c.seconds).sum::<f64>() / n,
+    }
+}
+
+/// The results as a plain-text table.
+pub fn format_table(results: &[PushResult]) -> String {
+    let mut s = String::new();
+    s.push_str(
+        "trials  mode    NRMSE step (±CI)      persist  const-vel  NRMSE long (±CI)      persist   pos mm  ori deg  fine   coarse  fine-L coarse-L  states  regions  seconds\n",
+    );
+    for r in results {
+        s.push_str(&format!(
+            "{:>6}  {:<6}  {:.5} ± {:.5}     {:.5}  {:.5}    {:.5} ± {:.5}     {:.5}   {:>6.2}  {:>7.2}  {:.3}  {:.3}   {:.3}  {:.3}    {:>6.0}  {:>7.1}  {:>7.1}\n",
+            r.trials,
+            r.mode.as_str(),
+            r.nrmse_step,
+            r.nrmse_step_ci,
+            r.persistence_step,
+            r.velocity_step,
+            r.nrmse_long,
+            r.nrmse_long_ci,
+            r.persistence_long,
+            r.position_mm_step,
+            r.orientation_deg_step,
+            r.misclass_fine,
+            r.misclass_coarse,
+            r.misclass_fine_long,
+            r.misclass_coarse_long,
+            r.states,
+            r.regions,
+            r.seconds
+        ));
+    }
+    s
+}

@@ -1,0 +1,293 @@
+//! SVG figures of the pushing experiment, after the thesis's Figs. 35–39:
+//! - `norm_error_l.svg`: normErrorL of the input quantizers over the iterations, one line per
+//!   leaf region of the first run, each with the history inherited from its ancestors (Fig. 35a);
+//! - `actions_<mode>.svg`: frequency of each of the 18 start poses in a sliding window of 20
+//!   iterations (Figs. 35b–37): flat for online learning, shifting peaks for active learning;
+//! - `rmse.svg`: one-step and long-term NRMSE against the training-set size with confidence
+//!   intervals, beside persistence (Fig. 38);
+//! - `trajectories.svg`: predicted against true object paths of a few validation pushes, top
+//!   view (Fig. 39).
+use std::path::Path;
+
+use anyhow::Context;
+use plotters::prelude::*;
+
+use super::push::{LearningMode, PushReport};
+use crate::features;
+
+const WINDOW: usize = 20;
+
+fn palette(i: usize) -> RGBColor {
+    const C: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    C[i % C.len()]
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+fn norm_error_l(report: &PushReport, path: &Path) -> DrawResult {
+    let Some(learner) = &report.example else {
+        return Ok(());
+    };
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let leaves = learner.leaves();
+    let series: Vec<(usize, Vec<(f64, f64)>)> = leaves
+        .iter()
+        .take(10)
+        .map(|&r| {
+            let pts = learner
+                .region(r)
+                .map(|m| {
+                    m.rewards
+                        .iter()
+                        .map(|p| (p.iteration as f64, p.norm_error_l))
+                        .collect()
+                })
+                .unwrap_or_default();
+            (r, pts)
+        })
+        .collect();
+    let (x0, x1) = range(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
+    let (y0, y1) = range(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(&root)
+        .caption("normErrorL of the input quantizer per region (with inherited history)", ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration (trials learnt)")
+        .y_desc("normErrorL (bits per point)")
+        .draw()?;
+    for (k, (r, pts)) in series.iter().enumerate() {
+        let c = palette(k);
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
+            .label(format!("region {r}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn action_frequencies(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult {
+    let Some(trace) = report.traces.iter().find(|t| t.mode == Some(mode)) else {
+        return Ok(());
+    };
+    let poses = trace.actions.iter().map(|a| a.1).max().map_or(0, |m| m + 1);
+    let n = trace.actions.len();
+    if n < WINDOW || poses == 0 {
+        return Ok(());
+    }
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{} learning: start-pose frequency in a window of {WINDOW}", mode.as_str()),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(WINDOW as f64..n as f64, 0.0..1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration")
+        .y_desc("frequency")
+        .draw()?;
+    for pose in 0..poses {
+        let pts: Vec<(f64, f64)> = (WINDOW..=n)
+            .map(|end| {
+                let hits = trace.actions[end - WINDOW..end]
+                    .iter()
+                    .filter(|a| a.1 == pose)
+                    .count();
+                (end as f64, hits as f64 / WINDOW as f64)
+            })
+            .collect();
+        let c = palette(pose);
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(1)))?
+            .label(format!("start {pose}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn rmse(report: &PushReport, path: &Path) -> DrawResult {
+    if report.results.is_empty() {
+        return Ok(());
+    }
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (x0, x1) = range(report.results.iter().map(|r| r.trials as f64));
+    let (_, y1) = range(report.results.iter().flat_map(|r| {
+        [
+            r.nrmse_step + r.nrmse_step_ci,
+            r.nrmse_long + r.nrmse_long_ci,
+            r.persistence_step,
+            r.persistence_long,
+        ]
+    }));
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Normalised RMSE against training-set size (mean ± 1.96·s/√n)", ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, 0.0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc("training trials")
+        .y_desc("NRMSE")
+        .draw()?;
+    let mut k = 0;
+    for mode in [LearningMode::Online, LearningMode::Active] {
+        let rows: Vec<_> = report.results.iter().filter(|r| r.mode == mode).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        for (what, get, ci) in [
+            ("one-step", (|r: &&super::push::PushResult| r.nrmse_step) as fn(&&super::push::PushResult) -> f64, (|r: &&super::push::PushResult| r.nrmse_step_ci) as fn(&&super::push::PushResult) -> f64),
+            ("long-term", |r| r.nrmse_long, |r| r.nrmse_long_ci),
+            ("persistence one-step", |r| r.persistence_step, |_| 0.0),
+            ("persistence long-term", |r| r.persistence_long, |_| 0.0),
+        ] {
+            let c = palette(k);
+            k += 1;
+            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.trials as f64, get(r))).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
+                .label(format!("{} {what}", mode.as_str()))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            chart.draw_series(rows.iter().map(|r| {
+                let (x, y, e) = (r.trials as f64, get(r), ci(r));
+                ErrorBar::new_vertical(x, y - e, y, y + e, c.filled(), 8)
+            }))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn trajectories(report: &PushReport, path: &Path) -> DrawResult {
+    let Some(learner) = &report.example else {
+        return Ok(());
+    };
+    // One push of each behaviour where the validation set has one.
+    let labels = &learner.params().labels;
+    let mut chosen = Vec::new();
+    for b in crate::trial::Behavior::ALL {
+        if let Some(t) = report
+            .validation_example
+            .iter()
+            .find(|t| t.behavior.unwrap_or_else(|| features::behavior(t, labels)) == b)
+        {
+            chosen.push((b, t));
+        }
+    }
+    if chosen.is_empty() {
+        return Ok(());
+    }
+    let root = SVGBackend::new(path, (400 * chosen.len() as u32, 420)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((1, chosen.len()));
+    for (panel, (behavior, trial)) in panels.iter().zip(&chosen) {
+        let finger: Vec<_> = trial.steps.iter().map(|s| s.finger).collect();
+        let truth: Vec<(f64, f64)> = trial.steps.iter().map(|s| (s.object[0], s.object[1])).collect();
+        let long: Vec<(f64, f64)> = learner
+            .predict_trajectory(&trial.motor_command, &trial.steps[0].object, &finger)
+            .map(|f| f.objects.iter().map(|o| (o[0], o[1])).collect())
+            .unwrap_or_default();
+        let step: Vec<(f64, f64)> = (1..trial.steps.len().saturating_sub(1))
+            .filter_map(|t| learner.predict_step(&trial.motor_command, &trial.steps[..=t]).ok())
+            .map(|f| (f.object[0], f.object[1]))
+            .collect();
+        let all = truth.iter().chain(&long).chain(&step);
+        let (x0, x1) = range(all.clone().map(|p| p.0));
+        let (y0, y1) = range(all.map(|p| p.1));
+        let half = ((x1 - x0).max(y1 - y0)) / 2.0;
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{} (top view, m)", behavior.as_str()), ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)?;
+        chart.configure_mesh().draw()?;
+        for (pts, c, name) in [
+            (truth, BLACK, "true"),
+            (step, palette(0), "one-step"),
+            (long, palette(3), "long-term"),
+        ] {
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
+                .label(name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, c.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Writes every figure into `dir`.
+pub fn write_all(report: &PushReport, dir: &Path) -> anyhow::Result<()> {
+    let wrap = |r: DrawResult, name: &str| r.map_err(|e| anyhow::anyhow!("{e}")).with_context(|| format!("drawing {name}"));
+    wrap(norm_error_l(report, &dir.join("norm_error_l.svg")), "norm_error_l.svg")?;
+    for mode in [LearningMode::Online, LearningMode::Active] {
+        let name = format!("actions_{}.svg", mode.as_str());
+        wrap(action_frequencies(report, mode, &dir.join(&name)), &name)?;
+    }
+    wrap(rmse(report, &dir.join("rmse.svg")), "rmse.svg")?;
+    wrap(trajectories(report, &dir.join("trajectories.svg")), "trajectories.svg")?;
+    Ok(())
+}

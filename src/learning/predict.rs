@@ -1,0 +1,431 @@
+//! Predictions from a trained learner, in physical units (thesis §6.2.3, Eqs. 33–39).
+//!
+//! - One-step: given the steps observed so far (0..=t), the object pose at t + 1. The machine is
+//!   anchored on the observed state b(t) with the CVQ and fed the input
+//!   i(t) = [m, a(t), b(t−1)] (Eq. 37); the next pose is decoded from the resulting
+//!   distributions (see [`Decoding`]). Anchoring on the last observation rather than parsing the
+//!   whole history from b(0) keeps the cost independent of the history's length and uses the
+//!   best information there is about the current state.
+//! - Long-term (Eq. 38): from the initial pose and the whole finger path, the machine is parsed
+//!   forward and b(t−1) in each input is replaced by the prediction. For the first step the
+//!   initial pose stands in for b(−1) (Eq. 39).
+//! - Concept: the concept machine parsed with the same inputs; the behaviour probabilities of
+//!   the push are the mean, over steps, of each step's marginal behaviour probabilities.
+//!
+//! When the state distribution has no transition on the input (the substochastic machine never
+//! saw that (q, x)), the distribution is re-anchored on the current pose among the states that
+//! did see x (nearest state model vector), and the event is counted; when no state saw x the
+//! object is predicted not to move.
+use serde::{Deserialize, Serialize};
+
+use super::learner::{CONCEPT_SYMBOLS, Decoding, Learner, RegionModel};
+use super::regions::RegionId;
+use crate::features::{FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
+use crate::geometry::{apply_motion, motion};
+use crate::quantize::RobustGng;
+use crate::ssm::{Machine, StateDist, StepPrediction};
+use crate::trial::{Behavior, Pose, Step};
+
+/// Why a prediction could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PredictError {
+    #[error("no model yet: the learner has not fitted its normalisation (too few trials)")]
+    NoScaling,
+    #[error("no model yet for region {region}")]
+    NoModel { region: RegionId },
+    #[error("{field}: {message}")]
+    Invalid { field: String, message: String },
+}
+
+fn invalid(field: &str, message: impl Into<String>) -> PredictError {
+    PredictError::Invalid {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+/// One output symbol of a predicted distribution, with its motion in physical units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OutputProb {
+    pub symbol: usize,
+    pub motion: Pose,
+    pub p: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepForecast {
+    pub object: Pose,
+    pub outputs: Vec<OutputProb>,
+    /// Entropy (bits) of the output distribution.
+    pub entropy: f64,
+    pub region: RegionId,
+    pub model_version: u64,
+    pub reanchored: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryForecast {
+    /// b̂(0..=n): the initial pose, then one prediction per finger pose after the first.
+    pub objects: Vec<Pose>,
+    /// Output entropy (bits) of each predicted step.
+    pub entropy: Vec<f64>,
+    pub region: RegionId,
+    pub model_version: u64,
+    /// Steps at which the distribution was re-anchored.
+    pub reanchored: usize,
+    /// Input symbols fed at each step (for the concept machine).
+    #[serde(skip)]
+    pub inputs: Vec<usize>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ConceptForecast {
+    pub behavior: Behavior,
+    /// P(sliding), P(flipping), P(tilting).
+    pub probabilities: [f64; 3],
+    /// Most probable motion symbol (−1, 1, 0, −0.5, 0.5) per predicted step.
+    pub symbols: Vec<f64>,
+    /// Most probable combined symbol (0..15) per predicted step.
+    pub concepts: Vec<usize>,
+    pub region: RegionId,
+    pub model_version: u64,
+}
+
+/// The parts of a region needed to predict.
+struct Model<'a> {
+    region: RegionId,
+    version: u64,
+    q_in: &'a RobustGng,
+    q_out: &'a RobustGng,
+    trajectory: &'a Machine,
+    concept: &'a Machine,
+}
+
+fn model(l: &Learner, motor: &Pose) -> Result<(Model<'_>, &FeatureScaling), PredictError> {
+    let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
+    let region = l.tree().route(motor);
+    let m: &RegionModel = l.region(region).ok_or(PredictError::NoModel { region })?;
+    match (
+        &m.input_quantizer,
+        &m.output_quantizer,
+        &m.trajectory,
+        &m.concept,
+    ) {
+        (Some(q_in), Some(q_out), Some(trajectory), Some(concept)) => Ok((
+            Model {
+                region,
+                version: m.version,
+                q_in,
+                q_out,
+                trajectory,
+                concept,
+            },
+            scaling,
+        )),
+        _ => Err(PredictError::NoModel { region }),
+    }
+}
+
+fn check_pose(field: &str, p: &Pose) -> Result<(), PredictError> {
+    match p.iter().position(|v| !v.is_finite()) {
+        Some(k) => Err(invalid(&format!("{field}[{k}]"), "must be a finite number")),
+        None => Ok(()),
+    }
+}
+
+fn input_symbol(
+    scaling: &FeatureScaling,
+    q_in: &RobustGng,
+    motor: &Pose,
+    finger: &Pose,
+    prev_object: &Pose,
+) -> usize {
+    let mut i = [0.0; INPUT_DIM];
+    i[..6].copy_from_slice(motor);
+    i[6..12].copy_from_slice(finger);
+    i[12..].copy_from_slice(prev_object);
+    scaling.input.apply_in_place(&mut i);
+    q_in.quantize(&i)
+}
+
+fn normalised_state(scaling: &FeatureScaling, b: &Pose) -> [f64; STATE_DIM] {
+    let mut s = *b;
+    scaling.state.apply_in_place(&mut s);
+    s
+}
+
+/// The nearest state (by model vector) among those that have a transition on `x`.
+fn anchor_on_input(machine: &Machine, s: &[f64], x: usize) -> Option<StateDist> {
+    let ssm = machine.ssm();
+    let mut best: Option<(f64, usize)> = None;
+    for q in 0..machine.n_states() {
+        if ssm.group(q, x).is_none() {
+            continue;
+        }
+        let d: f64 = machine
+            .state_vector(q)
+            .iter()
+            .zip(s)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        if best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, q));
+        }
+    }
+    best.map(|(_, q)| StateDist::single(q))
+}
+
+/// Feeds x from d; re-anchors on `s` among the states that know x when the mass vanishes.
+/// Returns the step and whether it re-anchored; `None` when no state knows x.
+fn step_or_reanchor(
+    machine: &Machine,
+    d: &StateDist,
+    s: &[f64],
+    x: usize,
+) -> (Option<StepPrediction>, bool) {
+    let p = machine.step(d, x);
+    if !p.vanished {
+        return (Some(p), false);
+    }
+    match anchor_on_input(machine, s, x) {
+        Some(d) => (Some(machine.step(&d, x)), true),
+        None => (None, true),
+    }
+}
+
+/// Expected motion in physical units under an output distribution.
+fn expected_motion(scaling: &FeatureScaling, q_out: &RobustGng, outputs: &[(usize, f64)]) -> Pose {
+    let mut o = [0.0; OUTPUT_DIM];
+    for &(y, p) in outputs {
+        for (acc, v) in o.iter_mut().zip(q_out.prototype(y)) {
+            *acc += p * v;
+        }
+    }
+    let raw = scaling.output.invert(&o);
+    let mut out = [0.0; 6];
+    out.copy_from_slice(&raw);
+    out
+}
+
+fn decode(
+    decoding: Decoding,
+    scaling: &FeatureScaling,
+    m: &Model<'_>,
+    current: &Pose,
+    pred: &StepPrediction,
+) -> Pose {
+    match decoding {
+        Decoding::OutputPrototypes => {
+            apply_motion(current, &expected_motion(scaling, m.q_out, &pred.outputs))
+        }
+        Decoding::StateVectors => {
+            let s = m.trajectory.expected_state(&pred.next);
+            let raw = scaling.state.invert(&s);
+            let mut out = [0.0; 6];
+            out.copy_from_slice(&raw);
+            out
+        }
+    }
+}
+
+impl Learner {
+    /// One-step prediction after the observed `steps` (at least two: b(t−1) and b(t)).
+    pub fn predict_step(&self, motor: &Pose, steps: &[Step]) -> Result<StepForecast, PredictError> {
+        self.predict_step_with(motor, steps, self.params().decoding)
+    }
+
+    pub fn predict_step_with(
+        &self,
+        motor: &Pose,
+        steps: &[Step],
+        decoding: Decoding,
+    ) -> Result<StepForecast, PredictError> {
+        check_pose("motor_command", motor)?;
+        if steps.len() < 2 {
+            return Err(invalid(
+                "steps",
+                format!("has {} steps, at least 2 are needed", steps.len()),
+            ));
+        }
+        for (t, s) in steps.iter().enumerate() {
+            check_pose(&format!("steps[{t}].finger"), &s.finger)?;
+            check_pose(&format!("steps[{t}].object"), &s.object)?;
+        }
+        let (m, scaling) = model(self, motor)?;
+        let t = steps.len() - 1;
+        let x = input_symbol(scaling, m.q_in, motor, &steps[t].finger, &steps[t - 1].object);
+        let s = normalised_state(scaling, &steps[t].object);
+        let d = m.trajectory.start(&s);
+        let current = steps[t].object;
+        let (pred, reanchored) = step_or_reanchor(m.trajectory, &d, &s, x);
+        let Some(pred) = pred else {
+            return Ok(StepForecast {
+                object: current,
+                outputs: Vec::new(),
+                entropy: 0.0,
+                region: m.region,
+                model_version: m.version,
+                reanchored,
+            });
+        };
+        let object = decode(decoding, scaling, &m, &current, &pred);
+        let outputs = pred
+            .outputs
+            .iter()
+            .map(|&(y, p)| OutputProb {
+                symbol: y,
+                motion: expected_motion(scaling, m.q_out, &[(y, 1.0)]),
+                p,
+            })
+            .collect();
+        Ok(StepForecast {
+            object,
+            outputs,
+            entropy: pred.output_entropy(),
+            region: m.region,
+            model_version: m.version,
+            reanchored,
+        })
+    }
+
+    /// The most probable concept symbol of the next step, one-step (see [`Self::predict_step`]).
+    pub fn predict_step_concept(&self, motor: &Pose, steps: &[Step]) -> Result<usize, PredictError> {
+        if steps.len() < 2 {
+            return Err(invalid("steps", "at least 2 steps are needed"));
+        }
+        let (m, scaling) = model(self, motor)?;
+        let t = steps.len() - 1;
+        let x = input_symbol(scaling, m.q_in, motor, &steps[t].finger, &steps[t - 1].object);
+        let s = normalised_state(scaling, &steps[t].object);
+        let d = m.concept.start(&s);
+        let (pred, _) = step_or_reanchor(m.concept, &d, &s, x);
+        Ok(pred.map_or(still_concept(), |p| argmax(&p.outputs)))
+    }
+
+    /// Long-term prediction of the object's trajectory along a finger path (Eq. 38).
+    pub fn predict_trajectory(
+        &self,
+        motor: &Pose,
+        initial_object: &Pose,
+        finger: &[Pose],
+    ) -> Result<TrajectoryForecast, PredictError> {
+        self.predict_trajectory_with(motor, initial_object, finger, self.params().decoding)
+    }
+
+    pub fn predict_trajectory_with(
+        &self,
+        motor: &Pose,
+        initial_object: &Pose,
+        finger: &[Pose],
+        decoding: Decoding,
+    ) -> Result<TrajectoryForecast, PredictError> {
+        check_pose("motor_command", motor)?;
+        check_pose("initial_object", initial_object)?;
+        if finger.is_empty() {
+            return Err(invalid("finger", "needs at least one pose"));
+        }
+        for (t, a) in finger.iter().enumerate() {
+            check_pose(&format!("finger[{t}]"), a)?;
+        }
+        let (m, scaling) = model(self, motor)?;
+        let mut objects = Vec::with_capacity(finger.len());
+        let mut entropy = Vec::with_capacity(finger.len());
+        let mut inputs = Vec::with_capacity(finger.len());
+        objects.push(*initial_object);
+        let mut prev = *initial_object;
+        let mut current = *initial_object;
+        let mut d = m.trajectory.start(&normalised_state(scaling, &current));
+        let mut reanchored = 0;
+        for a in &finger[..finger.len() - 1] {
+            let x = input_symbol(scaling, m.q_in, motor, a, &prev);
+            inputs.push(x);
+            let s = normalised_state(scaling, &current);
+            let (pred, re) = step_or_reanchor(m.trajectory, &d, &s, x);
+            reanchored += usize::from(re);
+            let next = match &pred {
+                Some(p) => decode(decoding, scaling, &m, &current, p),
+                None => current,
+            };
+            entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
+            if let Some(p) = pred {
+                d = p.next;
+            }
+            objects.push(next);
+            prev = current;
+            current = next;
+        }
+        Ok(TrajectoryForecast {
+            objects,
+            entropy,
+            region: m.region,
+            model_version: m.version,
+            reanchored,
+            inputs,
+        })
+    }
+
+    /// Long-term concept prediction: behaviour probabilities and per-step symbols.
+    pub fn predict_concept(
+        &self,
+        motor: &Pose,
+        initial_object: &Pose,
+        finger: &[Pose],
+    ) -> Result<ConceptForecast, PredictError> {
+        let traj = self.predict_trajectory(motor, initial_object, finger)?;
+        let (m, scaling) = model(self, motor)?;
+        let mut d = m.concept.start(&normalised_state(scaling, initial_object));
+        let mut probabilities = [0.0; 3];
+        let mut concepts = Vec::with_capacity(traj.inputs.len());
+        for (t, &x) in traj.inputs.iter().enumerate() {
+            let s = normalised_state(scaling, &traj.objects[t]);
+            let (pred, _) = step_or_reanchor(m.concept, &d, &s, x);
+            match pred {
+                Some(p) => {
+                    for &(y, py) in &p.outputs {
+                        probabilities[y / SYMBOLS.len()] += py;
+                    }
+                    concepts.push(argmax(&p.outputs));
+                    d = p.next;
+                }
+                None => {
+                    concepts.push(still_concept());
+                    probabilities[Behavior::Sliding.index()] += 1.0;
+                }
+            }
+        }
+        let total: f64 = probabilities.iter().sum();
+        if total > 0.0 {
+            probabilities.iter_mut().for_each(|p| *p /= total);
+        }
+        let behavior = Behavior::ALL
+            .into_iter()
+            .max_by(|a, b| probabilities[a.index()].total_cmp(&probabilities[b.index()]))
+            .unwrap_or(Behavior::Sliding);
+        Ok(ConceptForecast {
+            behavior,
+            probabilities,
+            symbols: concepts.iter().map(|&c| SYMBOLS[c % SYMBOLS.len()]).collect(),
+            concepts,
+            region: m.region,
+            model_version: m.version,
+        })
+    }
+}
+
+fn argmax(outputs: &[(usize, f64)]) -> usize {
+    outputs
+        .iter()
+        .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+        .map_or(still_concept(), |o| o.0)
+}
+
+/// "Sliding, not moving": what is predicted when the machine knows nothing.
+fn still_concept() -> usize {
+    debug_assert!(CONCEPT_SYMBOLS == 3 * SYMBOLS.len());
+    Behavior::Sliding.index() * SYMBOLS.len() + 2
+}
+
+/// The motion between two consecutive poses, re-exported for baselines.
+pub fn observed_motion(from: &Pose, to: &Pose) -> Pose {
+    motion(from, to)
+}
