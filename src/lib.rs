@@ -6,4 +6,7 @@
 
 pub mod cli;
 pub mod experiments;
+pub mod features;
+pub mod geometry;
+pub mod sim;
 pub mod trial;

@@ -20,6 +20,8 @@ enum Command {
         #[command(subcommand)]
         which: Experiment,
     },
+    /// Simulate random pushes in the rapier3d scene and write them as JSON lines.
+    Sim(pushlearn::cli::sim::SimArgs),
 }
 
 #[derive(Subcommand)]
@@ -29,5 +31,6 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Experiment { which } => match which {},
+        Command::Sim(args) => pushlearn::cli::sim::run(args),
     }
 }

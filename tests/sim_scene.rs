@@ -1,0 +1,158 @@
+//! The simulated scene does what the thesis's scene did: pushes low slide the object, pushes
+//! at mid height flip it over, pushes at the top tilt it and let it fall back; the same seed
+//! gives the same trial; nothing sinks into the table or goes non-finite.
+use pushlearn::features::SYMBOLS;
+use pushlearn::geometry::tilt;
+use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
+use pushlearn::trial::{Action, Behavior, TrialLimits};
+
+/// Start pose index of (height row, lateral column) in the default 6 × 3 grid.
+fn start(row: usize, col: usize) -> usize {
+    row * 3 + col
+}
+
+fn polyflap() -> Simulator {
+    Simulator::new(ObjectKind::Polyflap, SceneConfig::default())
+}
+
+#[test]
+fn low_central_push_slides_the_polyflap_forward() {
+    let sim = polyflap();
+    let a = Action {
+        start_pose: start(0, 1),
+        angle_deg: 90.0,
+    };
+    let t = sim.run(&a, 1);
+    assert_eq!(t.behavior, Some(Behavior::Sliding));
+    let first = t.steps[0].object;
+    let last = t.steps.last().unwrap().object;
+    // Pushed towards −y: it moved several centimetres that way, stayed upright, barely turned.
+    assert!(last[1] - first[1] < -0.03, "moved {} m", last[1] - first[1]);
+    assert!((last[0] - first[0]).abs() < 0.005);
+    assert!(tilt(&last) < 0.05);
+    assert!(last[5].abs() < 0.05, "yaw {}", last[5]);
+    let symbols = t.symbols.as_ref().unwrap();
+    assert!(
+        symbols.iter().filter(|&&s| s == 0.5).count() > 20,
+        "{symbols:?}"
+    );
+    assert!(!symbols.contains(&-1.0));
+}
+
+#[test]
+fn mid_height_push_flips_the_polyflap() {
+    let sim = polyflap();
+    for row in [2, 3] {
+        let t = sim.run(
+            &Action {
+                start_pose: start(row, 1),
+                angle_deg: 90.0,
+            },
+            1,
+        );
+        assert_eq!(t.behavior, Some(Behavior::Flipping), "row {row}");
+        // It fell over forwards onto its wall: a roll of +90° about the fold.
+        let last = t.steps.last().unwrap().object;
+        assert!((tilt(&last) - std::f64::consts::FRAC_PI_2).abs() < 0.1);
+        assert!(last[3] > 1.4, "roll {}", last[3]);
+        assert!(t.symbols.as_ref().unwrap().contains(&1.0));
+    }
+}
+
+#[test]
+fn top_push_tilts_the_polyflap_and_it_falls_back() {
+    let sim = polyflap();
+    let t = sim.run(
+        &Action {
+            start_pose: start(5, 1),
+            angle_deg: 90.0,
+        },
+        1,
+    );
+    assert_eq!(t.behavior, Some(Behavior::Tilting));
+    let max = t.steps.iter().map(|s| tilt(&s.object)).fold(0.0, f64::max);
+    assert!(max > 15f64.to_radians(), "max tilt {max}");
+    assert!(tilt(&t.steps.last().unwrap().object) < 0.02);
+    let s = t.symbols.as_ref().unwrap();
+    let up = s.iter().position(|&v| v == 1.0).unwrap();
+    let down = s.iter().position(|&v| v == -1.0).unwrap();
+    assert!(up < down, "{s:?}");
+}
+
+#[test]
+fn the_box_slides_low_and_tips_high() {
+    let sim = Simulator::new(ObjectKind::Box, SceneConfig::default());
+    let low = sim.run(
+        &Action {
+            start_pose: start(0, 1),
+            angle_deg: 90.0,
+        },
+        0,
+    );
+    assert_eq!(low.behavior, Some(Behavior::Sliding));
+    let high = sim.run(
+        &Action {
+            start_pose: start(4, 1),
+            angle_deg: 90.0,
+        },
+        0,
+    );
+    assert_eq!(high.behavior, Some(Behavior::Flipping));
+}
+
+#[test]
+fn same_action_and_seed_give_the_same_trial() {
+    let cfg = SceneConfig {
+        start_jitter: 0.002,
+        ..SceneConfig::default()
+    };
+    let sim = Simulator::new(ObjectKind::Polyflap, cfg);
+    let a = Action {
+        start_pose: 10,
+        angle_deg: 71.3,
+    };
+    let t1 = sim.run(&a, 42);
+    let t2 = sim.run(&a, 42);
+    assert_eq!(
+        serde_json::to_string(&t1).unwrap(),
+        serde_json::to_string(&t2).unwrap()
+    );
+    // The seed drives the start jitter: another seed, another start.
+    let t3 = sim.run(&a, 43);
+    assert_ne!(t1.steps[0].object, t3.steps[0].object);
+}
+
+#[test]
+fn trials_across_the_action_space_are_sane() {
+    use rand::SeedableRng;
+    let sim = polyflap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let limits = TrialLimits::default();
+    for _ in 0..24 {
+        let a = sim.action_space().sample(&mut rng);
+        let t = sim.run(&a, 0);
+        t.validate(&limits).unwrap();
+        assert!(
+            (30..=80).contains(&t.steps.len()),
+            "{} steps",
+            t.steps.len()
+        );
+        assert_eq!(t.motor_command, sim.action_space().motor_command(&a));
+        assert_eq!(t.steps[0].finger, sim.action_space().start_pose(&a));
+        // The finger ends on its target.
+        let end = t.steps.last().unwrap().finger;
+        for (e, m) in end.iter().zip(&t.motor_command) {
+            assert!((e - m).abs() < 1e-9);
+        }
+        for s in &t.steps {
+            assert!(sim.sink_depth(&s.object) < 0.001, "{:?}", s.object);
+        }
+        assert!(
+            t.symbols
+                .as_ref()
+                .unwrap()
+                .iter()
+                .all(|s| SYMBOLS.contains(s))
+        );
+    }
+}
