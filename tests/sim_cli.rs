@@ -126,6 +126,24 @@ fn summary_render_and_noise() {
         noisy.to_str().unwrap(),
     ]);
     assert!(out.status.success());
+    // The noise is seeded too.
+    let again = dir.path().join("again.jsonl");
+    let out = sim(&[
+        "--object",
+        "box",
+        "--trials",
+        "4",
+        "--seed",
+        "2",
+        "--noise",
+        "--output",
+        again.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    assert_eq!(
+        std::fs::read(&noisy).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
     let (c, n) = (read_trials(&clean), read_trials(&noisy));
     for (tc, tn) in c.iter().zip(&n) {
         // Same pushes, same labels; the tracker only blurs the object.
