@@ -39,8 +39,11 @@ fn low_central_push_slides_the_polyflap_forward() {
     assert!(!symbols.contains(&-1.0));
 }
 
+/// "High" as opposed to the sliding pushes: 0.55 and 0.75 of the wall's height. Pushed at the
+/// very top (0.95, 1.0) the wall slips under the finger before the balance point (see the
+/// tilting test).
 #[test]
-fn mid_height_push_flips_the_polyflap() {
+fn high_push_flips_the_polyflap() {
     let sim = polyflap();
     for row in [2, 3] {
         let t = sim.run(
@@ -120,6 +123,13 @@ fn same_action_and_seed_give_the_same_trial() {
     // The seed drives the start jitter: another seed, another start.
     let t3 = sim.run(&a, 43);
     assert_ne!(t1.steps[0].object, t3.steps[0].object);
+    // Actions from outside the space are refused by try_run, naming the field.
+    let bad = Action {
+        start_pose: 18,
+        angle_deg: 90.0,
+    };
+    assert_eq!(sim.try_run(&bad, 0).unwrap_err().field, "action.start_pose");
+    assert_eq!(sim.try_run(&a, 42).unwrap(), t1);
 }
 
 #[test]
