@@ -6,5 +6,8 @@
 
 pub mod cli;
 pub mod experiments;
+pub mod features;
+pub mod geometry;
 pub mod learning;
+pub mod sim;
 pub mod trial;

@@ -1,0 +1,137 @@
+//! `pushlearn bench learning`: the speed figures of the learning pipeline, in the build it is
+//! run from (use `--release`): learning N simulated trials from scratch, trial by trial as the
+//! service does (quantizers after every trial, machines rebuilt for the regions that changed),
+//! then the latency of one-step and long-term predictions.
+use std::hint::black_box;
+use std::time::Instant;
+
+use crate::experiments::push::random_trials;
+use crate::learning::learner::{Learner, LearnerParams};
+use crate::sim::{ObjectKind, SceneConfig, Simulator};
+use crate::trial::Pose;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Trials to learn from scratch.
+    #[arg(long, default_value_t = 500)]
+    pub trials: usize,
+    /// Predictions timed per kind.
+    #[arg(long, default_value_t = 20_000)]
+    pub predictions: usize,
+    /// Seed of the simulated trials and of the learner.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[k]
+}
+
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.trials >= 20, "--trials must be at least 20");
+    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::default());
+    let started = Instant::now();
+    let trials = random_trials(&sim, args.trials, args.seed, None);
+    let validation = random_trials(&sim, 50, args.seed ^ 0xA5A5, None);
+    let sim_seconds = started.elapsed().as_secs_f64();
+
+    let mut learner = Learner::new(LearnerParams {
+        seed: args.seed,
+        ..LearnerParams::default()
+    });
+    let started = Instant::now();
+    let mut quantizer_s = 0.0;
+    let mut machine_s = 0.0;
+    let mut rebuilt = 0;
+    for t in &trials {
+        let q = Instant::now();
+        learner.learn(t.clone())?;
+        quantizer_s += q.elapsed().as_secs_f64();
+        let m = Instant::now();
+        rebuilt += learner.rebuild_stale()?;
+        machine_s += m.elapsed().as_secs_f64();
+    }
+    let learn_seconds = started.elapsed().as_secs_f64();
+
+    // One-step queries: a validation trial observed up to a random step (history of 2..=40).
+    let mut queries: Vec<(Pose, usize, usize)> = Vec::new();
+    for (k, t) in validation.iter().enumerate() {
+        for end in 2..t.steps.len().min(41) {
+            queries.push((t.motor_command, k, end));
+        }
+    }
+    anyhow::ensure!(!queries.is_empty(), "validation trials are too short");
+    let mut step_ns = Vec::with_capacity(args.predictions);
+    for i in 0..args.predictions {
+        let (m, k, end) = queries[i % queries.len()];
+        let q = Instant::now();
+        let f = learner.predict_step(&m, &validation[k].steps[..end]);
+        step_ns.push(q.elapsed().as_nanos() as f64);
+        black_box(f.ok());
+    }
+    step_ns.sort_by(f64::total_cmp);
+
+    // Long-term: 40-step finger paths.
+    let mut long_ns = Vec::new();
+    let paths: Vec<(Pose, Pose, Vec<Pose>)> = validation
+        .iter()
+        .filter(|t| t.steps.len() >= 41)
+        .map(|t| {
+            (
+                t.motor_command,
+                t.steps[0].object,
+                t.steps[..41].iter().map(|s| s.finger).collect(),
+            )
+        })
+        .collect();
+    if !paths.is_empty() {
+        for i in 0..(args.predictions / 10).max(100) {
+            let (m, b0, finger) = &paths[i % paths.len()];
+            let q = Instant::now();
+            let f = learner.predict_trajectory(m, b0, finger);
+            long_ns.push(q.elapsed().as_nanos() as f64);
+            black_box(f.ok());
+        }
+        long_ns.sort_by(f64::total_cmp);
+    }
+
+    let steps: usize = trials.iter().map(|t| t.steps.len()).sum();
+    println!("simulated {} + 50 trials in {:.2} s", args.trials, sim_seconds);
+    println!(
+        "learnt {} trials ({} steps, {:.1} per trial) in {:.2} s: quantizers {:.2} s, machines {:.2} s ({} rebuilds)",
+        args.trials,
+        steps,
+        steps as f64 / args.trials as f64,
+        learn_seconds,
+        quantizer_s,
+        machine_s,
+        rebuilt
+    );
+    println!(
+        "regions {}, machine states {}",
+        learner.leaves().len(),
+        learner.machine_states()
+    );
+    println!(
+        "one-step prediction: median {:.1} µs, p99 {:.1} µs, mean {:.1} µs over {} calls",
+        percentile(&step_ns, 0.5) / 1e3,
+        percentile(&step_ns, 0.99) / 1e3,
+        step_ns.iter().sum::<f64>() / step_ns.len() as f64 / 1e3,
+        step_ns.len()
+    );
+    if long_ns.is_empty() {
+        println!("long-term prediction: no validation trial has 41 steps");
+    } else {
+        println!(
+            "40-step long-term prediction: median {:.1} µs, p99 {:.1} µs over {} calls",
+            percentile(&long_ns, 0.5) / 1e3,
+            percentile(&long_ns, 0.99) / 1e3,
+            long_ns.len()
+        );
+    }
+    Ok(())
+}
