@@ -15,6 +15,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Train a RobustGNG quantizer on a CSV file of points; print a JSON summary.
+    Quantize(pushlearn::cli::quantize::QuantizeArgs),
     /// Run one of the thesis's experiments and print its tables.
     Experiment {
         #[command(subcommand)]
@@ -23,11 +25,17 @@ enum Command {
 }
 
 #[derive(Subcommand)]
-enum Experiment {}
+enum Experiment {
+    /// The thesis's synthetic quantization tables (Tables 2 and 3, Figs. 22-25).
+    Synthetic(pushlearn::cli::quantize::SyntheticArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Experiment { which } => match which {},
+        Command::Quantize(args) => pushlearn::cli::quantize::run_quantize(&args),
+        Command::Experiment { which } => match which {
+            Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
+        },
     }
 }

@@ -1,0 +1,3 @@
+//! Reading data files for the command-line tools.
+
+pub mod csv;

@@ -1,0 +1,799 @@
+//! The RobustGNG graph and its training loop (thesis Algorithm 2, §4.1.1; DESIGN §3), warm
+//! start, and the quantizer queries.
+//!
+//! One presented sample x (`present_sample`): winner s1 and second s2; s1 records its
+//! inverse error (Eqs. 9–10) and recomputes its learning-rate factor (Eq. 11); its
+//! restricting distance is updated (Eq. 14); s1 and its neighbours move by Eq. 12 with the
+//! step capped by Eq. 13; s1–s2 are connected with age 0, s1's edges age by one, edges older
+//! than α are removed and a node left without edges by that removal is deleted.
+//!
+//! Every λ samples (an *evaluation*): MDL (Eqs. 19–20) is computed, the graph of minimal MDL
+//! is remembered, and the run stops when MDL has not decreased for T_m evaluations (Def. 14).
+//! When the network error has not decreased for T_e evaluations (Def. 12), the growth stage
+//! ends: inactive nodes (no data point in their Voronoi set) are deleted and a node is
+//! inserted next to q = argmax ⟨e_c⟩ (Eq. 16) at `w_q + 2⟨e_q⟩` (Eqs. 17–18), wired to q and
+//! its neighbour f of highest mean error, the edge q–f removed, the error histories of q, f
+//! and r cleared. Restricting distances of all nodes are re-initialised (Eq. 15) whenever
+//! nodes are added or deleted. At the end the minimal graph is restored and dislocated nodes
+//! are deleted by Eq. 21, one at a time (the most negative ΔMDL first) until none is left.
+//!
+//! Readings where the thesis is loose (see also `learning` and `params`):
+//! - Def. 12 ("the mean error of all nodes is not reduced after T_e epochs") is read on the
+//!   whole network: the harmonic mean of the (offset) distances of all data points to their
+//!   nearest prototypes, computed in the evaluation pass, has not reached a new minimum for
+//!   T_e evaluations since the last insertion. Per-node windowed means are too noisy for a
+//!   conjunction over hundreds of nodes: some node always has a fresh minimum.
+//! - Order inside a sample: the winner's history is updated first, so Eq. 11 at time t sees
+//!   e(t); then Eq. 14 gives d(t) used by Eq. 13; then the weights move (Eq. 12).
+//! - The initial history of the two start nodes is filled with the inverse of "the highest
+//!   distance among the data set", taken as the diagonal of the data's bounding box.
+//! - Only a node that loses its last edge in the current step is deleted (as in Fritzke's
+//!   GNG); the two start nodes are unconnected and stay. The graph never drops below 2
+//!   nodes while training; Eq. 21 may leave a single node.
+//! - Data are drawn uniformly with replacement, from a lexicographically sorted copy of the
+//!   data set, so the result depends only on the seed and the multiset of points.
+//! - The MDL history and the epoch count describe the most recent `fit`/`refit` call, so a
+//!   long-lived quantizer's serialised form does not grow with every warm start.
+//! - RNG: ChaCha8 seeded with `seed`, stream = number of previous `fit`/`refit` calls, so a
+//!   deserialised quantizer continues exactly as the original would.
+use super::learning::{
+    self, harmonic_mean_error, insertion_offset, inverse_error, learning_quality, rate_factor,
+    restricted_step, restricting_update, sq_dist,
+};
+use super::mdl::{self, model_length, point_bits, two_nearest, vector_bits};
+use super::{Error, Params, Points};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+struct Edge {
+    to: u32,
+    age: u32,
+}
+
+/// The node state: everything that changes while training, cloned as the minimal graph.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Graph {
+    dim: usize,
+    /// Prototypes, row-major.
+    w: Vec<f64>,
+    /// Symmetric adjacency lists (each edge stored at both ends with the same age).
+    edges: Vec<Vec<Edge>>,
+    /// Restricting distances d_k (Eqs. 14–15).
+    restrict: Vec<f64>,
+    /// Ring buffers of the last θ+τ+1 inverse errors of each node (Eq. 10).
+    hist: Vec<f64>,
+    hist_cap: usize,
+    hist_pos: Vec<u32>,
+    hist_len: Vec<u32>,
+    /// Cached factor of Eq. 11 (in [0.1, 1]) from each node's current history.
+    rate: Vec<f64>,
+    /// Window means of 1/max(|x_k − w_k|, offset) and of x_k − w_k (Eq. 17), row-major.
+    vec_inv: Vec<f64>,
+    vec_signed: Vec<f64>,
+    vec_count: Vec<u32>,
+}
+
+impl Graph {
+    fn new(dim: usize, hist_cap: usize) -> Graph {
+        Graph {
+            dim,
+            w: Vec::new(),
+            edges: Vec::new(),
+            restrict: Vec::new(),
+            hist: Vec::new(),
+            hist_cap,
+            hist_pos: Vec::new(),
+            hist_len: Vec::new(),
+            rate: Vec::new(),
+            vec_inv: Vec::new(),
+            vec_signed: Vec::new(),
+            vec_count: Vec::new(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.restrict.len()
+    }
+
+    fn proto(&self, i: usize) -> &[f64] {
+        &self.w[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// Append a node at `w`; its history is prefilled with `prefill` inverse errors or empty.
+    fn push_node(&mut self, w: &[f64], prefill: Option<f64>) -> usize {
+        self.w.extend_from_slice(w);
+        self.edges.push(Vec::new());
+        self.restrict.push(1.0);
+        match prefill {
+            Some(v) => {
+                self.hist.extend(std::iter::repeat_n(v, self.hist_cap));
+                self.hist_len.push(self.hist_cap as u32);
+            }
+            None => {
+                self.hist.extend(std::iter::repeat_n(0.0, self.hist_cap));
+                self.hist_len.push(0);
+            }
+        }
+        self.hist_pos.push(0);
+        self.rate.push(1.0);
+        self.vec_inv.extend(std::iter::repeat_n(0.0, self.dim));
+        self.vec_signed.extend(std::iter::repeat_n(0.0, self.dim));
+        self.vec_count.push(0);
+        self.len() - 1
+    }
+
+    /// Forget a node's error history (Algorithm 2: e_r = e_q = e_f = 0).
+    fn clear_history(&mut self, i: usize) {
+        self.hist_len[i] = 0;
+        self.hist_pos[i] = 0;
+        self.rate[i] = 1.0;
+        self.vec_count[i] = 0;
+        self.vec_inv[i * self.dim..(i + 1) * self.dim].fill(0.0);
+        self.vec_signed[i * self.dim..(i + 1) * self.dim].fill(0.0);
+    }
+
+    /// Delete node `i`; the last node takes its index.
+    fn remove_node(&mut self, i: usize) {
+        let last = self.len() - 1;
+        let nbrs: Vec<u32> = self.edges[i].iter().map(|e| e.to).collect();
+        for j in nbrs {
+            self.edges[j as usize].retain(|e| e.to as usize != i);
+        }
+        if i != last {
+            let moved: Vec<u32> = self.edges[last].iter().map(|e| e.to).collect();
+            for j in moved {
+                for e in self.edges[j as usize].iter_mut() {
+                    if e.to as usize == last {
+                        e.to = i as u32;
+                    }
+                }
+            }
+        }
+        let d = self.dim;
+        let c = self.hist_cap;
+        swap_remove_chunk(&mut self.w, i, d);
+        swap_remove_chunk(&mut self.hist, i, c);
+        swap_remove_chunk(&mut self.vec_inv, i, d);
+        swap_remove_chunk(&mut self.vec_signed, i, d);
+        self.edges.swap_remove(i);
+        self.restrict.swap_remove(i);
+        self.hist_pos.swap_remove(i);
+        self.hist_len.swap_remove(i);
+        self.rate.swap_remove(i);
+        self.vec_count.swap_remove(i);
+    }
+
+    /// Create the edge a–b or reset its age to 0.
+    fn connect(&mut self, a: usize, b: usize) {
+        for (x, y) in [(a, b), (b, a)] {
+            match self.edges[x].iter_mut().find(|e| e.to as usize == y) {
+                Some(e) => e.age = 0,
+                None => self.edges[x].push(Edge {
+                    to: y as u32,
+                    age: 0,
+                }),
+            }
+        }
+    }
+
+    fn disconnect(&mut self, a: usize, b: usize) {
+        self.edges[a].retain(|e| e.to as usize != b);
+        self.edges[b].retain(|e| e.to as usize != a);
+    }
+
+    fn push_inverse_error(&mut self, i: usize, v: f64) {
+        let c = self.hist_cap;
+        let pos = self.hist_pos[i] as usize;
+        self.hist[i * c + pos] = v;
+        self.hist_pos[i] = ((pos + 1) % c) as u32;
+        if (self.hist_len[i] as usize) < c {
+            self.hist_len[i] += 1;
+        }
+    }
+
+    /// Sum and count of the inverse errors at lags `from..to` (lag 0 = newest) that exist.
+    fn window_sum(&self, i: usize, from: usize, to: usize) -> (f64, usize) {
+        let c = self.hist_cap;
+        let len = self.hist_len[i] as usize;
+        let pos = self.hist_pos[i] as usize;
+        let ring = &self.hist[i * c..(i + 1) * c];
+        let mut s = 0.0;
+        let mut n = 0;
+        for lag in from..to.min(len) {
+            s += ring[(pos + c - 1 - lag) % c];
+            n += 1;
+        }
+        (s, n)
+    }
+
+    /// ⟨e_i(t)⟩ of Eq. 10 over the last θ+1 wins (0 without history).
+    fn mean_error(&self, i: usize, theta: usize) -> f64 {
+        let (s, n) = self.window_sum(i, 0, theta + 1);
+        harmonic_mean_error(s, n)
+    }
+
+    /// Eq. 11's factor from ⟨e(t)⟩ and ⟨e(t−τ)⟩.
+    fn rate_from_history(&self, i: usize, theta: usize, tau: usize) -> f64 {
+        let (s, n) = self.window_sum(i, 0, theta + 1);
+        let (so, no) = self.window_sum(i, tau, tau + theta + 1);
+        let before = if no == 0 {
+            None
+        } else {
+            Some(harmonic_mean_error(so, no))
+        };
+        rate_factor(learning_quality(harmonic_mean_error(s, n), before))
+    }
+
+    /// Eq. 15 for every node.
+    fn reinit_restrict(&mut self, data: &Points, offset: f64) {
+        for i in 0..self.len() {
+            let d = learning::initial_restricting_distance(data.as_slice(), self.proto(i), offset);
+            self.restrict[i] = d;
+        }
+    }
+
+    /// Index of the nearest prototype and its squared distance.
+    #[inline]
+    fn nearest(&self, x: &[f64]) -> (usize, f64) {
+        let mut best = 0;
+        let mut bd = f64::INFINITY;
+        for (i, p) in self.w.chunks_exact(self.dim).enumerate() {
+            let d = sq_dist(x, p);
+            if d < bd {
+                bd = d;
+                best = i;
+            }
+        }
+        (best, bd)
+    }
+}
+
+fn swap_remove_chunk(v: &mut Vec<f64>, i: usize, width: usize) {
+    let n = v.len() / width;
+    if i + 1 != n {
+        let (head, tail) = v.split_at_mut((n - 1) * width);
+        head[i * width..(i + 1) * width].copy_from_slice(&tail[..width]);
+    }
+    v.truncate((n - 1) * width);
+}
+
+/// Why a `fit`/`refit` call stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// MDL did not decrease for T_m evaluations (Def. 14).
+    Stable,
+    /// The `max_epochs` safety cap was reached; the minimal graph so far is kept.
+    MaxEpochs,
+}
+
+/// What one `fit`/`refit` call did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitReport {
+    pub stop: StopReason,
+    /// Epochs of |D| samples presented (rounded up).
+    pub epochs: usize,
+    pub samples: u64,
+    pub evaluations: usize,
+    pub insertions: usize,
+    /// Nodes removed by the final Eq. 21 test.
+    pub dislocated_removed: usize,
+    pub nodes: usize,
+    pub mdl: f64,
+}
+
+/// The result of one evaluation pass over the data.
+struct Evaluation {
+    mdl: f64,
+    /// Harmonic mean of the offset distances to the nearest prototype (Def. 12 reading).
+    network_error: f64,
+    counts: Vec<usize>,
+}
+
+/// A RobustGNG quantizer: the graph, its parameters and its RNG position.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RobustGng {
+    params: Params,
+    seed: u64,
+    /// Number of `fit`/`refit` calls so far: the ChaCha stream of the next one.
+    calls: u64,
+    graph: Graph,
+    mdl_history: Vec<f64>,
+    epochs: usize,
+    total_samples: u64,
+}
+
+impl RobustGng {
+    /// Train a quantizer from two random nodes inside the data bounds until stable
+    /// (Algorithm 2).
+    pub fn fit(data: &Points, params: &Params, seed: u64) -> Result<RobustGng, Error> {
+        params.validate()?;
+        if data.is_empty() {
+            return Err(Error::Empty);
+        }
+        let canon = data.canonical();
+        let mut rng = rng_for(seed, 0);
+        let (lo, hi) = canon.bounds().ok_or(Error::Empty)?;
+        let diag = lo
+            .iter()
+            .zip(&hi)
+            .map(|(a, b)| (b - a) * (b - a))
+            .sum::<f64>()
+            .sqrt();
+        let mut graph = Graph::new(data.dim(), params.theta + params.tau + 1);
+        let prefill = inverse_error(diag, params.distance_offset);
+        for _ in 0..2 {
+            let w: Vec<f64> = lo
+                .iter()
+                .zip(&hi)
+                .map(|(&a, &b)| if b > a { rng.random_range(a..b) } else { a })
+                .collect();
+            graph.push_node(&w, Some(prefill));
+        }
+        let mut q = RobustGng {
+            params: params.clone(),
+            seed,
+            calls: 1,
+            graph,
+            mdl_history: Vec::new(),
+            epochs: 0,
+            total_samples: 0,
+        };
+        q.train(&canon, &mut rng);
+        Ok(q)
+    }
+
+    /// An untrained quantizer with the given prototypes, no edges and empty histories
+    /// (for crafted cases, benchmarks, and seeding a quantizer from known centres).
+    pub fn from_prototypes(prototypes: &Points, params: &Params, seed: u64) -> Result<Self, Error> {
+        params.validate()?;
+        if prototypes.is_empty() {
+            return Err(Error::Empty);
+        }
+        let mut graph = Graph::new(prototypes.dim(), params.theta + params.tau + 1);
+        for p in prototypes.rows() {
+            graph.push_node(p, None);
+        }
+        let mut q = RobustGng {
+            params: params.clone(),
+            seed,
+            calls: 0,
+            graph,
+            mdl_history: Vec::new(),
+            epochs: 0,
+            total_samples: 0,
+        };
+        q.graph
+            .reinit_restrict(&prototypes.canonical(), params.distance_offset);
+        Ok(q)
+    }
+
+    /// Warm start: continue training from the current graph on `data` (typically the old
+    /// data set plus a new trial's points) until stable again. On data that barely changed
+    /// this stops after about T_m evaluations without a lower MDL.
+    pub fn refit(&mut self, data: &Points) -> Result<FitReport, Error> {
+        self.params.validate()?;
+        if data.dim() != self.dim() {
+            return Err(Error::DimensionMismatch {
+                got: data.dim(),
+                expected: self.dim(),
+            });
+        }
+        if data.is_empty() {
+            return Err(Error::Empty);
+        }
+        let canon = data.canonical();
+        let mut rng = rng_for(self.seed, self.calls);
+        self.calls += 1;
+        Ok(self.train(&canon, &mut rng))
+    }
+
+    /// Eq. 21, recursively: delete the node whose removal lowers MDL most, until no removal
+    /// lowers it. Returns the number of nodes removed. Never removes the last node.
+    pub fn prune_dislocated(&mut self, data: &Points) -> usize {
+        if data.dim() != self.dim() || data.is_empty() {
+            return 0;
+        }
+        let canon = data.canonical();
+        self.prune_canonical(&canon)
+    }
+
+    fn prune_canonical(&mut self, canon: &Points) -> usize {
+        let mut removed = 0;
+        while self.graph.len() > 1 {
+            let deltas = mdl::dislocation_deltas(
+                canon,
+                &self.graph.w,
+                self.params.kappa,
+                self.params.epsilon,
+            );
+            let (f, &d) = deltas
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .expect("at least two nodes");
+            if d >= 0.0 {
+                break;
+            }
+            self.graph.remove_node(f);
+            removed += 1;
+        }
+        if removed > 0 {
+            self.graph
+                .reinit_restrict(canon, self.params.distance_offset);
+        }
+        removed
+    }
+
+    fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng) -> FitReport {
+        let p = self.params.clone();
+        let n = canon.len();
+        let lambda = p.lambda.unwrap_or(n).max(1) as u64;
+        let k_bits = vector_bits(canon, p.epsilon);
+        self.graph.reinit_restrict(canon, p.distance_offset);
+        self.mdl_history.clear();
+
+        let ev = self.evaluate(canon, k_bits);
+        self.mdl_history.push(ev.mdl);
+        let mut best_mdl = ev.mdl;
+        let mut best_graph = self.graph.clone();
+        let mut since_best = 0usize;
+        let mut best_err = ev.network_error;
+        let mut since_err = 0usize;
+        let mut insertions = 0usize;
+        let max_samples = (p.max_epochs as u64).saturating_mul(n as u64);
+        // Def. 14 counts T_m in epochs; MDL is evaluated every λ samples.
+        let stable_after = ((p.t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
+        let mut t: u64 = 0;
+
+        let stop = loop {
+            if t >= max_samples {
+                break StopReason::MaxEpochs;
+            }
+            t += 1;
+            let x = canon.row(rng.random_range(0..n));
+            if self.present_sample(x) {
+                self.graph.reinit_restrict(canon, p.distance_offset);
+            }
+            if t % lambda != 0 {
+                continue;
+            }
+            let mut ev = self.evaluate(canon, k_bits);
+            self.mdl_history.push(ev.mdl);
+            if std::env::var_os("GNG_DEBUG").is_some() {
+                eprintln!(
+                    "t={t} M={} mdl={:.1} best={:.1} sb={since_best} err={:.5} besterr={:.5} se={since_err}",
+                    self.graph.len(),
+                    ev.mdl,
+                    best_mdl,
+                    ev.network_error,
+                    best_err
+                );
+            }
+            if ev.mdl < best_mdl {
+                best_mdl = ev.mdl;
+                best_graph.clone_from(&self.graph);
+                since_best = 0;
+            } else {
+                since_best += 1;
+            }
+            if since_best >= stable_after {
+                break StopReason::Stable;
+            }
+            if ev.network_error < best_err {
+                best_err = ev.network_error;
+                since_err = 0;
+            } else {
+                since_err += 1;
+            }
+            if since_err < p.t_e {
+                continue;
+            }
+            // End of a growth stage: delete inactive nodes, then insert (Algorithm 2).
+            let mut deleted = false;
+            for i in (0..self.graph.len()).rev() {
+                if ev.counts[i] == 0 && self.graph.len() > 2 {
+                    self.graph.remove_node(i);
+                    deleted = true;
+                }
+            }
+            if deleted {
+                self.graph.reinit_restrict(canon, p.distance_offset);
+                ev = self.evaluate(canon, k_bits);
+                self.mdl_history.push(ev.mdl);
+                if ev.mdl < best_mdl {
+                    best_mdl = ev.mdl;
+                    best_graph.clone_from(&self.graph);
+                    since_best = 0;
+                }
+            }
+            if self.graph.len() < p.max_nodes {
+                self.insert_node(&ev.counts);
+                self.graph.reinit_restrict(canon, p.distance_offset);
+                insertions += 1;
+            }
+            best_err = f64::INFINITY;
+            since_err = 0;
+        };
+
+        self.graph = best_graph;
+        let dislocated_removed = self.prune_canonical(canon);
+        self.epochs = t.div_ceil(n as u64) as usize;
+        self.total_samples += t;
+        FitReport {
+            stop,
+            epochs: self.epochs,
+            samples: t,
+            evaluations: self.mdl_history.len(),
+            insertions,
+            dislocated_removed,
+            nodes: self.len(),
+            mdl: mdl::mdl(canon, &self.graph.w, p.kappa, p.epsilon),
+        }
+    }
+
+    /// One inner step of Algorithm 2 for sample `x` (no evaluation, no insertion). Returns
+    /// whether a node was deleted (the caller re-initialises restricting distances).
+    pub fn present_sample(&mut self, x: &[f64]) -> bool {
+        let p = &self.params;
+        let g = &mut self.graph;
+        let dim = g.dim;
+        let off = p.distance_offset;
+        let (s1, d1sq, s2, _) = two_nearest(&g.w, dim, x);
+        let raw1 = d1sq.sqrt();
+        let delta1 = raw1 + off;
+
+        // Eqs. 9–11: the winner's history and learning-rate factor.
+        g.push_inverse_error(s1, 1.0 / delta1);
+        g.rate[s1] = g.rate_from_history(s1, p.theta, p.tau);
+        // Eq. 17's window (exponential after θ+1 wins).
+        let c = g.vec_count[s1] as f64;
+        let beta = 1.0 / (c + 1.0).min((p.theta + 1) as f64);
+        for k in 0..dim {
+            let a = x[k] - g.w[s1 * dim + k];
+            let vi = &mut g.vec_inv[s1 * dim + k];
+            *vi += beta * (1.0 / a.abs().max(off) - *vi);
+            let vs = &mut g.vec_signed[s1 * dim + k];
+            *vs += beta * (a - *vs);
+        }
+        g.vec_count[s1] = g.vec_count[s1].saturating_add(1);
+
+        // Eqs. 13–14 and 12 for the winner.
+        let d_prev = g.restrict[s1];
+        let d_now = restricting_update(d_prev, delta1);
+        g.restrict[s1] = d_now;
+        if raw1 > 0.0 {
+            let sigma = restricted_step(d_prev, d_now, delta1, raw1);
+            let f = p.eta_winner * g.rate[s1] * sigma / raw1;
+            for k in 0..dim {
+                g.w[s1 * dim + k] += f * (x[k] - g.w[s1 * dim + k]);
+            }
+        }
+        // Eqs. 13 and 12 for the neighbours (their d_k only changes when they win).
+        for e in 0..g.edges[s1].len() {
+            let j = g.edges[s1][e].to as usize;
+            let wj = &g.w[j * dim..(j + 1) * dim];
+            let raw = sq_dist(x, wj).sqrt();
+            if raw > 0.0 {
+                let dj = g.restrict[j];
+                let sigma = restricted_step(dj, dj, raw + off, raw);
+                let f = p.eta_neighbor * g.rate[j] * sigma / raw;
+                for k in 0..dim {
+                    g.w[j * dim + k] += f * (x[k] - g.w[j * dim + k]);
+                }
+            }
+        }
+
+        // Edges: connect s1–s2 (age 0), age s1's edges, drop those older than α.
+        if s2 != usize::MAX {
+            g.connect(s1, s2);
+        }
+        let mut orphans: Vec<usize> = Vec::new();
+        let mut i = 0;
+        while i < g.edges[s1].len() {
+            let j = g.edges[s1][i].to as usize;
+            let age = g.edges[s1][i].age + 1;
+            g.edges[s1][i].age = age;
+            if let Some(e) = g.edges[j].iter_mut().find(|e| e.to as usize == s1) {
+                e.age = age;
+            }
+            if age > p.alpha {
+                g.disconnect(s1, j);
+                if g.edges[j].is_empty() {
+                    orphans.push(j);
+                }
+            } else {
+                i += 1;
+            }
+        }
+        if g.edges[s1].is_empty() && !orphans.is_empty() {
+            orphans.push(s1);
+        }
+        orphans.sort_unstable();
+        orphans.dedup();
+        let mut deleted = false;
+        for &o in orphans.iter().rev() {
+            if g.len() > 2 {
+                g.remove_node(o);
+                deleted = true;
+            }
+        }
+        deleted
+    }
+
+    /// Eqs. 16–18: insert a node next to the node of highest mean error.
+    fn insert_node(&mut self, counts: &[usize]) {
+        let theta = self.params.theta;
+        let off = self.params.distance_offset;
+        let g = &mut self.graph;
+        let dim = g.dim;
+        let errs: Vec<f64> = (0..g.len()).map(|i| g.mean_error(i, theta)).collect();
+        let q = if errs.iter().any(|&e| e > 0.0) {
+            argmax(&errs)
+        } else {
+            // No node has a history (only right after a warm start on crafted nodes):
+            // the node with the most points.
+            let c: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
+            argmax(&c)
+        };
+        let f = g.edges[q]
+            .iter()
+            .map(|e| e.to as usize)
+            .max_by(|&a, &b| errs[a].total_cmp(&errs[b]).then(b.cmp(&a)));
+        let mut offset = vec![0.0; dim];
+        if g.vec_count[q] > 0 {
+            insertion_offset(
+                &g.vec_inv[q * dim..(q + 1) * dim],
+                &g.vec_signed[q * dim..(q + 1) * dim],
+                &mut offset,
+            );
+        } else if let Some(f) = f {
+            for k in 0..dim {
+                offset[k] = 0.5 * (g.w[f * dim + k] - g.w[q * dim + k]);
+            }
+        } else {
+            offset[0] = off;
+        }
+        let wr: Vec<f64> = (0..dim).map(|k| g.w[q * dim + k] + offset[k]).collect();
+        let r = g.push_node(&wr, None);
+        g.connect(r, q);
+        g.clear_history(q);
+        if let Some(f) = f {
+            g.connect(r, f);
+            g.disconnect(q, f);
+            g.clear_history(f);
+        }
+    }
+
+    fn evaluate(&self, canon: &Points, k_bits: f64) -> Evaluation {
+        let g = &self.graph;
+        let mut counts = vec![0usize; g.len()];
+        let mut bits = 0.0;
+        let mut inv = 0.0;
+        for x in canon.rows() {
+            let (i, d2) = g.nearest(x);
+            counts[i] += 1;
+            bits += point_bits(x, g.proto(i), self.params.epsilon);
+            inv += inverse_error(d2.sqrt(), self.params.distance_offset);
+        }
+        Evaluation {
+            mdl: model_length(k_bits, g.len(), canon.len()) + self.params.kappa * bits,
+            network_error: harmonic_mean_error(inv, canon.len()),
+            counts,
+        }
+    }
+
+    /// Number of prototypes M.
+    pub fn len(&self) -> usize {
+        self.graph.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.graph.len() == 0
+    }
+
+    pub fn dim(&self) -> usize {
+        self.graph.dim
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    pub fn prototype(&self, i: usize) -> &[f64] {
+        self.graph.proto(i)
+    }
+
+    pub fn prototypes(&self) -> impl Iterator<Item = &[f64]> {
+        self.graph.w.chunks_exact(self.graph.dim)
+    }
+
+    /// The graph's edges as index pairs (i < j).
+    pub fn edges(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for (i, es) in self.graph.edges.iter().enumerate() {
+            for e in es {
+                if i < e.to as usize {
+                    out.push((i, e.to as usize));
+                }
+            }
+        }
+        out
+    }
+
+    /// Index of the nearest prototype. `x` must have `dim()` components.
+    #[inline]
+    pub fn quantize(&self, x: &[f64]) -> usize {
+        debug_assert_eq!(x.len(), self.dim());
+        self.graph.nearest(x).0
+    }
+
+    /// Index of the nearest prototype and its Euclidean distance.
+    #[inline]
+    pub fn quantize_with_distance(&self, x: &[f64]) -> (usize, f64) {
+        debug_assert_eq!(x.len(), self.dim());
+        let (i, d2) = self.graph.nearest(x);
+        (i, d2.sqrt())
+    }
+
+    /// Mean squared quantization error: the mean over the points of the squared Euclidean
+    /// distance to the nearest prototype (0 for an empty set).
+    pub fn mse(&self, data: &Points) -> f64 {
+        if data.is_empty() {
+            return 0.0;
+        }
+        data.rows().map(|x| self.graph.nearest(x).1).sum::<f64>() / data.len() as f64
+    }
+
+    /// MDL of Eq. 19 on `data`.
+    pub fn mdl(&self, data: &Points) -> f64 {
+        mdl::mdl(data, &self.graph.w, self.params.kappa, self.params.epsilon)
+    }
+
+    /// errorL of Eq. 20 on `data` (κ included).
+    pub fn error_l(&self, data: &Points) -> f64 {
+        mdl::error_length(data, &self.graph.w, self.params.kappa, self.params.epsilon)
+    }
+
+    /// normErrorL of Def. 15: errorL / N (0 for an empty set).
+    pub fn norm_error_l(&self, data: &Points) -> f64 {
+        if data.is_empty() {
+            0.0
+        } else {
+            self.error_l(data) / data.len() as f64
+        }
+    }
+
+    /// MDL at every evaluation of the most recent `fit`/`refit` call.
+    pub fn mdl_history(&self) -> &[f64] {
+        &self.mdl_history
+    }
+
+    /// Epochs (of |D| samples, rounded up) of the most recent `fit`/`refit` call.
+    pub fn epochs(&self) -> usize {
+        self.epochs
+    }
+
+    /// Samples presented over the quantizer's whole life.
+    pub fn total_samples(&self) -> u64 {
+        self.total_samples
+    }
+}
+
+fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+fn argmax(v: &[f64]) -> usize {
+    let mut best = 0;
+    for i in 1..v.len() {
+        if v[i] > v[best] {
+            best = i;
+        }
+    }
+    best
+}
