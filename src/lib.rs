@@ -8,6 +8,8 @@ pub mod cli;
 pub mod experiments;
 pub mod features;
 pub mod geometry;
+pub mod io;
 pub mod learning;
+pub mod quantize;
 pub mod sim;
 pub mod trial;
