@@ -6,4 +6,6 @@
 
 pub mod cli;
 pub mod experiments;
+pub mod io;
+pub mod ssm;
 pub mod trial;

@@ -15,6 +15,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Extract a substochastic sequential machine (CrySSMEx) from a sequences file.
+    Extract(pushlearn::cli::extract::ExtractArgs),
+    /// Predict each step's output distribution of a sequences file with a machine.
+    Parse(pushlearn::cli::parse::ParseArgs),
     /// Run one of the thesis's experiments and print its tables.
     Experiment {
         #[command(subcommand)]
@@ -23,11 +27,18 @@ enum Command {
 }
 
 #[derive(Subcommand)]
-enum Experiment {}
+enum Experiment {
+    /// The noisy automaton of §6.1: Tables 5 and 6 reconstructed from the parser.
+    Automaton(pushlearn::experiments::automaton::AutomatonArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Experiment { which } => match which {},
+        Command::Extract(args) => pushlearn::cli::extract::run_extract(&args),
+        Command::Parse(args) => pushlearn::cli::parse::run_parse(&args),
+        Command::Experiment { which } => match which {
+            Experiment::Automaton(args) => Ok(pushlearn::experiments::automaton::run(&args)?),
+        },
     }
 }

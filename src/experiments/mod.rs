@@ -1,2 +1,3 @@
 //! The thesis's experiments, sized as commands (not tests): data generators, runners and
 //! the tables and figures they print.
+pub mod automaton;

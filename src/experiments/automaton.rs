@@ -1,0 +1,409 @@
+//! The noisy automaton of thesis §6.1 (Tables 5–6, Figs. 28–31): a second-order Markov source
+//! over three Gaussian clusters a = [0, 0], b = [1, 0], c = [0, 1] with common deviation σ.
+//!
+//! Our reading of Fig. 28 (not printed in the text), reconstructed from Tables 5–6: after b and
+//! after c the next symbol is always a (P(a|·b) = P(a|·c) = 1, which is why P(a|ba) and
+//! P(a|ca) are 0 in every column); after "ba" the next is b with probability x and c with 1 − x;
+//! after "ca" the next is b with 1 − x and c with x. Every sequence starts with a (the thesis:
+//! "the starting input symbol for all experiments was always a") followed by b: Table 5's
+//! x = 1 column has P(b|ba) = 1 and P(b|ca) = P(c|ca) = 0, i.e. "ba" occurs and "ca" never
+//! does, which is what "a b a b …" gives (a random first successor would lock half of the
+//! sequences into "a c a c …"). Checked against Table 5's rows: P(a|ba) = P(a|ca) = 0 in every
+//! column, P(b|ba) + P(c|ba) = 1, P(b|ca) + P(c|ca) = 1 wherever "ca" occurs.
+//!
+//! The machine's data (§6.1): input and state vector at step t are the point i(t); the output
+//! is the difference vector o(t) = i(t+1) − i(t) (the thesis writes i(t) − i(t−1) with its
+//! shifted output index, footnote to Eq. 36: the output of step t is the transition that
+//! leaves i(t)), quantized into the four transitions ab, ac, ba, ca.
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// The cluster means a, b, c.
+pub const MEANS: [[f64; 2]; 3] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+/// Symbol names, in `MEANS` order.
+pub const NAMES: [&str; 3] = ["a", "b", "c"];
+
+/// A generated sequence: points (row-major, 2-D) and their true symbols (0 = a, 1 = b, 2 = c).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AutomatonData {
+    pub points: Vec<f64>,
+    pub symbols: Vec<usize>,
+}
+
+/// The next symbol after `prev2, prev1` (see the module doc).
+fn next_symbol(prev2: Option<usize>, prev1: usize, x: f64, rng: &mut ChaCha8Rng) -> usize {
+    let repeat = rng.random::<f64>() < x;
+    match (prev2, prev1, repeat) {
+        (_, 1, _) | (_, 2, _) => 0,
+        (Some(1), 0, true) | (Some(2), 0, false) => 1,
+        (Some(2), 0, true) | (Some(1), 0, false) => 2,
+        _ => 1,
+    }
+}
+
+/// `n` points of the automaton with parameter `x` and noise `sigma`.
+pub fn generate(n: usize, sigma: f64, x: f64, seed: u64) -> AutomatonData {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, sigma.max(0.0)).ok();
+    let mut symbols = Vec::with_capacity(n);
+    let mut points = Vec::with_capacity(2 * n);
+    for t in 0..n {
+        let s = if t == 0 {
+            0
+        } else {
+            next_symbol(
+                t.checked_sub(2).map(|i| symbols[i]),
+                symbols[t - 1],
+                x,
+                &mut rng,
+            )
+        };
+        symbols.push(s);
+        for m in MEANS[s] {
+            let e = match (&noise, sigma > 0.0) {
+                (Some(nz), true) => nz.sample(&mut rng),
+                _ => 0.0,
+            };
+            points.push(m + e);
+        }
+    }
+    AutomatonData { points, symbols }
+}
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use crate::ssm::quantizer::{GngPreset, QuantizerError, fit_robust_gng};
+use crate::ssm::{
+    ExtractParams, Machine, NearestPrototype, Sequence, SymbolQuantizer, extract, parse_sequence,
+};
+
+/// The four transitions of the source as difference vectors: ab, ac, ba, ca.
+pub const TRANSITIONS: [[f64; 2]; 4] = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]];
+/// Names of [`TRANSITIONS`].
+pub const TRANSITION_NAMES: [&str; 4] = ["ab", "ac", "ba", "ca"];
+
+/// How the experiment quantizes inputs and outputs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum QuantizerChoice {
+    /// RobustGNG fitted on the training points and differences (the thesis).
+    Gng,
+    /// Nearest of the known means and transition vectors: isolates CrySSMEx from the
+    /// quantizer's errors.
+    Oracle,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct AutomatonArgs {
+    /// Training set sizes (points).
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000")]
+    pub points: Vec<usize>,
+    /// Noise deviations σ.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.2,0.3")]
+    pub sigmas: Vec<f64>,
+    /// Transition parameters x.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1"
+    )]
+    pub xs: Vec<f64>,
+    /// Points of the test sequence the parser runs on.
+    #[arg(long, default_value_t = 10_000)]
+    pub test_points: usize,
+    #[arg(long, value_enum, default_value_t = QuantizerChoice::Gng)]
+    pub quantizer: QuantizerChoice,
+    /// Extract Moore machines (the thesis's Tables 5–6) instead of Mealy machines.
+    #[arg(long)]
+    pub moore: bool,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory for the DOT file of σ = 0, x = 0.1.
+    #[arg(long, default_value = "automaton-out")]
+    pub out_dir: PathBuf,
+}
+
+/// Errors of the experiment.
+#[derive(Debug, thiserror::Error)]
+pub enum AutomatonError {
+    #[error(transparent)]
+    Ssm(#[from] crate::ssm::Error),
+    #[error(transparent)]
+    Quantizer(#[from] QuantizerError),
+    #[error("{0}")]
+    Io(String),
+}
+
+/// One (points, σ, x) run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunResult {
+    pub points: usize,
+    pub sigma: f64,
+    pub x: f64,
+    pub states: usize,
+    pub input_symbols: usize,
+    pub output_symbols: usize,
+    pub iterations: usize,
+    /// [P(a|ba), P(b|ba), P(c|ba), P(a|ca), P(b|ca), P(c|ca)], `None` when the context never
+    /// occurs in the test sequence.
+    pub probs: [Option<f64>; 6],
+    /// Mean −log2 p(observed output) over the test sequence, plain and filtered parsing.
+    pub logloss_plain: f64,
+    pub logloss_filter: f64,
+    /// Fraction of test steps that were re-anchored.
+    pub reanchor_rate: f64,
+    pub seconds: f64,
+    pub machine: Machine,
+    pub input_names: Vec<String>,
+    pub output_names: Vec<String>,
+}
+
+impl RunResult {
+    /// Largest |reconstructed − generating| over P(b|ba), P(c|ba), P(b|ca), P(c|ca).
+    pub fn max_error(&self) -> f64 {
+        let want = [
+            None,
+            Some(self.x),
+            Some(1.0 - self.x),
+            None,
+            Some(1.0 - self.x),
+            Some(self.x),
+        ];
+        self.probs
+            .iter()
+            .zip(want)
+            .filter_map(|(p, w)| Some((p.as_ref()? - w?).abs()))
+            .fold(0.0, f64::max)
+    }
+}
+
+fn differences(points: &[f64]) -> Vec<f64> {
+    points
+        .chunks_exact(2)
+        .zip(points.chunks_exact(2).skip(1))
+        .flat_map(|(a, b)| [b[0] - a[0], b[1] - a[1]])
+        .collect()
+}
+
+/// Names each quantizer symbol by its nearest reference vector.
+fn names_by_reference(q: &NearestPrototype, refs: &[[f64; 2]], names: &[&str]) -> Vec<String> {
+    (0..q.len())
+        .map(|i| {
+            let p = q.prototype(i);
+            let (k, _) = refs
+                .iter()
+                .enumerate()
+                .map(|(k, r)| (k, (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2)))
+                .fold((0, f64::INFINITY), |b, c| if c.1 < b.1 { c } else { b });
+            names[k].to_string()
+        })
+        .collect()
+}
+
+/// Runs one (points, σ, x) configuration.
+pub fn run_one(
+    points: usize,
+    sigma: f64,
+    x: f64,
+    args: &AutomatonArgs,
+) -> Result<RunResult, AutomatonError> {
+    let t0 = std::time::Instant::now();
+    let seed = args
+        .seed
+        .wrapping_mul(1_000_003)
+        .wrapping_add(points as u64 * 7919 + (sigma * 1000.0) as u64 * 31 + (x * 1000.0) as u64);
+    let train = generate(points, sigma, x, seed);
+    let test = generate(args.test_points, sigma, x, seed ^ 0x9e37_79b9_7f4a_7c15);
+    let diffs = differences(&train.points);
+    let flat_means: Vec<f64> = MEANS.iter().flatten().copied().collect();
+    let flat_trans: Vec<f64> = TRANSITIONS.iter().flatten().copied().collect();
+    let (qi, qo) = match args.quantizer {
+        QuantizerChoice::Oracle => (
+            NearestPrototype::new(2, flat_means).ok_or_else(|| QuantizerError("means".into()))?,
+            NearestPrototype::new(2, flat_trans)
+                .ok_or_else(|| QuantizerError("transitions".into()))?,
+        ),
+        QuantizerChoice::Gng => (
+            fit_robust_gng(&train.points, 2, GngPreset::Synthetic, None, None, seed)?,
+            fit_robust_gng(&diffs, 2, GngPreset::Synthetic, None, None, seed + 1)?,
+        ),
+    };
+    let input_names = names_by_reference(&qi, &MEANS, &NAMES);
+    let output_names = names_by_reference(&qo, &TRANSITIONS, &TRANSITION_NAMES);
+    let seq = Sequence {
+        states: train.points.clone(),
+        inputs: train.points[..2 * (points - 1)]
+            .chunks_exact(2)
+            .map(|p| qi.quantize(p))
+            .collect(),
+        outputs: diffs.chunks_exact(2).map(|d| qo.quantize(d)).collect(),
+    };
+    let params = ExtractParams {
+        moore: args.moore,
+        ..ExtractParams::default()
+    };
+    let ex = extract(&[seq], 2, qi.len(), qo.len(), &params)?;
+    let m = &ex.machine;
+    // Parse the test sequence: every step's predicted output distribution.
+    let n = args.test_points - 1;
+    let t_inputs: Vec<usize> = test.points[..2 * n]
+        .chunks_exact(2)
+        .map(|p| qi.quantize(p))
+        .collect();
+    let t_outputs: Vec<usize> = differences(&test.points)
+        .chunks_exact(2)
+        .map(|d| qo.quantize(d))
+        .collect();
+    let plain = parse_sequence(m, &test.points, &t_inputs, Some(&t_outputs), false);
+    let filt = parse_sequence(m, &test.points, &t_inputs, Some(&t_outputs), true);
+    let logloss = |steps: &[crate::ssm::ParsedStep]| {
+        let floor: f64 = 1e-6;
+        steps
+            .iter()
+            .zip(&t_outputs)
+            .map(|(s, &y)| {
+                let p = s.outputs.iter().find(|o| o.0 == y).map_or(0.0, |o| o.1);
+                -p.max(floor).log2()
+            })
+            .sum::<f64>()
+            / steps.len().max(1) as f64
+    };
+    // P(next | prev cur) from the predictions at every true "ba" / "ca" context.
+    let mut sums = [0.0; 6];
+    let mut counts = [0usize; 2];
+    for (t, step) in plain.iter().enumerate().take(n).skip(1) {
+        let (p, c) = (test.symbols[t - 1], test.symbols[t]);
+        if c != 0 || p == 0 {
+            continue;
+        }
+        let k = if p == 1 { 0 } else { 1 };
+        counts[k] += 1;
+        for &(y, pr) in &step.outputs {
+            let slot = match output_names[y].as_str() {
+                "ab" => 1,
+                "ac" => 2,
+                _ => 0,
+            };
+            sums[3 * k + slot] += pr;
+        }
+    }
+    let mut probs = [None; 6];
+    for (i, p) in probs.iter_mut().enumerate() {
+        let c = counts[i / 3];
+        if c > 0 {
+            *p = Some(sums[i] / c as f64);
+        }
+    }
+    let reanchors = plain.iter().filter(|s| s.reanchored).count();
+    Ok(RunResult {
+        points,
+        sigma,
+        x,
+        states: m.n_states(),
+        input_symbols: qi.len(),
+        output_symbols: qo.len(),
+        iterations: ex.iterations,
+        probs,
+        logloss_plain: logloss(&plain),
+        logloss_filter: logloss(&filt),
+        reanchor_rate: reanchors as f64 / n.max(1) as f64,
+        seconds: t0.elapsed().as_secs_f64(),
+        machine: ex.machine,
+        input_names,
+        output_names,
+    })
+}
+
+/// The table of one (points, σ), thesis layout (Tables 5–6) plus our diagnostics.
+pub fn format_table(rows: &[RunResult], tolerance: Option<f64>) -> String {
+    let mut s = String::new();
+    let cell = |p: Option<f64>| p.map_or("  n.a.".to_string(), |v| format!("{v:6.2}"));
+    let _ = write!(s, "{:<9}", "x");
+    for r in rows {
+        let _ = write!(s, "{:>6.1}", r.x);
+    }
+    s.push('\n');
+    let labels = [
+        "P(a|ba)", "P(b|ba)", "P(c|ba)", "P(a|ca)", "P(b|ca)", "P(c|ca)",
+    ];
+    for (i, l) in labels.iter().enumerate() {
+        let _ = write!(s, "{l:<9}");
+        for r in rows {
+            s.push_str(&cell(r.probs[i]));
+        }
+        s.push('\n');
+    }
+    let mut line = |name: &str, f: &dyn Fn(&RunResult) -> String| {
+        let _ = write!(s, "{name:<9}");
+        for r in rows {
+            let _ = write!(s, "{:>6}", f(r));
+        }
+        s.push('\n');
+    };
+    line("|err|max", &|r| format!("{:.3}", r.max_error()));
+    line("states", &|r| r.states.to_string());
+    line("symb i/o", &|r| {
+        format!("{}/{}", r.input_symbols, r.output_symbols)
+    });
+    line("bits pl.", &|r| format!("{:.3}", r.logloss_plain));
+    line("bits flt", &|r| format!("{:.3}", r.logloss_filter));
+    line("reanch.", &|r| format!("{:.3}", r.reanchor_rate));
+    if let Some(tol) = tolerance {
+        let worst = rows.iter().map(RunResult::max_error).fold(0.0, f64::max);
+        let _ = writeln!(
+            s,
+            "worst |error| {worst:.3}, target ±{tol}: {}",
+            if worst <= tol + 1e-12 {
+                "met"
+            } else {
+                "NOT met"
+            }
+        );
+    }
+    s
+}
+
+/// `pushlearn experiment automaton`.
+pub fn run(args: &AutomatonArgs) -> Result<(), AutomatonError> {
+    std::fs::create_dir_all(&args.out_dir)
+        .map_err(|e| AutomatonError::Io(format!("{}: {e}", args.out_dir.display())))?;
+    println!(
+        "noisy automaton (thesis §6.1), {} machines, {} quantizer, test sequence of {} points",
+        if args.moore { "Moore" } else { "Mealy" },
+        match args.quantizer {
+            QuantizerChoice::Gng => "RobustGNG",
+            QuantizerChoice::Oracle => "oracle",
+        },
+        args.test_points
+    );
+    println!("probabilities reconstructed from the parser's predicted output distributions");
+    for &points in &args.points {
+        for &sigma in &args.sigmas {
+            let mut rows = Vec::new();
+            for &x in &args.xs {
+                let r = run_one(points, sigma, x, args)?;
+                if sigma == 0.0 && (x - 0.1).abs() < 1e-9 {
+                    let path = args
+                        .out_dir
+                        .join(format!("automaton_sigma0_x0.1_n{points}.dot"));
+                    let dot = r
+                        .machine
+                        .to_dot(Some(&r.input_names), Some(&r.output_names), 0.0);
+                    std::fs::write(&path, dot)
+                        .map_err(|e| AutomatonError::Io(format!("{}: {e}", path.display())))?;
+                }
+                rows.push(r);
+            }
+            let tolerance = match (points, sigma <= 0.1 + 1e-12) {
+                (p, true) if p >= 10_000 => Some(0.05),
+                (p, true) if p >= 1_000 => Some(0.08),
+                _ => None,
+            };
+            let secs: f64 = rows.iter().map(|r| r.seconds).sum();
+            println!("\n== {points} points, σ = {sigma} ({secs:.1} s) ==");
+            print!("{}", format_table(&rows, tolerance));
+        }
+    }
+    Ok(())
+}

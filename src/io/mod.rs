@@ -1,0 +1,2 @@
+//! Readers of the command line's file formats, with errors that name the line and field.
+pub mod sequences;

@@ -1,0 +1,98 @@
+//! The seam between vector data and the symbol-based machine core: a quantizer maps a vector
+//! to a symbol and back to a prototype (Λ and Λ⁻¹ of the thesis's input and output spaces).
+//!
+//! RobustGNG (`crate::quantize`, issue 2) is the quantizer of the thesis; [`NearestPrototype`]
+//! is a fixed set of prototypes (e.g. the known means of a synthetic source), useful to tell
+//! the machine's errors from the quantizer's.
+use serde::{Deserialize, Serialize};
+
+/// A vector quantizer as the machine layer needs it.
+pub trait SymbolQuantizer {
+    /// The symbol (prototype index) of `x`.
+    fn quantize(&self, x: &[f64]) -> usize;
+    /// Λ⁻¹: the prototype of symbol `i`.
+    fn prototype(&self, i: usize) -> &[f64];
+    /// Number of symbols.
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Nearest of a fixed list of prototypes (row-major).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NearestPrototype {
+    dim: usize,
+    prototypes: Vec<f64>,
+}
+
+impl NearestPrototype {
+    /// `None` when the prototypes are empty, ragged or not finite.
+    pub fn new(dim: usize, prototypes: Vec<f64>) -> Option<NearestPrototype> {
+        if dim == 0
+            || prototypes.is_empty()
+            || !prototypes.len().is_multiple_of(dim)
+            || prototypes.iter().any(|v| !v.is_finite())
+        {
+            return None;
+        }
+        Some(NearestPrototype { dim, prototypes })
+    }
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+}
+
+impl SymbolQuantizer for NearestPrototype {
+    fn quantize(&self, x: &[f64]) -> usize {
+        let mut best = (f64::INFINITY, 0);
+        for (i, p) in self.prototypes.chunks_exact(self.dim).enumerate() {
+            let d: f64 = p.iter().zip(x).map(|(a, b)| (a - b) * (a - b)).sum();
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        best.1
+    }
+    fn prototype(&self, i: usize) -> &[f64] {
+        &self.prototypes[i * self.dim..(i + 1) * self.dim]
+    }
+    fn len(&self) -> usize {
+        self.prototypes.len() / self.dim
+    }
+}
+
+/// Which RobustGNG preset a vector quantizer starts from (DESIGN §3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GngPreset {
+    /// Synthetic data (η_s1 = 0.3, T_e = 3, T_m = 200, κ = 1, ε = 1e-4).
+    Synthetic,
+    /// Robot input spaces (κ = 1, ε = 1e-3).
+    RobotInput,
+    /// Robot output spaces (κ = 10, ε = 1e-4).
+    RobotOutput,
+}
+
+/// Why a vector quantizer could not be fitted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("vector quantizer: {0}")]
+pub struct QuantizerError(pub String);
+
+/// Fits RobustGNG on `rows` (row-major, `dim` wide) and keeps its prototypes: quantization is
+/// nearest prototype, so [`NearestPrototype`] on them quantizes exactly as the GNG does.
+/// `kappa`/`epsilon` override the preset's MDL parameters.
+pub fn fit_robust_gng(
+    rows: &[f64],
+    dim: usize,
+    preset: GngPreset,
+    kappa: Option<f64>,
+    epsilon: Option<f64>,
+    seed: u64,
+) -> Result<NearestPrototype, QuantizerError> {
+    let _ = (rows, dim, preset, kappa, epsilon, seed);
+    Err(QuantizerError(
+        "RobustGNG (issue 2) is not merged into this build yet; use string symbols, or the \
+         oracle quantizer of the automaton experiment"
+            .into(),
+    ))
+}

@@ -1,0 +1,218 @@
+//! UNDI-equivalence sets (`generate_UNDI_equivalence_sets`, thesis §5.3, Jacobsson 2006).
+//!
+//! Two states are *decisively inequivalent* when some input symbol observed in both leads to
+//! outputs or next states that tell them apart. Jacobsson lets only deterministic transitions
+//! decide; our reading, needed for the noisy state spaces of the thesis, lets a stochastic
+//! transition decide by its *support*: on a shared input the two states must have the same set
+//! of possible outputs and their possible next states must fall in the same set of classes.
+//! Noise-split halves of one true state then merge again (their predecessors reach both halves
+//! alike), while states that differ only through stochastic transitions stay apart; with
+//! deterministic transitions this is exactly Jacobsson's rule. Unobserved inputs decide
+//! nothing (closed world, substochastic machines).
+//!
+//! "Not decisively inequivalent" is not transitive when inputs are missing (a state with few
+//! observed inputs can be compatible with two states that are inequivalent to each other), so
+//! the sets are built by partition refinement with first-fit grouping, our reading of
+//! "universally": start from one block; in every round, each block is re-grouped so that all
+//! members of a group agree on every input they share (same output support, same next-block
+//! support w.r.t. the previous round), each state joining the first compatible group of its
+//! block (states with more observed inputs first, so that sparse ones join a well-defined
+//! group); repeat until no block splits. Identical signatures are matched by hashing; other
+//! states scan the groups of their block, so a round costs O(Σ transitions · groups tried),
+//! and the number of rounds is that of Moore's minimisation — no all-pairs loop.
+//!
+//! States with no observed transition (ends of sequences) are left alone.
+use std::collections::HashMap;
+
+use super::machine::Ssm;
+
+/// One observed input of a state: (x, output support, next-state support), supports sorted.
+type Entry = (u32, Vec<u32>, Vec<u32>);
+/// A group's merged map x → (output support, next-block support).
+type GroupMap = HashMap<u32, (Vec<u32>, Vec<u32>)>;
+
+/// The observed transitions of each state with their supports.
+fn entries(ssm: &Ssm) -> Vec<Vec<Entry>> {
+    (0..ssm.n_states())
+        .map(|q| {
+            ssm.groups_of(q)
+                .iter()
+                .map(|g| {
+                    let edges = ssm.edges_of(g);
+                    let mut ys: Vec<u32> = if ssm.is_moore() {
+                        ssm.state_outputs(q).iter().map(|o| o.y).collect()
+                    } else {
+                        edges.iter().map(|e| e.y).collect()
+                    };
+                    ys.sort_unstable();
+                    ys.dedup();
+                    let mut ns: Vec<u32> = edges.iter().map(|e| e.next).collect();
+                    ns.sort_unstable();
+                    ns.dedup();
+                    (g.x, ys, ns)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The UNDI-equivalence sets of the machine: a partition of its states, each set sorted, sets
+/// ordered by their smallest state.
+pub fn equivalence_sets(ssm: &Ssm) -> Vec<Vec<usize>> {
+    let n = ssm.n_states();
+    let entries = entries(ssm);
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&q| (std::cmp::Reverse(entries[q].len()), q));
+    let mut block = vec![0u32; n];
+    let mut n_blocks = 1usize;
+    loop {
+        let mut group_of = vec![0u32; n];
+        // Per group: its merged map x → (output support, next-block support).
+        let mut maps: Vec<GroupMap> = Vec::new();
+        let mut by_block: Vec<Vec<u32>> = vec![Vec::new(); n_blocks];
+        let mut exact: HashMap<(u32, Vec<Entry>), u32> = HashMap::new();
+        for &q in &order {
+            let b = block[q];
+            if entries[q].is_empty() {
+                group_of[q] = maps.len() as u32;
+                maps.push(HashMap::new());
+                continue;
+            }
+            let sig: Vec<Entry> = entries[q]
+                .iter()
+                .map(|(x, ys, ns)| {
+                    let mut bs: Vec<u32> = ns.iter().map(|&s| block[s as usize]).collect();
+                    bs.sort_unstable();
+                    bs.dedup();
+                    (*x, ys.clone(), bs)
+                })
+                .collect();
+            let key = (b, sig);
+            if let Some(&g) = exact.get(&key) {
+                group_of[q] = g;
+                continue;
+            }
+            let sig = key.1;
+            let found = by_block[b as usize].iter().copied().find(|&g| {
+                let m = &maps[g as usize];
+                sig.iter()
+                    .all(|(x, ys, bs)| m.get(x).is_none_or(|(gy, gb)| gy == ys && gb == bs))
+            });
+            let g = match found {
+                Some(g) => g,
+                None => {
+                    let g = maps.len() as u32;
+                    maps.push(HashMap::new());
+                    by_block[b as usize].push(g);
+                    g
+                }
+            };
+            let m = &mut maps[g as usize];
+            for (x, ys, bs) in &sig {
+                m.entry(*x).or_insert_with(|| (ys.clone(), bs.clone()));
+            }
+            exact.insert((b, sig), g);
+            group_of[q] = g;
+        }
+        let stable = maps.len() == n_blocks;
+        block = group_of;
+        n_blocks = maps.len();
+        if stable {
+            break;
+        }
+    }
+    let mut sets: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
+    for q in 0..n {
+        sets[block[q] as usize].push(q);
+    }
+    sets.retain(|s| !s.is_empty());
+    sets.sort_by_key(|s| s[0]);
+    sets
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn machine(n: usize, ev: &[[u32; 4]]) -> Ssm {
+        let mut e = ev.to_vec();
+        Ssm::from_events(n, 3, 3, false, &mut e)
+    }
+
+    #[test]
+    fn duplicated_parity_states_merge() {
+        // Parity over input {0,1}, output = parity after the input; states 0,2 are "even",
+        // 1,3 are "odd" copies.
+        let ev = [
+            [0, 0, 0, 2],
+            [0, 1, 1, 1],
+            [2, 0, 0, 0],
+            [2, 1, 1, 3],
+            [1, 0, 1, 3],
+            [1, 1, 0, 0],
+            [3, 0, 1, 1],
+            [3, 1, 0, 2],
+        ];
+        let sets = equivalence_sets(&machine(4, &ev));
+        assert_eq!(sets, vec![vec![0, 2], vec![1, 3]]);
+    }
+
+    #[test]
+    fn inequivalence_propagates_through_next_states() {
+        // 0 and 1 both go on x0 with output 0 to 2 and 3 respectively; 2 and 3 differ in output
+        // on x1, so 0 and 1 are decisively inequivalent too.
+        let ev = [[0, 0, 0, 2], [1, 0, 0, 3], [2, 1, 0, 2], [3, 1, 1, 3]];
+        let sets = equivalence_sets(&machine(4, &ev));
+        let set_of = |q: usize| sets.iter().position(|s| s.contains(&q)).unwrap();
+        assert_ne!(set_of(2), set_of(3));
+        assert_ne!(set_of(0), set_of(1));
+        // 0 and 2 share no input: nothing decides between them.
+        assert_eq!(set_of(0), set_of(2));
+    }
+
+    #[test]
+    fn equal_supports_decide_nothing() {
+        // 0 and 1 share x0 (same output, same next) and on x1 they have the same supports
+        // with different probabilities: not decisively inequivalent.
+        let ev = [
+            [0, 0, 0, 2],
+            [1, 0, 0, 2],
+            [0, 1, 0, 2],
+            [0, 1, 1, 2],
+            [0, 1, 1, 2],
+            [1, 1, 0, 2],
+            [1, 1, 0, 2],
+            [1, 1, 1, 2],
+            [2, 0, 2, 2],
+        ];
+        let sets = equivalence_sets(&machine(3, &ev));
+        assert_eq!(sets, vec![vec![0, 1], vec![2]]);
+    }
+
+    #[test]
+    fn different_supports_are_decisive() {
+        // 0 on x0 reaches {1, 2}, 3 on x0 reaches {1, 4}; 2 and 4 differ in output.
+        let ev = [
+            [0, 0, 0, 1],
+            [0, 0, 0, 2],
+            [3, 0, 0, 1],
+            [3, 0, 0, 4],
+            [1, 1, 0, 1],
+            [2, 1, 1, 2],
+            [4, 1, 2, 4],
+        ];
+        let sets = equivalence_sets(&machine(5, &ev));
+        let set_of = |q: usize| sets.iter().position(|s| s.contains(&q)).unwrap();
+        assert_ne!(set_of(0), set_of(3));
+        assert_ne!(set_of(2), set_of(4));
+    }
+
+    #[test]
+    fn sparse_state_is_not_merged_with_two_inequivalent_ones() {
+        // 0: x0→y0, x1→y0. 1: x0→y1. 2: x1→y0 only: compatible with 0, inequivalent to nothing
+        // on x0; it must end with 0, never with both.
+        let ev = [[0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 1, 1], [2, 1, 0, 0]];
+        let sets = equivalence_sets(&machine(3, &ev));
+        assert_eq!(sets, vec![vec![0, 2], vec![1]]);
+    }
+}
