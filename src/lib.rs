@@ -12,4 +12,5 @@ pub mod io;
 pub mod learning;
 pub mod quantize;
 pub mod sim;
+pub mod ssm;
 pub mod trial;

@@ -17,6 +17,10 @@ struct Cli {
 enum Command {
     /// Train a RobustGNG quantizer on a CSV file of points; print a JSON summary.
     Quantize(pushlearn::cli::quantize::QuantizeArgs),
+    /// Extract a substochastic sequential machine (CrySSMEx) from a sequences file.
+    Extract(pushlearn::cli::extract::ExtractArgs),
+    /// Predict each step's output distribution of a sequences file with a machine.
+    Parse(pushlearn::cli::parse::ParseArgs),
     /// Run one of the thesis's experiments and print its tables.
     Experiment {
         #[command(subcommand)]
@@ -30,15 +34,20 @@ enum Command {
 enum Experiment {
     /// The thesis's synthetic quantization tables (Tables 2 and 3, Figs. 22-25).
     Synthetic(pushlearn::cli::quantize::SyntheticArgs),
+    /// The noisy automaton of §6.1: Tables 5 and 6 reconstructed from the parser.
+    Automaton(pushlearn::experiments::automaton::AutomatonArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Quantize(args) => pushlearn::cli::quantize::run_quantize(&args),
+        Command::Extract(args) => pushlearn::cli::extract::run_extract(&args),
+        Command::Parse(args) => pushlearn::cli::parse::run_parse(&args),
+        Command::Sim(args) => pushlearn::cli::sim::run(args),
         Command::Experiment { which } => match which {
             Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
+            Experiment::Automaton(args) => Ok(pushlearn::experiments::automaton::run(&args)?),
         },
-        Command::Sim(args) => pushlearn::cli::sim::run(args),
     }
 }

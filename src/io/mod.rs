@@ -1,3 +1,3 @@
-//! Reading data files for the command-line tools.
-
+//! Readers of the command line's file formats, with errors that name the line and field.
 pub mod csv;
+pub mod sequences;
