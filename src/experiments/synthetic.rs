@@ -189,11 +189,19 @@ impl Distribution {
     /// A fresh data set: `samples` points, cluster by cluster in turn, each replaced by an
     /// outlier with probability `outlier_rate` when `noisy`.
     pub fn generate(&self, noisy: bool, rng: &mut ChaCha8Rng) -> Points {
+        self.generate_labeled(noisy, rng).0
+    }
+
+    /// As [`Distribution::generate`], with a flag per point: `true` for an outlier.
+    pub fn generate_labeled(&self, noisy: bool, rng: &mut ChaCha8Rng) -> (Points, Vec<bool>) {
         let (lo, hi) = self.outlier_box();
         let std = Normal::new(0.0, 1.0).expect("unit normal");
         let mut data = Vec::with_capacity(self.samples * 2);
+        let mut outlier = Vec::with_capacity(self.samples);
         for i in 0..self.samples {
-            if noisy && rng.random::<f64>() < self.outlier_rate {
+            let is_out = noisy && rng.random::<f64>() < self.outlier_rate;
+            outlier.push(is_out);
+            if is_out {
                 data.push(rng.random_range(lo[0]..hi[0]));
                 data.push(rng.random_range(lo[1]..hi[1]));
             } else {
@@ -203,7 +211,10 @@ impl Distribution {
                 }
             }
         }
-        Points::new(2, data).expect("generated values are finite")
+        (
+            Points::new(2, data).expect("generated values are finite"),
+            outlier,
+        )
     }
 }
 
@@ -214,7 +225,10 @@ pub struct RunResult {
     pub noisy: bool,
     pub run: usize,
     pub clusters_found: usize,
+    /// MSE over all points, outliers included.
     pub mse: f64,
+    /// MSE over the cluster points only (equal to `mse` on clean data).
+    pub mse_clusters: f64,
     pub seconds: f64,
     pub epochs: usize,
     pub stable: bool,
@@ -251,7 +265,7 @@ pub fn run_once(
 ) -> (RunResult, Points, RobustGng) {
     let (data_seed, gng_seed) = run_seeds(base_seed, d.id, noisy, run);
     let mut rng = ChaCha8Rng::seed_from_u64(data_seed);
-    let data = d.generate(noisy, &mut rng);
+    let (data, outlier) = d.generate_labeled(noisy, &mut rng);
     let t0 = Instant::now();
     let q = RobustGng::fit(&data, &d.params(), gng_seed).expect("valid preset and data");
     let seconds = t0.elapsed().as_secs_f64();
@@ -261,6 +275,16 @@ pub fn run_once(
         run,
         clusters_found: q.len(),
         mse: q.mse(&data),
+        mse_clusters: {
+            let inliers: Vec<f64> = data
+                .rows()
+                .zip(&outlier)
+                .filter(|(_, o)| !**o)
+                .flat_map(|(r, _)| r.iter().copied())
+                .collect();
+            let inl = Points::new(2, inliers).expect("finite");
+            q.mse(&inl)
+        },
         seconds,
         epochs: q.epochs(),
         stable: q.epochs() < d.params().max_epochs,
@@ -280,6 +304,8 @@ pub struct TableRow {
     pub runs_within_one: usize,
     pub mse_mean: f64,
     pub mse_ci: f64,
+    pub mse_clusters_mean: f64,
+    pub mse_clusters_ci: f64,
     pub seconds_mean: f64,
     pub thesis_found: f64,
     pub thesis_mse: f64,
@@ -319,6 +345,8 @@ pub fn table_row(d: &Distribution, noisy: bool, runs: &[RunResult]) -> TableRow 
     let secs: Vec<f64> = runs.iter().map(|r| r.seconds).collect();
     let (fm, fc) = mean_ci(&found);
     let (mm, mc) = mean_ci(&mse);
+    let msec: Vec<f64> = runs.iter().map(|r| r.mse_clusters).collect();
+    let (cm, cc) = mean_ci(&msec);
     let natural = d.clusters.len();
     let (tf, tm) = thesis_values(d.id, noisy);
     TableRow {
@@ -334,17 +362,21 @@ pub fn table_row(d: &Distribution, noisy: bool, runs: &[RunResult]) -> TableRow 
             .count(),
         mse_mean: mm,
         mse_ci: mc,
+        mse_clusters_mean: cm,
+        mse_clusters_ci: cc,
         seconds_mean: secs.iter().sum::<f64>() / secs.len().max(1) as f64,
         thesis_found: tf,
         thesis_mse: tm,
     }
 }
 
-/// Render a table in the thesis's layout plus our extra columns.
+/// Render a table in the thesis's layout plus our extra columns: runs with exactly the
+/// natural count and within ±1 of it, the MSE over all points and over the cluster points
+/// only ("MSE inl."), and the ratios of our MSE to the thesis's.
 pub fn format_table(title: &str, rows: &[TableRow], runs: usize) -> String {
     let mut s = format!("{title}\n");
     s.push_str(&format!(
-        "{:>4} {:>7} {:>8} {:>16} {:>7} {:>7} {:>20} {:>8} | {:>8} {:>8} {:>6}\n",
+        "{:>4} {:>7} {:>8} {:>15} {:>6} {:>6} {:>19} {:>19} {:>7} | {:>7} {:>7} {:>7} {:>8}\n",
         "dist",
         "samples",
         "clusters",
@@ -352,14 +384,16 @@ pub fn format_table(title: &str, rows: &[TableRow], runs: usize) -> String {
         "exact",
         "±1",
         "MSE ±CI",
+        "MSE inl. ±CI",
         "s/run",
         "thesis",
         "th.MSE",
-        "MSE/th"
+        "MSE/th",
+        "inl./th"
     ));
     for r in rows {
         s.push_str(&format!(
-            "{:>4} {:>7} {:>8} {:>16} {:>7} {:>7} {:>20} {:>8.3} | {:>8} {:>8} {:>6.2}\n",
+            "{:>4} {:>7} {:>8} {:>15} {:>6} {:>6} {:>19} {:>19} {:>7.3} | {:>7} {:>7} {:>7.2} {:>8.2}\n",
             r.distribution,
             r.samples,
             r.clusters,
@@ -367,11 +401,61 @@ pub fn format_table(title: &str, rows: &[TableRow], runs: usize) -> String {
             format!("{}/{}", r.runs_exact, runs),
             format!("{}/{}", r.runs_within_one, runs),
             format!("{:.4} ± {:.4}", r.mse_mean, r.mse_ci),
+            format!("{:.4} ± {:.4}", r.mse_clusters_mean, r.mse_clusters_ci),
             r.seconds_mean,
             r.thesis_found,
             r.thesis_mse,
-            r.mse_mean / r.thesis_mse
+            r.mse_mean / r.thesis_mse,
+            r.mse_clusters_mean / r.thesis_mse
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn generators_follow_the_tables() {
+        for d in Distribution::all() {
+            let (n, k) = (d.samples, d.clusters.len());
+            let expected = [
+                (800, 5),
+                (1000, 4),
+                (1000, 25),
+                (1000, 25),
+                (1000, 4),
+                (1000, 4),
+                (1000, 4),
+                (1000, 4),
+                (5000, 121),
+            ];
+            assert_eq!((n, k), expected[d.id - 1]);
+            let mut rng = ChaCha8Rng::seed_from_u64(d.id as u64);
+            let (p, out) = d.generate_labeled(true, &mut rng);
+            assert_eq!(p.len(), n);
+            let rate = out.iter().filter(|o| **o).count() as f64 / n as f64;
+            assert!(
+                (rate - d.outlier_rate).abs() < 0.04,
+                "dist {}: {rate}",
+                d.id
+            );
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let (_, out) = d.generate_labeled(false, &mut rng);
+            assert!(out.iter().all(|o| !o));
+        }
+        assert!(Distribution::thesis(10).is_none());
+        assert_eq!(Distribution::thesis(5).unwrap().params().kappa, 1.2);
+        assert_eq!(Distribution::thesis(9).unwrap().params().lambda, Some(1000));
+    }
+
+    #[test]
+    fn confidence_interval() {
+        let (m, c) = mean_ci(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(m, 2.5);
+        // s = sqrt(5/3), 1.96·s/2.
+        assert!((c - 1.96 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        assert_eq!(mean_ci(&[3.0]), (3.0, 0.0));
+    }
 }

@@ -46,6 +46,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+/// Points used for Eq. 15 (see `Graph::reinit_restrict`).
+const RESTRICT_SAMPLE: usize = 1000;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 struct Edge {
     to: u32,
@@ -197,15 +200,22 @@ impl Graph {
     fn window_sum(&self, i: usize, from: usize, to: usize) -> (f64, usize) {
         let c = self.hist_cap;
         let len = self.hist_len[i] as usize;
+        let to = to.min(len);
+        if from >= to {
+            return (0.0, 0);
+        }
         let pos = self.hist_pos[i] as usize;
         let ring = &self.hist[i * c..(i + 1) * c];
-        let mut s = 0.0;
-        let mut n = 0;
-        for lag in from..to.min(len) {
-            s += ring[(pos + c - 1 - lag) % c];
-            n += 1;
-        }
-        (s, n)
+        // Lag L sits at (pos − 1 − L) mod c: the window is one or two contiguous slices.
+        let newest = (pos + c - 1 - from) % c;
+        let count = to - from;
+        let s = if count <= newest + 1 {
+            ring[newest + 1 - count..=newest].iter().sum::<f64>()
+        } else {
+            let rest = count - (newest + 1);
+            ring[..=newest].iter().sum::<f64>() + ring[c - rest..].iter().sum::<f64>()
+        };
+        (s, count)
     }
 
     /// ⟨e_i(t)⟩ of Eq. 10 over the last θ+1 wins (0 without history).
@@ -226,10 +236,22 @@ impl Graph {
         rate_factor(learning_quality(harmonic_mean_error(s, n), before))
     }
 
-    /// Eq. 15 for every node.
+    /// Eq. 15 for every node, over at most `RESTRICT_SAMPLE` points evenly strided through
+    /// the canonical (sorted) data: it runs after every insertion and deletion, and the
+    /// harmonic mean is an initial value that Eq. 14 adapts within a few wins anyway.
     fn reinit_restrict(&mut self, data: &Points, offset: f64) {
+        let n = data.len();
+        let sample: std::borrow::Cow<'_, [f64]> = if n <= RESTRICT_SAMPLE {
+            std::borrow::Cow::Borrowed(data.as_slice())
+        } else {
+            let mut v = Vec::with_capacity(RESTRICT_SAMPLE * self.dim);
+            for j in 0..RESTRICT_SAMPLE {
+                v.extend_from_slice(data.row(j * n / RESTRICT_SAMPLE));
+            }
+            std::borrow::Cow::Owned(v)
+        };
         for i in 0..self.len() {
-            let d = learning::initial_restricting_distance(data.as_slice(), self.proto(i), offset);
+            let d = learning::initial_restricting_distance(&sample, self.proto(i), offset);
             self.restrict[i] = d;
         }
     }
@@ -237,16 +259,15 @@ impl Graph {
     /// Index of the nearest prototype and its squared distance.
     #[inline]
     fn nearest(&self, x: &[f64]) -> (usize, f64) {
-        let mut best = 0;
-        let mut bd = f64::INFINITY;
-        for (i, p) in self.w.chunks_exact(self.dim).enumerate() {
-            let d = sq_dist(x, p);
-            if d < bd {
-                bd = d;
-                best = i;
-            }
-        }
-        (best, bd)
+        mdl::nearest(&self.w, self.dim, x)
+    }
+}
+
+/// w ← w + f·(x − w).
+#[inline]
+fn move_towards(w: &mut [f64], x: &[f64], f: f64) {
+    for (wk, xk) in w.iter_mut().zip(x) {
+        *wk += f * (xk - *wk);
     }
 }
 
@@ -434,8 +455,9 @@ impl RobustGng {
         let k_bits = vector_bits(canon, p.epsilon);
         self.graph.reinit_restrict(canon, p.distance_offset);
         self.mdl_history.clear();
+        let mut guesses = vec![u32::MAX; n];
 
-        let ev = self.evaluate(canon, k_bits);
+        let ev = self.evaluate(canon, k_bits, &mut guesses);
         self.mdl_history.push(ev.mdl);
         let mut best_mdl = ev.mdl;
         let mut best_graph = self.graph.clone();
@@ -457,21 +479,11 @@ impl RobustGng {
             if self.present_sample(x) {
                 self.graph.reinit_restrict(canon, p.distance_offset);
             }
-            if t % lambda != 0 {
+            if !t.is_multiple_of(lambda) {
                 continue;
             }
-            let mut ev = self.evaluate(canon, k_bits);
+            let mut ev = self.evaluate(canon, k_bits, &mut guesses);
             self.mdl_history.push(ev.mdl);
-            if std::env::var_os("GNG_DEBUG").is_some() {
-                eprintln!(
-                    "t={t} M={} mdl={:.1} best={:.1} sb={since_best} err={:.5} besterr={:.5} se={since_err}",
-                    self.graph.len(),
-                    ev.mdl,
-                    best_mdl,
-                    ev.network_error,
-                    best_err
-                );
-            }
             if ev.mdl < best_mdl {
                 best_mdl = ev.mdl;
                 best_graph.clone_from(&self.graph);
@@ -501,7 +513,7 @@ impl RobustGng {
             }
             if deleted {
                 self.graph.reinit_restrict(canon, p.distance_offset);
-                ev = self.evaluate(canon, k_bits);
+                ev = self.evaluate(canon, k_bits, &mut guesses);
                 self.mdl_history.push(ev.mdl);
                 if ev.mdl < best_mdl {
                     best_mdl = ev.mdl;
@@ -551,11 +563,12 @@ impl RobustGng {
         // Eq. 17's window (exponential after θ+1 wins).
         let c = g.vec_count[s1] as f64;
         let beta = 1.0 / (c + 1.0).min((p.theta + 1) as f64);
-        for k in 0..dim {
-            let a = x[k] - g.w[s1 * dim + k];
-            let vi = &mut g.vec_inv[s1 * dim + k];
+        let ws1 = &g.w[s1 * dim..(s1 + 1) * dim];
+        let vi = &mut g.vec_inv[s1 * dim..(s1 + 1) * dim];
+        let vs = &mut g.vec_signed[s1 * dim..(s1 + 1) * dim];
+        for (((xk, wk), vi), vs) in x.iter().zip(ws1).zip(vi).zip(vs) {
+            let a = xk - wk;
             *vi += beta * (1.0 / a.abs().max(off) - *vi);
-            let vs = &mut g.vec_signed[s1 * dim + k];
             *vs += beta * (a - *vs);
         }
         g.vec_count[s1] = g.vec_count[s1].saturating_add(1);
@@ -567,9 +580,7 @@ impl RobustGng {
         if raw1 > 0.0 {
             let sigma = restricted_step(d_prev, d_now, delta1, raw1);
             let f = p.eta_winner * g.rate[s1] * sigma / raw1;
-            for k in 0..dim {
-                g.w[s1 * dim + k] += f * (x[k] - g.w[s1 * dim + k]);
-            }
+            move_towards(&mut g.w[s1 * dim..(s1 + 1) * dim], x, f);
         }
         // Eqs. 13 and 12 for the neighbours (their d_k only changes when they win).
         for e in 0..g.edges[s1].len() {
@@ -580,9 +591,7 @@ impl RobustGng {
                 let dj = g.restrict[j];
                 let sigma = restricted_step(dj, dj, raw + off, raw);
                 let f = p.eta_neighbor * g.rate[j] * sigma / raw;
-                for k in 0..dim {
-                    g.w[j * dim + k] += f * (x[k] - g.w[j * dim + k]);
-                }
+                move_towards(&mut g.w[j * dim..(j + 1) * dim], x, f);
             }
         }
 
@@ -650,8 +659,8 @@ impl RobustGng {
                 &mut offset,
             );
         } else if let Some(f) = f {
-            for k in 0..dim {
-                offset[k] = 0.5 * (g.w[f * dim + k] - g.w[q * dim + k]);
+            for (o, (a, b)) in offset.iter_mut().zip(g.proto(f).iter().zip(g.proto(q))) {
+                *o = 0.5 * (a - b);
             }
         } else {
             offset[0] = off;
@@ -667,13 +676,17 @@ impl RobustGng {
         }
     }
 
-    fn evaluate(&self, canon: &Points, k_bits: f64) -> Evaluation {
+    /// One pass over the data: MDL, the network error and the Voronoi counts. `guesses`
+    /// holds each point's nearest prototype from the previous pass (updated here).
+    fn evaluate(&self, canon: &Points, k_bits: f64, guesses: &mut [u32]) -> Evaluation {
         let g = &self.graph;
+        let index = ProjectionIndex::new(&g.w, g.dim);
         let mut counts = vec![0usize; g.len()];
         let mut bits = 0.0;
         let mut inv = 0.0;
-        for x in canon.rows() {
-            let (i, d2) = g.nearest(x);
+        for (x, guess) in canon.rows().zip(guesses.iter_mut()) {
+            let (i, d2) = index.nearest(&g.w, x, *guess as usize);
+            *guess = i as u32;
             counts[i] += 1;
             bits += point_bits(x, g.proto(i), self.params.epsilon);
             inv += inverse_error(d2.sqrt(), self.params.distance_offset);
@@ -782,6 +795,87 @@ impl RobustGng {
     }
 }
 
+/// Exact nearest-prototype search for a whole pass over the data. Prototypes are sorted by
+/// their projection on a fixed oblique unit direction u (oblique so that grid-like layouts
+/// do not stack many prototypes on one key). A query starts from a guess (the point's
+/// nearest prototype at the previous evaluation, an upper bound on the distance), then
+/// walks outwards from its own key and stops on a side once the key gap alone exceeds the
+/// best distance (|u·(x − w)| ≤ ‖x − w‖). Same answer as the brute-force scan, ties to the
+/// lower index.
+struct ProjectionIndex {
+    dim: usize,
+    u: Vec<f64>,
+    order: Vec<usize>,
+    keys: Vec<f64>,
+}
+
+impl ProjectionIndex {
+    fn new(w: &[f64], dim: usize) -> ProjectionIndex {
+        let mut u: Vec<f64> = (0..dim).map(|k| 1.0 / (1.0 + 0.618 * k as f64)).collect();
+        let norm = u.iter().map(|v| v * v).sum::<f64>().sqrt();
+        u.iter_mut().for_each(|v| *v /= norm);
+        let m = w.len() / dim;
+        let key = |i: usize| -> f64 { (0..dim).map(|k| w[i * dim + k] * u[k]).sum() };
+        let mut pairs: Vec<(f64, usize)> = (0..m).map(|i| (key(i), i)).collect();
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        ProjectionIndex {
+            dim,
+            u,
+            order: pairs.iter().map(|p| p.1).collect(),
+            keys: pairs.iter().map(|p| p.0).collect(),
+        }
+    }
+
+    /// (index, squared distance) of the nearest prototype; `guess` is any index (or
+    /// anything ≥ M for none).
+    fn nearest(&self, w: &[f64], x: &[f64], guess: usize) -> (usize, f64) {
+        let dim = self.dim;
+        let m = self.keys.len();
+        let kx: f64 = x.iter().zip(&self.u).map(|(a, b)| a * b).sum();
+        let mut best = usize::MAX;
+        let mut bd = f64::INFINITY;
+        let consider = |i: usize, best: &mut usize, bd: &mut f64| {
+            let d = sq_dist(x, &w[i * dim..(i + 1) * dim]);
+            if d < *bd || (d == *bd && i < *best) {
+                *bd = d;
+                *best = i;
+            }
+        };
+        if guess < m {
+            consider(guess, &mut best, &mut bd);
+        }
+        let p = self.keys.partition_point(|&k| k < kx);
+        let (mut lo, mut hi) = (p, p);
+        loop {
+            let mut moved = false;
+            if hi < m {
+                let g = self.keys[hi] - kx;
+                if g * g <= bd {
+                    consider(self.order[hi], &mut best, &mut bd);
+                    hi += 1;
+                    moved = true;
+                } else {
+                    hi = m;
+                }
+            }
+            if lo > 0 {
+                let g = kx - self.keys[lo - 1];
+                if g * g <= bd {
+                    consider(self.order[lo - 1], &mut best, &mut bd);
+                    lo -= 1;
+                    moved = true;
+                } else {
+                    lo = 0;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        (best, bd)
+    }
+}
+
 fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(stream);
@@ -796,4 +890,206 @@ fn argmax(v: &[f64]) -> usize {
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_distr::{Distribution, Normal};
+
+    /// `k` Gaussian clusters of `per` points, σ = 0.05, centres on a circle of radius 1.
+    fn mixture(k: usize, per: usize, seed: u64) -> Points {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = Normal::new(0.0, 0.05).unwrap();
+        let mut v = Vec::new();
+        for i in 0..per * k {
+            let a = (i % k) as f64 * std::f64::consts::TAU / k as f64;
+            v.push(a.cos() + n.sample(&mut rng));
+            v.push(a.sin() + n.sample(&mut rng));
+        }
+        Points::new(2, v).unwrap()
+    }
+
+    #[test]
+    fn a_small_mixture_gets_its_cluster_count() {
+        for (k, seed) in [(3, 1), (5, 2)] {
+            let data = mixture(k, 60, seed);
+            let q = RobustGng::fit(&data, &Params::synthetic(), seed).unwrap();
+            assert_eq!(q.len(), k, "seed {seed}");
+            // Each prototype sits on a centre: MSE ≈ 2σ² = 0.005.
+            assert!(q.mse(&data) < 0.008, "mse {}", q.mse(&data));
+            assert!(!q.mdl_history().is_empty());
+            assert!(q.epochs() >= Params::synthetic().t_m);
+        }
+    }
+
+    #[test]
+    fn deterministic_for_a_seed_and_independent_of_row_order() {
+        let data = mixture(3, 50, 7);
+        let p = Params::synthetic();
+        let a = RobustGng::fit(&data, &p, 11).unwrap();
+        let b = RobustGng::fit(&data, &p, 11).unwrap();
+        assert_eq!(a, b);
+        let mut rows: Vec<Vec<f64>> = data.rows().map(|r| r.to_vec()).collect();
+        rows.reverse();
+        rows.swap(3, 40);
+        let shuffled = Points::from_rows(&rows).unwrap();
+        let c = RobustGng::fit(&shuffled, &p, 11).unwrap();
+        assert_eq!(a, c);
+        // Another seed is another run (RNG really used).
+        let d = RobustGng::fit(&data, &p, 12).unwrap();
+        assert_ne!(a.prototype(0), d.prototype(0));
+    }
+
+    #[test]
+    fn warm_start_keeps_a_good_graph_and_is_cheap() {
+        let p = Params::synthetic();
+        let mut data = mixture(4, 50, 3);
+        let mut q = RobustGng::fit(&data, &p, 5).unwrap();
+        assert_eq!(q.len(), 4);
+        let cold_epochs = q.epochs();
+        let mse_before = q.mse(&data);
+        // The data set grows by 40 points from the same clusters (like one more trial).
+        let more = mixture(4, 10, 99);
+        data.extend(&more).unwrap();
+        let report = q.refit(&data).unwrap();
+        assert_eq!(report.nodes, 4);
+        assert_eq!(q.len(), 4);
+        assert!(q.mse(&data) < 1.5 * mse_before + 1e-3);
+        // Stops on stability after about T_m epochs, not after a re-growth.
+        assert_eq!(report.stop, StopReason::Stable);
+        assert!(report.epochs <= p.t_m + 30, "{} epochs", report.epochs);
+        assert!(report.epochs < cold_epochs);
+        // A data set with a new cluster: the warm start grows the graph.
+        let mut v = data.as_slice().to_vec();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let n = Normal::new(0.0, 0.05).unwrap();
+        for _ in 0..50 {
+            v.push(3.0 + n.sample(&mut rng));
+            v.push(3.0 + n.sample(&mut rng));
+        }
+        let grown = Points::new(2, v).unwrap();
+        q.refit(&grown).unwrap();
+        assert_eq!(q.len(), 5);
+    }
+
+    #[test]
+    fn json_round_trip_gives_the_same_quantizer() {
+        let data = mixture(3, 40, 8);
+        let mut q = RobustGng::fit(&data, &Params::synthetic(), 1).unwrap();
+        let json = serde_json::to_string(&q).unwrap();
+        let mut back: RobustGng = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, q);
+        // And it continues exactly as the original would.
+        q.refit(&data).unwrap();
+        back.refit(&data).unwrap();
+        assert_eq!(back, q);
+    }
+
+    #[test]
+    fn dislocated_nodes_are_pruned_by_eq_21() {
+        // Two tight 1-D clusters and a node far between them owning a single point.
+        let mut v = Vec::new();
+        for i in 0..30 {
+            v.push(i as f64 * 0.001);
+            v.push(5.0 + i as f64 * 0.001);
+        }
+        v.push(2.4);
+        let data = Points::new(1, v).unwrap();
+        let protos = Points::new(1, vec![0.015, 2.5, 5.015]).unwrap();
+        let mut q = RobustGng::from_prototypes(&protos, &Params::synthetic(), 0).unwrap();
+        assert_eq!(q.prune_dislocated(&data), 1);
+        assert_eq!(q.len(), 2);
+        let mut left: Vec<f64> = q.prototypes().map(|p| p[0]).collect();
+        left.sort_by(f64::total_cmp);
+        assert_eq!(left, vec![0.015, 5.015]);
+        // Nothing more to remove: the two cluster nodes are not dislocated.
+        assert_eq!(q.prune_dislocated(&data), 0);
+    }
+
+    #[test]
+    fn an_outlier_moves_the_winner_by_at_most_its_restricting_distance() {
+        let protos = Points::new(2, vec![0.0, 0.0, 5.0, 5.0]).unwrap();
+        let mut q = RobustGng::from_prototypes(&protos, &Params::synthetic(), 0).unwrap();
+        let d_before = q.graph.restrict[0];
+        q.present_sample(&[1.0, 1.0]);
+        let moved = learning::dist(q.prototype(0), &[0.0, 0.0]);
+        // η·σ with σ = d(t) ≤ 2·d(t−1) (harmonic mean with a farther sample).
+        assert!(
+            moved <= 0.3 * 2.0 * d_before + 1e-12,
+            "{moved} vs {d_before}"
+        );
+        assert!(
+            moved < 0.3 * 2f64.sqrt(),
+            "an unrestricted step would be η·‖x − w‖"
+        );
+        // The two nodes are now connected (s1–s2 edge).
+        assert_eq!(q.edges(), vec![(0, 1)]);
+    }
+
+    #[test]
+    fn projection_index_agrees_with_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        for dim in [1, 2, 5, 18] {
+            let w: Vec<f64> = (0..60 * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            // Duplicate a prototype to exercise ties.
+            let mut w = w;
+            let first: Vec<f64> = w[..dim].to_vec();
+            w.extend_from_slice(&first);
+            let index = ProjectionIndex::new(&w, dim);
+            for t in 0..200 {
+                let x: Vec<f64> = if t == 0 {
+                    first.clone()
+                } else {
+                    (0..dim).map(|_| rng.random_range(-1.2..1.2)).collect()
+                };
+                let brute = mdl::nearest(&w, dim, &x);
+                assert_eq!(index.nearest(&w, &x, usize::MAX), brute);
+                assert_eq!(index.nearest(&w, &x, t % 61), brute);
+            }
+        }
+    }
+
+    #[test]
+    fn caps_and_bad_input() {
+        let data = mixture(3, 30, 1);
+        let p = Params {
+            max_epochs: 2,
+            ..Params::synthetic()
+        };
+        let q = RobustGng::fit(&data, &p, 0).unwrap();
+        assert!(q.epochs() <= 2);
+        let p = Params {
+            max_nodes: 2,
+            t_m: 20,
+            ..Params::synthetic()
+        };
+        assert!(RobustGng::fit(&data, &p, 0).unwrap().len() <= 2);
+        assert_eq!(
+            RobustGng::fit(&Points::empty(2).unwrap(), &Params::synthetic(), 0),
+            Err(Error::Empty)
+        );
+        let bad = Params {
+            tau: 0,
+            ..Params::synthetic()
+        };
+        assert!(matches!(
+            RobustGng::fit(&data, &bad, 0),
+            Err(Error::Params(_))
+        ));
+        let mut q = RobustGng::fit(&data, &Params::synthetic(), 0).unwrap();
+        let other = Points::new(3, vec![0.0; 3]).unwrap();
+        assert_eq!(
+            q.refit(&other),
+            Err(Error::DimensionMismatch {
+                got: 3,
+                expected: 2
+            })
+        );
+        // One point: the graph collapses to a single node on it.
+        let one = Points::new(2, vec![0.5, 0.5]).unwrap();
+        let q = RobustGng::fit(&one, &Params::synthetic(), 0).unwrap();
+        assert_eq!(q.len(), 1);
+        assert_eq!(q.quantize_with_distance(&[0.5, 0.5]).0, 0);
+    }
 }

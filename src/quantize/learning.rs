@@ -77,13 +77,36 @@ pub fn restricted_step(d_prev: f64, d_now: f64, delta: f64, raw: f64) -> f64 {
 /// Eq. 15: the initial restricting distance of a node at `w`: the harmonic mean of the
 /// (offset) distances from all data points. `data` is row-major with `w.len()` columns.
 pub fn initial_restricting_distance(data: &[f64], w: &[f64], offset: f64) -> f64 {
-    let dim = w.len();
-    let mut sum = 0.0;
-    let mut n = 0usize;
-    for x in data.chunks_exact(dim) {
-        sum += inverse_error(dist(x, w), offset);
-        n += 1;
+    fn run<const N: usize>(data: &[f64], w: &[f64], offset: f64) -> (f64, usize) {
+        let w: &[f64; N] = w.try_into().expect("N = w.len()");
+        let mut sum = 0.0;
+        let mut n = 0;
+        for x in data.chunks_exact(N) {
+            let mut d = 0.0;
+            for k in 0..N {
+                let t = x[k] - w[k];
+                d += t * t;
+            }
+            sum += inverse_error(d.sqrt(), offset);
+            n += 1;
+        }
+        (sum, n)
     }
+    let dim = w.len();
+    let (sum, n) = match dim {
+        2 => run::<2>(data, w, offset),
+        6 => run::<6>(data, w, offset),
+        18 => run::<18>(data, w, offset),
+        _ => {
+            let mut sum = 0.0;
+            let mut n = 0usize;
+            for x in data.chunks_exact(dim) {
+                sum += inverse_error(dist(x, w), offset);
+                n += 1;
+            }
+            (sum, n)
+        }
+    };
     harmonic_mean_error(sum, n)
 }
 

@@ -44,12 +44,20 @@ pub fn component_bits(diff: f64, epsilon: f64) -> f64 {
 }
 
 /// The (unweighted) bits of a point against its prototype: Σ_k max(log2(|x_k−w_k|/ε), 1).
+/// Computed as log2 of a product (one logarithm per 16 components instead of one each):
+/// max(log2 r, 1) = log2 max(r, 2).
 #[inline]
 pub fn point_bits(x: &[f64], w: &[f64], epsilon: f64) -> f64 {
-    x.iter()
-        .zip(w)
-        .map(|(a, b)| component_bits(a - b, epsilon))
-        .sum()
+    let inv = 1.0 / epsilon;
+    let mut bits = 0.0;
+    for (xc, wc) in x.chunks(16).zip(w.chunks(16)) {
+        let mut prod = 1.0;
+        for (a, b) in xc.iter().zip(wc) {
+            prod *= ((a - b).abs() * inv).max(2.0);
+        }
+        bits += prod.log2();
+    }
+    bits
 }
 
 /// modelL of Eq. 20 for M nodes and N points.
@@ -60,10 +68,62 @@ pub fn model_length(k_bits: f64, m: usize, n: usize) -> f64 {
     k_bits * m as f64 + n as f64 * (m as f64).log2()
 }
 
+/// Nearest prototype (lowest index on ties) and its squared distance, specialised for
+/// the dimensions the project uses (2-D synthetic data, 6-D outputs, 18-D inputs).
+#[inline]
+pub fn nearest(w: &[f64], dim: usize, x: &[f64]) -> (usize, f64) {
+    match dim {
+        2 => nearest_n::<2>(w, x),
+        6 => nearest_n::<6>(w, x),
+        18 => nearest_n::<18>(w, x),
+        _ => {
+            let mut best = 0;
+            let mut bd = f64::INFINITY;
+            for (i, p) in w.chunks_exact(dim).enumerate() {
+                let d = sq_dist(x, p);
+                if d < bd {
+                    bd = d;
+                    best = i;
+                }
+            }
+            (best, bd)
+        }
+    }
+}
+
+#[inline]
+fn nearest_n<const N: usize>(w: &[f64], x: &[f64]) -> (usize, f64) {
+    let x: &[f64; N] = x.try_into().expect("dimension checked by the caller");
+    let mut best = 0;
+    let mut bd = f64::INFINITY;
+    for (i, p) in w.chunks_exact(N).enumerate() {
+        let p: &[f64; N] = p.try_into().expect("chunks of N");
+        let mut d = 0.0;
+        for k in 0..N {
+            let t = x[k] - p[k];
+            d += t * t;
+        }
+        if d < bd {
+            bd = d;
+            best = i;
+        }
+    }
+    (best, bd)
+}
+
 /// Index of the nearest and the second-nearest prototype (second = `usize::MAX` when there
 /// is only one) with their squared distances. `w` is row-major with `dim` columns.
 #[inline]
 pub fn two_nearest(w: &[f64], dim: usize, x: &[f64]) -> (usize, f64, usize, f64) {
+    match dim {
+        2 => two_nearest_n::<2>(w, x),
+        6 => two_nearest_n::<6>(w, x),
+        18 => two_nearest_n::<18>(w, x),
+        _ => two_nearest_dyn(w, dim, x),
+    }
+}
+
+fn two_nearest_dyn(w: &[f64], dim: usize, x: &[f64]) -> (usize, f64, usize, f64) {
     let (mut b1, mut d1, mut b2, mut d2) = (usize::MAX, f64::INFINITY, usize::MAX, f64::INFINITY);
     for (i, p) in w.chunks_exact(dim).enumerate() {
         let d = sq_dist(x, p);
@@ -80,12 +140,38 @@ pub fn two_nearest(w: &[f64], dim: usize, x: &[f64]) -> (usize, f64, usize, f64)
     (b1, d1, b2, d2)
 }
 
+#[inline]
+fn two_nearest_n<const N: usize>(w: &[f64], x: &[f64]) -> (usize, f64, usize, f64) {
+    let x: &[f64; N] = x.try_into().expect("dimension checked by the caller");
+    let (mut b1, mut d1, mut b2, mut d2) = (usize::MAX, f64::INFINITY, usize::MAX, f64::INFINITY);
+    for (i, p) in w.chunks_exact(N).enumerate() {
+        let p: &[f64; N] = p.try_into().expect("chunks of N");
+        let mut d = 0.0;
+        for k in 0..N {
+            let t = x[k] - p[k];
+            d += t * t;
+        }
+        if d < d2 {
+            if d < d1 {
+                b2 = b1;
+                d2 = d1;
+                b1 = i;
+                d1 = d;
+            } else {
+                b2 = i;
+                d2 = d;
+            }
+        }
+    }
+    (b1, d1, b2, d2)
+}
+
 /// errorL of Eq. 20 (already multiplied by κ).
 pub fn error_length(data: &Points, w: &[f64], kappa: f64, epsilon: f64) -> f64 {
     let dim = data.dim();
     let mut bits = 0.0;
     for x in data.rows() {
-        let (i, _, _, _) = two_nearest(w, dim, x);
+        let (i, _) = nearest(w, dim, x);
         bits += point_bits(x, &w[i * dim..(i + 1) * dim], epsilon);
     }
     kappa * bits

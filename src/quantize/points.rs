@@ -20,7 +20,7 @@ impl Points {
         if dim == 0 {
             return Err(Error::ZeroDimension);
         }
-        if data.len() % dim != 0 {
+        if !data.len().is_multiple_of(dim) {
             return Err(Error::Ragged {
                 len: data.len(),
                 dim,
