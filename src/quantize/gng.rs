@@ -27,9 +27,20 @@
 //!   e(t); then Eq. 14 gives d(t) used by Eq. 13; then the weights move (Eq. 12).
 //! - The initial history of the two start nodes is filled with the inverse of "the highest
 //!   distance among the data set", taken as the diagonal of the data's bounding box.
-//! - Only a node that loses its last edge in the current step is deleted (as in Fritzke's
-//!   GNG); the two start nodes are unconnected and stay. The graph never drops below 2
-//!   nodes while training; Eq. 21 may leave a single node.
+//! - "Remove all nodes without any edge": only a node that loses its last edge in the
+//!   current step, and has not won since the last evaluation, is deleted. In high
+//!   dimensions with well-separated clusters the second-nearest node is nearly arbitrary, so
+//!   a small cluster's node often sees its edges age out between two of its own wins;
+//!   deleting it then threw away good nodes (an 18-D, 40-cluster set collapsed to 5 nodes).
+//!   A node that still wins reconnects at its next win; one that does not is removed by
+//!   this rule later or as inactive at the end of the growth stage. The two start nodes are
+//!   unconnected and stay. The graph never drops below 2 nodes while training; Eq. 21 may
+//!   leave a single node.
+//! - The inserted node starts on the data point of q's Voronoi set nearest to the Eq. 18
+//!   position `w_q + 2⟨e_q⟩`. In 2-D this is a small correction; in high dimensions the
+//!   Eq. 18 point of a node that covers several clusters lies in empty space (every
+//!   component is offset by about the typical distance), where the node wins nothing and
+//!   is deleted again.
 //! - Data are drawn uniformly with replacement, from a lexicographically sorted copy of the
 //!   data set, so the result depends only on the seed and the multiset of points.
 //! - The MDL history and the epoch count describe the most recent `fit`/`refit` call, so a
@@ -76,6 +87,9 @@ struct Graph {
     vec_inv: Vec<f64>,
     vec_signed: Vec<f64>,
     vec_count: Vec<u32>,
+    /// Wins since the last evaluation (a node left without edges is only deleted when it
+    /// has not won in the current window).
+    recent_wins: Vec<u32>,
 }
 
 impl Graph {
@@ -93,6 +107,7 @@ impl Graph {
             vec_inv: Vec::new(),
             vec_signed: Vec::new(),
             vec_count: Vec::new(),
+            recent_wins: Vec::new(),
         }
     }
 
@@ -124,6 +139,7 @@ impl Graph {
         self.vec_inv.extend(std::iter::repeat_n(0.0, self.dim));
         self.vec_signed.extend(std::iter::repeat_n(0.0, self.dim));
         self.vec_count.push(0);
+        self.recent_wins.push(0);
         self.len() - 1
     }
 
@@ -166,6 +182,7 @@ impl Graph {
         self.hist_len.swap_remove(i);
         self.rate.swap_remove(i);
         self.vec_count.swap_remove(i);
+        self.recent_wins.swap_remove(i);
     }
 
     /// Create the edge a–b or reset its age to 0.
@@ -484,6 +501,7 @@ impl RobustGng {
             }
             let mut ev = self.evaluate(canon, k_bits, &mut guesses);
             self.mdl_history.push(ev.mdl);
+            self.graph.recent_wins.fill(0);
             if ev.mdl < best_mdl {
                 best_mdl = ev.mdl;
                 best_graph.clone_from(&self.graph);
@@ -522,7 +540,7 @@ impl RobustGng {
                 }
             }
             if self.graph.len() < p.max_nodes {
-                self.insert_node(&ev.counts);
+                self.insert_node(&ev.counts, canon, &guesses);
                 self.graph.reinit_restrict(canon, p.distance_offset);
                 insertions += 1;
             }
@@ -556,6 +574,7 @@ impl RobustGng {
         let (s1, d1sq, s2, _) = two_nearest(&g.w, dim, x);
         let raw1 = d1sq.sqrt();
         let delta1 = raw1 + off;
+        g.recent_wins[s1] = g.recent_wins[s1].saturating_add(1);
 
         // Eqs. 9–11: the winner's history and learning-rate factor.
         g.push_inverse_error(s1, 1.0 / delta1);
@@ -620,6 +639,7 @@ impl RobustGng {
         if g.edges[s1].is_empty() && !orphans.is_empty() {
             orphans.push(s1);
         }
+        orphans.retain(|&o| g.recent_wins[o] == 0);
         orphans.sort_unstable();
         orphans.dedup();
         let mut deleted = false;
@@ -632,8 +652,10 @@ impl RobustGng {
         deleted
     }
 
-    /// Eqs. 16–18: insert a node next to the node of highest mean error.
-    fn insert_node(&mut self, counts: &[usize]) {
+    /// Eqs. 16–18: insert a node next to the node of highest mean error, snapped onto the
+    /// nearest data point of q's Voronoi set (`assign` holds each canonical point's nearest
+    /// prototype from the evaluation just done).
+    fn insert_node(&mut self, counts: &[usize], canon: &Points, assign: &[u32]) {
         let theta = self.params.theta;
         let off = self.params.distance_offset;
         let g = &mut self.graph;
@@ -665,7 +687,14 @@ impl RobustGng {
         } else {
             offset[0] = off;
         }
-        let wr: Vec<f64> = (0..dim).map(|k| g.w[q * dim + k] + offset[k]).collect();
+        let target: Vec<f64> = (0..dim).map(|k| g.w[q * dim + k] + offset[k]).collect();
+        let wr = canon
+            .rows()
+            .zip(assign)
+            .filter(|(_, a)| **a as usize == q)
+            .map(|(x, _)| (sq_dist(x, &target), x))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map_or(target.clone(), |(_, x)| x.to_vec());
         let r = g.push_node(&wr, None);
         g.connect(r, q);
         g.clear_history(q);
@@ -920,6 +949,33 @@ mod tests {
             assert!(q.mse(&data) < 0.008, "mse {}", q.mse(&data));
             assert!(!q.mdl_history().is_empty());
             assert!(q.epochs() >= Params::synthetic().t_m);
+        }
+    }
+
+    /// Well-separated 18-D clusters are all covered: the graph does not collapse to a few
+    /// nodes (it did, before orphan deletion spared nodes that still win). With 50 points
+    /// per cluster and ε = 10⁻³, MDL is allowed to spend more than one node per cluster:
+    /// a node on a single point saves ~4 bits per component against ~15 bits of model.
+    #[test]
+    fn separated_clusters_in_18_d_are_all_covered() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let n = Normal::new(0.0, 0.05).unwrap();
+        let centres: Vec<Vec<f64>> = (0..40)
+            .map(|_| (0..18).map(|_| rng.random_range(-1.5..1.5)).collect())
+            .collect();
+        let mut v = Vec::new();
+        for i in 0..40 * 50 {
+            for c in &centres[i % 40] {
+                v.push(c + n.sample(&mut rng));
+            }
+        }
+        let data = Points::new(18, v).unwrap();
+        let q = RobustGng::fit(&data, &Params::robot_input(), 1).unwrap();
+        assert!(q.len() >= 40);
+        for c in &centres {
+            let (_, d) = q.quantize_with_distance(c);
+            // σ√d ≈ 0.21: a prototype inside every cluster.
+            assert!(d < 0.4, "a cluster without a prototype: {d}");
         }
     }
 
