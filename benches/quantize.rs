@@ -82,5 +82,43 @@ fn per_sample(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, per_sample, fit_distribution_9);
+/// The learner's use: a region's 18-D input quantizer, warm-started after its data set grew
+/// by one trial (40 points) — 40 clusters of 50 points, the robot-input preset.
+fn refit_after_one_trial(c: &mut Criterion) {
+    use rand_distr::{Distribution as _, Normal};
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let noise = Normal::new(0.0, 0.05).expect("normal");
+    let centres: Vec<Vec<f64>> = (0..40)
+        .map(|_| (0..18).map(|_| rng.random_range(-1.5..1.5)).collect())
+        .collect();
+    let sample = |n: usize, rng: &mut ChaCha8Rng| {
+        let mut v = Vec::new();
+        for i in 0..n {
+            for x in &centres[i % 40] {
+                v.push(x + noise.sample(rng));
+            }
+        }
+        Points::new(18, v).expect("finite")
+    };
+    let data = sample(2000, &mut rng);
+    let q = RobustGng::fit(&data, &Params::robot_input(), 1).expect("fit");
+    let mut grown = data.clone();
+    grown.extend(&sample(40, &mut rng)).expect("same dim");
+    let mut g = c.benchmark_group("refit");
+    g.sample_size(10).measurement_time(Duration::from_secs(20));
+    g.bench_function(format!("d18_{}nodes_2000_plus_40_points", q.len()), |b| {
+        b.iter(|| {
+            let mut w = q.clone();
+            black_box(w.refit(&grown).expect("refit"))
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    per_sample,
+    refit_after_one_trial,
+    fit_distribution_9
+);
 criterion_main!(benches);
