@@ -765,7 +765,9 @@ impl RobustGng {
         out
     }
 
-    /// Index of the nearest prototype. `x` must have `dim()` components.
+    /// Index of the nearest prototype (brute force over the flat prototype array, no
+    /// allocation). `x` must have `dim()` components: a caller bug, not user input, so a
+    /// wrong length panics.
     #[inline]
     pub fn quantize(&self, x: &[f64]) -> usize {
         debug_assert_eq!(x.len(), self.dim());
@@ -782,20 +784,30 @@ impl RobustGng {
 
     /// Mean squared quantization error: the mean over the points of the squared Euclidean
     /// distance to the nearest prototype (0 for an empty set).
+    /// NaN when `data` has another dimension.
     pub fn mse(&self, data: &Points) -> f64 {
+        if data.dim() != self.dim() {
+            return f64::NAN;
+        }
         if data.is_empty() {
             return 0.0;
         }
         data.rows().map(|x| self.graph.nearest(x).1).sum::<f64>() / data.len() as f64
     }
 
-    /// MDL of Eq. 19 on `data`.
+    /// MDL of Eq. 19 on `data` (NaN when `data` has another dimension).
     pub fn mdl(&self, data: &Points) -> f64 {
+        if data.dim() != self.dim() {
+            return f64::NAN;
+        }
         mdl::mdl(data, &self.graph.w, self.params.kappa, self.params.epsilon)
     }
 
-    /// errorL of Eq. 20 on `data` (κ included).
+    /// errorL of Eq. 20 on `data`, κ included (NaN when `data` has another dimension).
     pub fn error_l(&self, data: &Points) -> f64 {
+        if data.dim() != self.dim() {
+            return f64::NAN;
+        }
         mdl::error_length(data, &self.graph.w, self.params.kappa, self.params.epsilon)
     }
 
@@ -1142,6 +1154,8 @@ mod tests {
                 expected: 2
             })
         );
+        assert!(q.mse(&other).is_nan() && q.norm_error_l(&other).is_nan());
+        assert_eq!(q.prune_dislocated(&other), 0);
         // One point: the graph collapses to a single node on it.
         let one = Points::new(2, vec![0.5, 0.5]).unwrap();
         let q = RobustGng::fit(&one, &Params::synthetic(), 0).unwrap();
