@@ -71,10 +71,13 @@ pub fn quantization_svg(data: &Points, q: &RobustGng, title: &str) -> String {
         hi[k] += m;
     }
     let scale = ((w - 2.0 * pad) / (hi[0] - lo[0])).min((h - 2.0 * pad) / (hi[1] - lo[1]));
+    // Equal scales on both axes, the drawing centred in the square.
+    let xoff = ((w - 2.0 * pad) - (hi[0] - lo[0]) * scale) / 2.0;
+    let yoff = ((h - 2.0 * pad) - (hi[1] - lo[1]) * scale) / 2.0;
     let tx = |p: P2| {
         (
-            pad + (p[0] - lo[0]) * scale,
-            h - pad - (p[1] - lo[1]) * scale,
+            pad + xoff + (p[0] - lo[0]) * scale,
+            h - pad - yoff - (p[1] - lo[1]) * scale,
         )
     };
     let mut s = format!(

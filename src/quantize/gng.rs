@@ -81,6 +81,10 @@ struct Graph {
     hist_cap: usize,
     hist_pos: Vec<u32>,
     hist_len: Vec<u32>,
+    /// Running sums of the current (lags 0..=θ) and previous (lags τ..=τ+θ) windows,
+    /// recomputed exactly whenever a ring wraps around.
+    sum_now: Vec<f64>,
+    sum_before: Vec<f64>,
     /// Cached factor of Eq. 11 (in [0.1, 1]) from each node's current history.
     rate: Vec<f64>,
     /// Window means of 1/max(|x_k − w_k|, offset) and of x_k − w_k (Eq. 17), row-major.
@@ -93,6 +97,7 @@ struct Graph {
 }
 
 impl Graph {
+    /// `hist_cap` = θ + τ + 1.
     fn new(dim: usize, hist_cap: usize) -> Graph {
         Graph {
             dim,
@@ -103,6 +108,8 @@ impl Graph {
             hist_cap,
             hist_pos: Vec::new(),
             hist_len: Vec::new(),
+            sum_now: Vec::new(),
+            sum_before: Vec::new(),
             rate: Vec::new(),
             vec_inv: Vec::new(),
             vec_signed: Vec::new(),
@@ -134,6 +141,8 @@ impl Graph {
                 self.hist_len.push(0);
             }
         }
+        self.sum_now.push(0.0);
+        self.sum_before.push(0.0);
         self.hist_pos.push(0);
         self.rate.push(1.0);
         self.vec_inv.extend(std::iter::repeat_n(0.0, self.dim));
@@ -147,6 +156,8 @@ impl Graph {
     fn clear_history(&mut self, i: usize) {
         self.hist_len[i] = 0;
         self.hist_pos[i] = 0;
+        self.sum_now[i] = 0.0;
+        self.sum_before[i] = 0.0;
         self.rate[i] = 1.0;
         self.vec_count[i] = 0;
         self.vec_inv[i * self.dim..(i + 1) * self.dim].fill(0.0);
@@ -180,6 +191,8 @@ impl Graph {
         self.restrict.swap_remove(i);
         self.hist_pos.swap_remove(i);
         self.hist_len.swap_remove(i);
+        self.sum_now.swap_remove(i);
+        self.sum_before.swap_remove(i);
         self.rate.swap_remove(i);
         self.vec_count.swap_remove(i);
         self.recent_wins.swap_remove(i);
@@ -203,13 +216,42 @@ impl Graph {
         self.edges[b].retain(|e| e.to as usize != a);
     }
 
-    fn push_inverse_error(&mut self, i: usize, v: f64) {
+    /// Recompute node `i`'s window sums exactly.
+    fn resum(&mut self, i: usize, theta: usize, tau: usize) {
+        self.sum_now[i] = self.window_sum(i, 0, theta + 1).0;
+        self.sum_before[i] = self.window_sum(i, tau, tau + theta + 1).0;
+    }
+
+    /// Record a new inverse error of node `i` and update the two window sums.
+    fn push_inverse_error(&mut self, i: usize, v: f64, theta: usize, tau: usize) {
         let c = self.hist_cap;
         let pos = self.hist_pos[i] as usize;
-        self.hist[i * c + pos] = v;
-        self.hist_pos[i] = ((pos + 1) % c) as u32;
-        if (self.hist_len[i] as usize) < c {
+        let len = self.hist_len[i] as usize;
+        let ring = &mut self.hist[i * c..(i + 1) * c];
+        // Before the push, lag L sits at (pos − 1 − L) mod c; every lag grows by one.
+        let at = |lag: usize| (pos + c - 1 - lag) % c;
+        let mut now = self.sum_now[i] + v;
+        if len > theta {
+            now -= ring[at(theta)];
+        }
+        let mut before = self.sum_before[i];
+        if len >= tau {
+            before += ring[at(tau - 1)];
+        }
+        if len > tau + theta {
+            before -= ring[at(tau + theta)];
+        }
+        ring[pos] = v;
+        let next = (pos + 1) % c;
+        self.hist_pos[i] = next as u32;
+        if len < c {
             self.hist_len[i] += 1;
+        }
+        self.sum_now[i] = now;
+        self.sum_before[i] = before;
+        if next == 0 {
+            // Bound the rounding drift of the running sums.
+            self.resum(i, theta, tau);
         }
     }
 
@@ -237,20 +279,24 @@ impl Graph {
 
     /// ⟨e_i(t)⟩ of Eq. 10 over the last θ+1 wins (0 without history).
     fn mean_error(&self, i: usize, theta: usize) -> f64 {
-        let (s, n) = self.window_sum(i, 0, theta + 1);
-        harmonic_mean_error(s, n)
+        let n = (self.hist_len[i] as usize).min(theta + 1);
+        harmonic_mean_error(self.sum_now[i], n)
     }
 
     /// Eq. 11's factor from ⟨e(t)⟩ and ⟨e(t−τ)⟩.
     fn rate_from_history(&self, i: usize, theta: usize, tau: usize) -> f64 {
-        let (s, n) = self.window_sum(i, 0, theta + 1);
-        let (so, no) = self.window_sum(i, tau, tau + theta + 1);
+        let len = self.hist_len[i] as usize;
+        let n = len.min(theta + 1);
+        let no = len.saturating_sub(tau).min(theta + 1);
         let before = if no == 0 {
             None
         } else {
-            Some(harmonic_mean_error(so, no))
+            Some(harmonic_mean_error(self.sum_before[i], no))
         };
-        rate_factor(learning_quality(harmonic_mean_error(s, n), before))
+        rate_factor(learning_quality(
+            harmonic_mean_error(self.sum_now[i], n),
+            before,
+        ))
     }
 
     /// Eq. 15 for every node, over at most `RESTRICT_SAMPLE` points evenly strided through
@@ -368,7 +414,8 @@ impl RobustGng {
                 .zip(&hi)
                 .map(|(&a, &b)| if b > a { rng.random_range(a..b) } else { a })
                 .collect();
-            graph.push_node(&w, Some(prefill));
+            let i = graph.push_node(&w, Some(prefill));
+            graph.resum(i, params.theta, params.tau);
         }
         let mut q = RobustGng {
             params: params.clone(),
@@ -577,7 +624,7 @@ impl RobustGng {
         g.recent_wins[s1] = g.recent_wins[s1].saturating_add(1);
 
         // Eqs. 9–11: the winner's history and learning-rate factor.
-        g.push_inverse_error(s1, 1.0 / delta1);
+        g.push_inverse_error(s1, 1.0 / delta1, p.theta, p.tau);
         g.rate[s1] = g.rate_from_history(s1, p.theta, p.tau);
         // Eq. 17's window (exponential after θ+1 wins).
         let c = g.vec_count[s1] as f64;
@@ -742,6 +789,18 @@ impl RobustGng {
 
     pub fn params(&self) -> &Params {
         &self.params
+    }
+
+    /// Replace the parameters used by later `refit` calls (for example a smaller `t_m` or
+    /// `max_epochs` for cheap warm starts). The graph is kept; θ and τ must stay as they
+    /// were, since the error histories are sized by them.
+    pub fn set_params(&mut self, params: Params) -> Result<(), Error> {
+        params.validate()?;
+        if params.theta != self.params.theta || params.tau != self.params.tau {
+            return Err(Error::HistoryWindow);
+        }
+        self.params = params;
+        Ok(())
     }
 
     pub fn prototype(&self, i: usize) -> &[f64] {
@@ -1096,6 +1155,32 @@ mod tests {
     }
 
     #[test]
+    fn running_window_sums_match_the_windows() {
+        let (theta, tau) = (5, 3);
+        let mut g = Graph::new(1, theta + tau + 1);
+        g.push_node(&[0.0], None);
+        let i = g.push_node(&[0.0], Some(0.5));
+        g.resum(i, theta, tau);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for step in 0..40 {
+            for node in 0..2 {
+                let (s, n) = g.window_sum(node, 0, theta + 1);
+                let (so, no) = g.window_sum(node, tau, tau + theta + 1);
+                assert!((g.sum_now[node] - s).abs() < 1e-12, "step {step}");
+                assert!((g.sum_before[node] - so).abs() < 1e-12, "step {step}");
+                assert!((g.mean_error(node, theta) - harmonic_mean_error(s, n)).abs() < 1e-12);
+                let before = (no > 0).then(|| harmonic_mean_error(so, no));
+                let r = rate_factor(learning_quality(harmonic_mean_error(s, n), before));
+                assert!((g.rate_from_history(node, theta, tau) - r).abs() < 1e-9);
+                g.push_inverse_error(node, rng.random_range(0.1..10.0), theta, tau);
+            }
+            if step == 20 {
+                g.clear_history(0);
+            }
+        }
+    }
+
+    #[test]
     fn projection_index_agrees_with_brute_force() {
         let mut rng = ChaCha8Rng::seed_from_u64(42);
         for dim in [1, 2, 5, 18] {
@@ -1155,6 +1240,17 @@ mod tests {
             })
         );
         assert!(q.mse(&other).is_nan() && q.norm_error_l(&other).is_nan());
+        let cheaper = Params {
+            t_m: 5,
+            ..Params::synthetic()
+        };
+        q.set_params(cheaper).unwrap();
+        assert!(q.refit(&data).unwrap().epochs <= 5 + 10);
+        let other_window = Params {
+            theta: 10,
+            ..Params::synthetic()
+        };
+        assert_eq!(q.set_params(other_window), Err(Error::HistoryWindow));
         assert_eq!(q.prune_dislocated(&other), 0);
         // One point: the graph collapses to a single node on it.
         let one = Points::new(2, vec![0.5, 0.5]).unwrap();

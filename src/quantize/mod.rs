@@ -44,6 +44,8 @@ pub enum Error {
     Empty,
     #[error("points have dimension {got}, the quantizer has dimension {expected}")]
     DimensionMismatch { got: usize, expected: usize },
+    #[error("theta and tau cannot change on a trained quantizer (they size its error histories)")]
+    HistoryWindow,
     #[error("invalid parameters: {0}")]
     Params(#[from] ParamError),
 }
