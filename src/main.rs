@@ -26,8 +26,19 @@ enum Command {
         #[command(subcommand)]
         which: Experiment,
     },
+    /// Speed figures of the pipeline (run it from a release build).
+    Bench {
+        #[command(subcommand)]
+        which: Bench,
+    },
     /// Simulate random pushes in the rapier3d scene and write them as JSON lines.
     Sim(pushlearn::cli::sim::SimArgs),
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Learning N simulated trials from scratch, then one-step and long-term prediction latency.
+    Learning(pushlearn::cli::bench_learning::Args),
 }
 
 #[derive(Subcommand)]
@@ -36,6 +47,8 @@ enum Experiment {
     Synthetic(pushlearn::cli::quantize::SyntheticArgs),
     /// The noisy automaton of §6.1: Tables 5 and 6 reconstructed from the parser.
     Automaton(pushlearn::experiments::automaton::AutomatonArgs),
+    /// The thesis's pushing experiment: online against active learning (Fig. 38, Tables 7, 9, 11, 12).
+    Push(pushlearn::cli::experiment_push::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -48,6 +61,10 @@ fn main() -> anyhow::Result<()> {
         Command::Experiment { which } => match which {
             Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
             Experiment::Automaton(args) => Ok(pushlearn::experiments::automaton::run(&args)?),
+            Experiment::Push(args) => pushlearn::cli::experiment_push::run(&args),
+        },
+        Command::Bench { which } => match which {
+            Bench::Learning(args) => pushlearn::cli::bench_learning::run(&args),
         },
     }
 }

@@ -111,10 +111,25 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         machine_s,
         rebuilt
     );
+    let leaves = learner.leaves();
+    let sizes = |f: &dyn Fn(&crate::learning::learner::RegionModel) -> Option<usize>| {
+        let v: Vec<usize> = leaves.iter().filter_map(|&r| learner.region(r).and_then(f)).collect();
+        let mean = v.iter().sum::<usize>() as f64 / v.len().max(1) as f64;
+        (mean, v.iter().copied().max().unwrap_or(0))
+    };
+    let (in_mean, in_max) = sizes(&|m| m.input_quantizer.as_ref().map(|q| q.len()));
+    let (out_mean, out_max) = sizes(&|m| m.output_quantizer.as_ref().map(|q| q.len()));
+    let (st_mean, st_max) = sizes(&|m| m.trajectory.as_ref().map(|q| q.n_states()));
     println!(
-        "regions {}, machine states {}",
-        learner.leaves().len(),
-        learner.machine_states()
+        "regions {}, machine states {} (per region mean {:.1}, max {}), input nodes mean {:.1} max {}, output nodes mean {:.1} max {}",
+        leaves.len(),
+        learner.machine_states(),
+        st_mean,
+        st_max,
+        in_mean,
+        in_max,
+        out_mean,
+        out_max
     );
     println!(
         "one-step prediction: median {:.1} µs, p99 {:.1} µs, mean {:.1} µs over {} calls",

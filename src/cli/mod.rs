@@ -1,5 +1,7 @@
 //! Implementations of the command-line subcommands: argument types (clap) and the code that
 //! runs them on files. Kept in the library so tests can call them directly.
+pub mod bench_learning;
+pub mod experiment_push;
 pub mod extract;
 pub mod parse;
 pub mod quantize;

@@ -2,5 +2,7 @@
 //! the tables and figures they print.
 
 pub mod automaton;
+pub mod push;
+pub mod push_plots;
 pub mod synthetic;
 pub mod voronoi_svg;

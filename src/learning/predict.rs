@@ -101,7 +101,7 @@ struct Model<'a> {
     concept: &'a Machine,
 }
 
-fn model(l: &Learner, motor: &Pose) -> Result<(Model<'_>, &FeatureScaling), PredictError> {
+fn model<'a>(l: &'a Learner, motor: &Pose) -> Result<(Model<'a>, &'a FeatureScaling), PredictError> {
     let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
     let region = l.tree().route(motor);
     let m: &RegionModel = l.region(region).ok_or(PredictError::NoModel { region })?;

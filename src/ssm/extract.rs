@@ -33,7 +33,8 @@ use super::undi::equivalence_sets;
 use super::{Error, NO_OUTPUT, Sequence, entropy_of_counts};
 
 /// Parameters of the main loop.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ExtractParams {
     /// Moore machine instead of Mealy (default false).
     pub moore: bool,
