@@ -47,6 +47,11 @@
 //!   long-lived quantizer's serialised form does not grow with every warm start.
 //! - RNG: ChaCha8 seeded with `seed`, stream = number of previous `fit`/`refit` calls, so a
 //!   deserialised quantizer continues exactly as the original would.
+//!
+//! Cost: a presented sample is a brute-force two-nearest scan over the flat prototype array
+//! plus O(degree) work (Eq. 10's windows are running sums); an evaluation pass uses an
+//! exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples does not
+//! dominate on 5000 points; Eq. 15 uses at most 1000 strided points.
 use super::learning::{
     self, harmonic_mean_error, insertion_offset, inverse_error, learning_quality, rate_factor,
     restricted_step, restricting_update, sq_dist,
