@@ -1,7 +1,7 @@
 //! End-to-end tests of `pushlearn quantize` and `pushlearn experiment synthetic`: good input
 //! gives the JSON summary (and a reloadable model), bad input exits non-zero with the line
 //! and column and writes nothing.
-use pushlearn::quantize::{Points, RobustGng};
+use pushlearn::quantize::RobustGng;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -74,7 +74,6 @@ fn quantize_prints_a_summary_and_writes_a_reloadable_model() {
     let w: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
     assert_eq!(v["prototypes"], w["prototypes"]);
     assert_eq!(v["mdl"], w["mdl"]);
-    let _ = Points::new(2, vec![0.0, 0.0]).unwrap();
 }
 
 fn assert_refused(content: &str, expected: &[&str]) {
