@@ -912,6 +912,8 @@ struct ProjectionIndex {
     u: Vec<f64>,
     order: Vec<usize>,
     keys: Vec<f64>,
+    /// Position of each prototype in `order`.
+    rank: Vec<usize>,
 }
 
 impl ProjectionIndex {
@@ -923,11 +925,16 @@ impl ProjectionIndex {
         let key = |i: usize| -> f64 { (0..dim).map(|k| w[i * dim + k] * u[k]).sum() };
         let mut pairs: Vec<(f64, usize)> = (0..m).map(|i| (key(i), i)).collect();
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut rank = vec![0; m];
+        for (pos, p) in pairs.iter().enumerate() {
+            rank[p.1] = pos;
+        }
         ProjectionIndex {
             dim,
             u,
             order: pairs.iter().map(|p| p.1).collect(),
             keys: pairs.iter().map(|p| p.0).collect(),
+            rank,
         }
     }
 
@@ -946,16 +953,23 @@ impl ProjectionIndex {
                 *best = i;
             }
         };
-        if guess < m {
+        // Walk outwards from the guess's position (inside the window, since its key gap
+        // is at most its distance) or from the query's own key position. A side stops at
+        // the first prototype beyond the query's key whose key gap exceeds the best
+        // distance; prototypes between the start and the query's key are always visited.
+        let (mut lo, mut hi) = if guess < m {
             consider(guess, &mut best, &mut bd);
-        }
-        let p = self.keys.partition_point(|&k| k < kx);
-        let (mut lo, mut hi) = (p, p);
+            let p = self.rank[guess];
+            (p, p + 1)
+        } else {
+            let p = self.keys.partition_point(|&k| k < kx);
+            (p, p)
+        };
         loop {
             let mut moved = false;
             if hi < m {
                 let g = self.keys[hi] - kx;
-                if g * g <= bd {
+                if g <= 0.0 || g * g <= bd {
                     consider(self.order[hi], &mut best, &mut bd);
                     hi += 1;
                     moved = true;
@@ -965,7 +979,7 @@ impl ProjectionIndex {
             }
             if lo > 0 {
                 let g = kx - self.keys[lo - 1];
-                if g * g <= bd {
+                if g <= 0.0 || g * g <= bd {
                     consider(self.order[lo - 1], &mut best, &mut bd);
                     lo -= 1;
                     moved = true;
