@@ -130,11 +130,25 @@ fn xml_escape(t: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// A chart that plotters could not draw.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw the chart: {0}")]
+pub struct PlotError(String);
+
 /// The MDL value at every evaluation of a run (Fig. 25) as an SVG line chart.
-pub fn mdl_history_svg(history: &[f64], title: &str) -> anyhow::Result<String> {
+pub fn mdl_history_svg(history: &[f64], title: &str) -> Result<String, PlotError> {
     let mut out = String::new();
+    draw_history(&mut out, history, title).map_err(|e| PlotError(e.to_string()))?;
+    Ok(out)
+}
+
+fn draw_history(
+    out: &mut String,
+    history: &[f64],
+    title: &str,
+) -> Result<(), Box<dyn std::error::Error>> {
     {
-        let root = SVGBackend::with_string(&mut out, (640, 400)).into_drawing_area();
+        let root = SVGBackend::with_string(out, (640, 400)).into_drawing_area();
         root.fill(&WHITE)?;
         let (lo, hi) = history
             .iter()
@@ -164,7 +178,7 @@ pub fn mdl_history_svg(history: &[f64], title: &str) -> anyhow::Result<String> {
         ))?;
         root.present()?;
     }
-    Ok(out)
+    Ok(())
 }
 
 #[cfg(test)]
