@@ -19,11 +19,14 @@
 //! [`TrialFeatures::output`] spell this out per event. A trial of fewer than 3 steps has no
 //! event and gives three empty vectors.
 //!
-//! Normalisation (Def. 5): every dimension to mean 0 and standard deviation 0.81650. The
+//! Normalisation (Def. 5): every dimension to mean 0, and standard deviation 0.81650 — with one
+//! departure from the thesis: the three positions of a pose share one scale and the three
+//! angles another ([`Normalizer::fit_grouped`]), so that a dimension that barely varies in the
+//! fitting data is not blown up until its jitter dominates distances and errors. The
 //! statistics belong to a scene and must not change once models exist, so they are fitted
 //! once ([`FeatureScaling::fit`], from the scene's first trials), stored (serde) and reused.
-//! A dimension that does not vary in the fitting data (e.g. the finger's roll) keeps scale 1
-//! rather than an enormous one, so that later variation in it stays finite and sane.
+//! A group that does not vary in the fitting data (e.g. the finger's roll and pitch) keeps
+//! scale 1 rather than an enormous one, so that later variation in it stays finite and sane.
 //!
 //! Behaviour labels (thesis ch. 3) are in [`labels`], re-exported here.
 use serde::{Deserialize, Serialize};
@@ -162,6 +165,36 @@ impl Normalizer {
         Normalizer { mean, scale }
     }
 
+    /// Like [`Normalizer::fit`], but consecutive groups of `group` dimensions share one scale:
+    /// the pooled standard deviation of the group (the root of its mean variance) becomes
+    /// 0.8165. Each dimension keeps its own mean.
+    ///
+    /// Why: a pose is three positions and three angles. Scaled one by one, a dimension that
+    /// hardly varies in the fitting data (the polyflap's pitch varies by 10⁻⁴ rad, against half
+    /// a radian of roll) is blown up ten thousand times, so that its jitter dominates both the
+    /// quantizers' distances and the normalised error. Scaled per group, a millimetre is a
+    /// millimetre along x, y and z, and a degree is a degree about every axis.
+    pub fn fit_grouped(dim: usize, data: &[f64], group: usize) -> Normalizer {
+        let mut n = Normalizer::fit(dim, data);
+        let rows = data.len().checked_div(dim).unwrap_or(0);
+        if rows == 0 || group <= 1 {
+            return n;
+        }
+        let mut var = vec![0.0; dim];
+        for row in data.chunks_exact(dim) {
+            for ((s, v), m) in var.iter_mut().zip(row).zip(&n.mean) {
+                *s += (v - m) * (v - m);
+            }
+        }
+        for start in (0..dim).step_by(group) {
+            let end = (start + group).min(dim);
+            let pooled = (var[start..end].iter().sum::<f64>() / ((end - start) * rows) as f64).sqrt();
+            let scale = if pooled > MIN_STD { TARGET_STD / pooled } else { 1.0 };
+            n.scale[start..end].iter_mut().for_each(|s| *s = scale);
+        }
+        n
+    }
+
     pub fn dim(&self) -> usize {
         self.mean.len()
     }
@@ -210,7 +243,8 @@ pub struct FeatureScaling {
 }
 
 impl FeatureScaling {
-    /// Fits the three normalisers to the events of `trials` (a scene's first trials).
+    /// Fits the three normalisers to the events of `trials` (a scene's first trials), positions
+    /// and angles of every pose scaled per group of three ([`Normalizer::fit_grouped`]).
     /// States are fitted on the rows of the `states` array (b(1)..b(n) of each trial).
     pub fn fit(trials: &[Trial]) -> FeatureScaling {
         let mut inputs = Vec::new();
@@ -223,9 +257,9 @@ impl FeatureScaling {
             outputs.extend_from_slice(&f.outputs);
         }
         FeatureScaling {
-            input: Normalizer::fit(INPUT_DIM, &inputs),
-            state: Normalizer::fit(STATE_DIM, &states),
-            output: Normalizer::fit(OUTPUT_DIM, &outputs),
+            input: Normalizer::fit_grouped(INPUT_DIM, &inputs, 3),
+            state: Normalizer::fit_grouped(STATE_DIM, &states, 3),
+            output: Normalizer::fit_grouped(OUTPUT_DIM, &outputs, 3),
         }
     }
 }
@@ -285,6 +319,32 @@ mod tests {
         }
         assert_eq!(trial_features(&trial(2)), TrialFeatures::default());
         assert_eq!(trial_features(&trial(3)).events(), 1);
+    }
+
+    #[test]
+    fn grouped_normalizer_pools_each_group() {
+        // Two groups of two columns: (x: std 2, y: std ~0) and (constant, constant).
+        let mut data = Vec::new();
+        for k in 0..100 {
+            let x = if k % 2 == 0 { 2.0 } else { -2.0 };
+            data.extend_from_slice(&[x + 1.0, 1e-6 * x, 5.0, 5.0]);
+        }
+        let n = Normalizer::fit_grouped(4, &data, 2);
+        // Pooled std of the first group: sqrt((4 + 4e-12) / 2) ≈ √2.
+        let expected = TARGET_STD / 2f64.sqrt();
+        assert!((n.scale[0] - expected).abs() < 1e-9);
+        assert_eq!(n.scale[0], n.scale[1]);
+        assert!((n.mean[0] - 1.0).abs() < 1e-12);
+        // A constant group keeps scale 1; means are still per dimension.
+        assert_eq!(&n.scale[2..], &[1.0, 1.0]);
+        assert_eq!(&n.mean[2..], &[5.0, 5.0]);
+        // The nearly constant column is not blown up: its normalised values stay tiny.
+        let y = n.apply(&data[..4]);
+        assert!(y[1].abs() < 1e-5, "{y:?}");
+        let back = n.invert(&y);
+        for (a, b) in back.iter().zip(&data[..4]) {
+            assert!((a - b).abs() < 1e-12);
+        }
     }
 
     #[test]

@@ -31,6 +31,10 @@ pub struct Args {
     /// Split a region when it holds this many trials (φ, the thesis: 10).
     #[arg(long, default_value_t = 10)]
     pub phi: usize,
+    /// Learner parameters as JSON (any subset of the fields of `LearnerParams`; the rest keep
+    /// their defaults); `--phi` overrides the file.
+    #[arg(long, value_name = "FILE.json")]
+    pub params: Option<PathBuf>,
     /// Master seed: same seed, same results.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -66,10 +70,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "--epsilon must be between 0 and 1"
     );
     anyhow::ensure!(args.phi >= 2, "--phi must be at least 2");
-    let params = LearnerParams {
-        phi: args.phi,
-        ..LearnerParams::default()
+    let mut params: LearnerParams = match &args.params {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+        }
+        None => LearnerParams::default(),
     };
+    params.phi = args.phi;
     let experiment = PushExperiment {
         sizes: args.trials.clone(),
         modes: args.mode.clone(),

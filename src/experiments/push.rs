@@ -13,7 +13,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::learning::evaluate::{Evaluation, evaluate};
+use crate::learning::evaluate::{
+    Evaluation, LONG_VARIANTS, STEP_VARIANTS, evaluate, variant_name,
+};
 use crate::learning::learner::{Learner, LearnerParams};
 use crate::learning::policy::{self};
 use crate::learning::stats::mean_ci;
@@ -79,6 +81,10 @@ pub struct PushResult {
     pub misclass_fine_long: f64,
     pub misclass_coarse_long: f64,
     pub reanchor_rate_long: f64,
+    /// One-step NRMSE of every decoding/anchoring variant (name → value).
+    pub nrmse_step_variants: Vec<(String, f64)>,
+    /// Long-term NRMSE of both decodings.
+    pub nrmse_long_variants: Vec<(String, f64)>,
     /// Mean total states of the leaves' trajectory machines.
     pub states: f64,
     pub regions: f64,
@@ -277,6 +283,18 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         misclass_fine_long: mean(&|e| e.fine_long.rate()),
         misclass_coarse_long: mean(&|e| e.coarse_long.rate()),
         reanchor_rate_long: mean(&|e| e.reanchored as f64 / e.long_steps.max(1) as f64),
+        nrmse_step_variants: STEP_VARIANTS
+            .iter()
+            .enumerate()
+            .map(|(k, &(d, a))| {
+                (variant_name(d, Some(a)), mean(&|e| e.step_variants[k].nrmse()))
+            })
+            .collect(),
+        nrmse_long_variants: LONG_VARIANTS
+            .iter()
+            .enumerate()
+            .map(|(k, &d)| (variant_name(d, None), mean(&|e| e.long_variants[k].nrmse())))
+            .collect(),
         states: cps.iter().map(|c| c.states as f64).sum::<f64>() / n,
         regions: cps.iter().map(|c| c.regions as f64).sum::<f64>() / n,
         seconds: cps.iter().map(|c| c.seconds).sum::<f64>() / n,
@@ -311,6 +329,16 @@ pub fn format_table(results: &[PushResult]) -> String {
             r.regions,
             r.seconds
         ));
+    }
+    s.push_str("\nvariants (NRMSE):\n");
+    for r in results {
+        let parts: Vec<String> = r
+            .nrmse_step_variants
+            .iter()
+            .map(|(n, v)| format!("step {n} {v:.5}"))
+            .chain(r.nrmse_long_variants.iter().map(|(n, v)| format!("long {n} {v:.5}")))
+            .collect();
+        s.push_str(&format!("{:>6}  {:<6}  {}\n", r.trials, r.mode.as_str(), parts.join(", ")));
     }
     s
 }

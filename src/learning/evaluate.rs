@@ -13,8 +13,8 @@
 //! equals persistence, the object being at rest at the start, so it is not reported twice).
 use serde::{Deserialize, Serialize};
 
-use super::learner::Learner;
-use super::predict::PredictError;
+use super::learner::{Decoding, Learner};
+use super::predict::{Anchoring, PredictError};
 use super::stats::{Misclassification, PoseErrors};
 use crate::features::{self, FeatureScaling};
 use crate::geometry::{angle_diff, apply_motion, motion};
@@ -37,6 +37,34 @@ pub struct Evaluation {
     pub long_steps: usize,
     /// Trials skipped because their region had no model.
     pub skipped: usize,
+    /// One-step errors of every (decoding, anchoring) variant, in [`STEP_VARIANTS`] order.
+    pub step_variants: Vec<PoseErrors>,
+    /// Long-term errors of both decodings, in [`LONG_VARIANTS`] order.
+    pub long_variants: Vec<PoseErrors>,
+}
+
+/// The one-step variants measured beside the default.
+pub const STEP_VARIANTS: [(Decoding, Anchoring); 4] = [
+    (Decoding::OutputPrototypes, Anchoring::AfterObservedOutput),
+    (Decoding::OutputPrototypes, Anchoring::Unlabelled),
+    (Decoding::StateVectors, Anchoring::AfterObservedOutput),
+    (Decoding::StateVectors, Anchoring::Unlabelled),
+];
+
+/// The long-term variants measured beside the default.
+pub const LONG_VARIANTS: [Decoding; 2] = [Decoding::OutputPrototypes, Decoding::StateVectors];
+
+/// A variant's name for tables and JSON.
+pub fn variant_name(d: Decoding, a: Option<Anchoring>) -> String {
+    let d = match d {
+        Decoding::OutputPrototypes => "output_prototypes",
+        Decoding::StateVectors => "state_vectors",
+    };
+    match a {
+        None => d.to_string(),
+        Some(Anchoring::AfterObservedOutput) => format!("{d}+after_output"),
+        Some(Anchoring::Unlabelled) => format!("{d}+unlabelled"),
+    }
 }
 
 /// The error of a predicted pose in the normalised space, angles wrapped.
@@ -61,7 +89,11 @@ fn add(errors: &mut PoseErrors, scaling: &FeatureScaling, predicted: &Pose, trut
 pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, PredictError> {
     let scaling = learner.scaling().ok_or(PredictError::NoScaling)?;
     let labels = &learner.params().labels;
-    let mut ev = Evaluation::default();
+    let mut ev = Evaluation {
+        step_variants: vec![PoseErrors::default(); STEP_VARIANTS.len()],
+        long_variants: vec![PoseErrors::default(); LONG_VARIANTS.len()],
+        ..Evaluation::default()
+    };
     for trial in trials {
         let steps = &trial.steps;
         let n = steps.len().saturating_sub(1);
@@ -88,6 +120,10 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
                 }
                 Err(e) => return Err(e),
             }
+            for (k, &(d, a)) in STEP_VARIANTS.iter().enumerate() {
+                let f = learner.predict_step_with(m, &steps[..=t], d, a)?;
+                add(&mut ev.step_variants[k], scaling, &f.object, truth);
+            }
             add(&mut ev.persistence_step, scaling, &steps[t].object, truth);
             let velocity = apply_motion(&steps[t].object, &motion(&steps[t - 1].object, &steps[t].object));
             add(&mut ev.velocity_step, scaling, &velocity, truth);
@@ -107,6 +143,12 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
         for t in 1..=n {
             add(&mut ev.long, scaling, &traj.objects[t], &steps[t].object);
             add(&mut ev.persistence_long, scaling, &initial, &steps[t].object);
+        }
+        for (k, &d) in LONG_VARIANTS.iter().enumerate() {
+            let v = learner.predict_trajectory_with(m, &initial, &finger, d)?;
+            for t in 1..=n {
+                add(&mut ev.long_variants[k], scaling, &v.objects[t], &steps[t].object);
+            }
         }
         ev.reanchored += traj.reanchored;
         ev.long_steps += n;

@@ -91,6 +91,18 @@ pub struct ConceptForecast {
     pub model_version: u64,
 }
 
+/// How the one-step predictor places the observed state b(t) in the machine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Anchoring {
+    /// The nearest state by the CVQ, ignoring labels.
+    Unlabelled,
+    /// The nearest state among those whose label starts with the observed output y(t−1) =
+    /// Λ_o(o(t−1)), the motion that led into b(t) (the default: measured better).
+    #[default]
+    AfterObservedOutput,
+}
+
 /// The parts of a region needed to predict.
 struct Model<'a> {
     region: RegionId,
@@ -231,7 +243,7 @@ fn decode(
 impl Learner {
     /// One-step prediction after the observed `steps` (at least two: b(t−1) and b(t)).
     pub fn predict_step(&self, motor: &Pose, steps: &[Step]) -> Result<StepForecast, PredictError> {
-        self.predict_step_with(motor, steps, self.params().decoding)
+        self.predict_step_with(motor, steps, self.params().decoding, Anchoring::default())
     }
 
     pub fn predict_step_with(
@@ -239,6 +251,7 @@ impl Learner {
         motor: &Pose,
         steps: &[Step],
         decoding: Decoding,
+        anchoring: Anchoring,
     ) -> Result<StepForecast, PredictError> {
         check_pose("motor_command", motor)?;
         if steps.len() < 2 {
@@ -255,8 +268,15 @@ impl Learner {
         let t = steps.len() - 1;
         let x = input_symbol(scaling, m.q_in, motor, &steps[t].finger, &steps[t - 1].object);
         let s = normalised_state(scaling, &steps[t].object);
-        let d = m.trajectory.start(&s);
         let current = steps[t].object;
+        let d = match anchoring {
+            Anchoring::Unlabelled => m.trajectory.start(&s),
+            Anchoring::AfterObservedOutput => {
+                let mut o = motion(&steps[t - 1].object, &current);
+                scaling.output.apply_in_place(&mut o);
+                m.trajectory.start_after(&s, m.q_out.quantize(&o))
+            }
+        };
         let (pred, reanchored) = step_or_reanchor(m.trajectory, &d, &s, x);
         let Some(pred) = pred else {
             return Ok(StepForecast {
@@ -423,9 +443,4 @@ fn argmax(outputs: &[(usize, f64)]) -> usize {
 fn still_concept() -> usize {
     debug_assert!(CONCEPT_SYMBOLS == 3 * SYMBOLS.len());
     Behavior::Sliding.index() * SYMBOLS.len() + 2
-}
-
-/// The motion between two consecutive poses, re-exported for baselines.
-pub fn observed_motion(from: &Pose, to: &Pose) -> Pose {
-    motion(from, to)
 }

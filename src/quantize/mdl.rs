@@ -1,17 +1,25 @@
 //! Description lengths (thesis §4.1.1.3–4, Eqs. 19–22) and the dislocated-node test (Eq. 21).
 //!
 //! `MDL = modelL + errorL`, `errorL = κ Σ_i Σ_{x∈S_i} Σ_k max(log2(|x_k − w_ik| / ε), 1)`,
-//! `modelL = K·M + N·log2 M`, `K = ⌈log2(ν/ε)⌉`. S_i is the Voronoi set of node i
+//! `modelL = K·M + N·log2 M`, `K = d·⌈log2(ν/ε)⌉`. S_i is the Voronoi set of node i
 //! (Euclidean nearest prototype).
 //!
 //! Readings: ν, "the average value in the data set minus its lower limit", is taken per
-//! dimension (mean_k − min_k) and averaged over the dimensions; K is at least 1 bit (a data
-//! set narrower than ε would otherwise get a non-positive cost per node). A zero difference
-//! costs the floor of 1 bit (log2 0 = −∞ under the max).
+//! dimension (mean_k − min_k) and averaged over the dimensions. K, "the number of bits needed
+//! to encode a single data vector", is d components of ⌈log2(ν/ε)⌉ bits each, as errorL also
+//! counts its bits per component: a prototype is a vector of d numbers and costs what d numbers
+//! cost. Read as one component's bits (the formula without d), a node in 18-D costs ~10 bits
+//! while it saves ~100 bits of errorL on any single point it sits on, and the input quantizers
+//! of the robot grow one node per two points (measured: ~280 nodes for ~500 points per region,
+//! 8 s per trial to warm-start). With d·K they keep tens of nodes, and on the 2-D synthetic
+//! sets both readings give the same cluster counts (measured on all nine distributions).
+//! K is at least 1 bit per component (a data set narrower than ε would otherwise get a
+//! non-positive cost per node). A zero difference costs the floor of 1 bit (log2 0 = −∞ under
+//! the max).
 use super::Points;
 use super::learning::sq_dist;
 
-/// K of Eq. 20: the bits to encode one data vector.
+/// K of Eq. 20: the bits to encode one data vector, d·⌈log2(ν/ε)⌉ (see the module docs).
 pub fn vector_bits(data: &Points, epsilon: f64) -> f64 {
     let n = data.len();
     if n == 0 {
@@ -28,7 +36,7 @@ pub fn vector_bits(data: &Points, epsilon: f64) -> f64 {
     }
     let nu = (0..dim).map(|k| sum[k] / n as f64 - lo[k]).sum::<f64>() / dim as f64;
     let k = (nu / epsilon).log2().ceil();
-    if k.is_finite() { k.max(1.0) } else { 1.0 }
+    dim as f64 * if k.is_finite() { k.max(1.0) } else { 1.0 }
 }
 
 /// The bits of one component difference: max(log2(|diff|/ε), 1).
@@ -226,11 +234,18 @@ mod tests {
         assert!((mdl(&data, &w, 2.0, 0.25) - (1.0 + 2.0 * err)).abs() < 1e-12);
         // Two prototypes on the points: errorL = 2·1 bit (floor), modelL = 2·1 + 2·1 = 4.
         assert!((mdl(&data, &[0.0, 1.0], 1.0, 0.25) - 6.0).abs() < 1e-12);
-        // K never drops below one bit.
+        // K never drops below one bit per component.
         assert_eq!(
             vector_bits(&Points::new(1, vec![3.0, 3.0]).unwrap(), 1e-4),
             1.0
         );
+        assert_eq!(
+            vector_bits(&Points::new(3, vec![3.0, 3.0, 3.0]).unwrap(), 1e-4),
+            3.0
+        );
+        // d components of ⌈log2(ν/ε)⌉ bits: ν = 0.5 in both dimensions, ε = 0.25 → 2 · 1.
+        let data2 = Points::new(2, vec![0.0, 0.0, 1.0, 1.0]).unwrap();
+        assert_eq!(vector_bits(&data2, 0.25), 2.0);
     }
 
     #[test]

@@ -113,6 +113,43 @@ impl Cvq {
         self.state_of_leaf(self.terminal(0, s, label))
     }
 
+    /// The state of vector `s` when only the output *before* it, y(t−1), is known: the winner of
+    /// each VQ node is the nearest model vector whose label starts with `prev` (or carries no
+    /// label), falling back to the nearest of any label. This is how a predictor places an
+    /// observed state: the motion that led into it is known, the next one is what it predicts.
+    pub fn winner_after(&self, s: &[f64], prev: u32) -> usize {
+        let mut n = 0;
+        loop {
+            match &self.nodes[n] {
+                Node::Leaf { id } => return *id,
+                Node::Merged { group } => n = *group,
+                Node::Vq {
+                    models,
+                    labels,
+                    children,
+                } => {
+                    let mut best_any = (f64::INFINITY, 0usize);
+                    let mut best_match = (f64::INFINITY, usize::MAX);
+                    for (i, l) in labels.iter().enumerate() {
+                        let d = dist2(s, &models[i * self.dim..(i + 1) * self.dim]);
+                        if d < best_any.0 {
+                            best_any = (d, i);
+                        }
+                        if l.is_none_or(|l| l.0 == prev) && d < best_match.0 {
+                            best_match = (d, i);
+                        }
+                    }
+                    let w = if best_match.1 != usize::MAX {
+                        best_match.1
+                    } else {
+                        best_any.1
+                    };
+                    n = children[w];
+                }
+            }
+        }
+    }
+
     /// The leaf node reached from `from` (Eq. 31), following merged links.
     pub fn terminal(&self, from: usize, s: &[f64], label: Option<Label>) -> usize {
         let mut n = from;

@@ -134,6 +134,12 @@ impl Machine {
         StateDist::single(self.cvq.winner(s0, None))
     }
 
+    /// Places an observed state whose incoming output y(t−1) is known (see
+    /// [`super::Cvq::winner_after`]): the label of the state's context narrows the placement.
+    pub fn start_after(&self, s: &[f64], prev_output: usize) -> StateDist {
+        StateDist::single(self.cvq.winner_after(s, prev_output as u32))
+    }
+
     /// Re-anchors on the state vector `s` when the mass vanished (same placement as `start`).
     pub fn reanchor(&self, s: &[f64]) -> StateDist {
         self.start(s)
