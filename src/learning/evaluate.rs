@@ -44,9 +44,10 @@ pub struct Evaluation {
 }
 
 /// The one-step variants measured beside the default.
-pub const STEP_VARIANTS: [(Decoding, Anchoring); 4] = [
+pub const STEP_VARIANTS: [(Decoding, Anchoring); 5] = [
     (Decoding::OutputPrototypes, Anchoring::AfterObservedOutput),
     (Decoding::OutputPrototypes, Anchoring::Unlabelled),
+    (Decoding::OutputPrototypes, Anchoring::Filtered),
     (Decoding::StateVectors, Anchoring::AfterObservedOutput),
     (Decoding::StateVectors, Anchoring::Unlabelled),
 ];
@@ -64,6 +65,7 @@ pub fn variant_name(d: Decoding, a: Option<Anchoring>) -> String {
         None => d.to_string(),
         Some(Anchoring::AfterObservedOutput) => format!("{d}+after_output"),
         Some(Anchoring::Unlabelled) => format!("{d}+unlabelled"),
+        Some(Anchoring::Filtered) => format!("{d}+filtered"),
     }
 }
 

@@ -101,6 +101,10 @@ pub enum Anchoring {
     /// Λ_o(o(t−1)), the motion that led into b(t) (the default: measured better).
     #[default]
     AfterObservedOutput,
+    /// Filtering: from b(1), the state distribution conditioned on every observed output of
+    /// the history (Eqs. 33–34 restricted to the observed y), re-placed when it vanishes.
+    /// Costs one machine step per observed step.
+    Filtered,
 }
 
 /// The parts of a region needed to predict.
@@ -158,6 +162,12 @@ fn input_symbol(
     i[12..].copy_from_slice(prev_object);
     scaling.input.apply_in_place(&mut i);
     q_in.quantize(&i)
+}
+
+fn output_symbol(scaling: &FeatureScaling, q_out: &RobustGng, from: &Pose, to: &Pose) -> usize {
+    let mut o = motion(from, to);
+    scaling.output.apply_in_place(&mut o);
+    q_out.quantize(&o)
 }
 
 fn normalised_state(scaling: &FeatureScaling, b: &Pose) -> [f64; STATE_DIM] {
@@ -272,9 +282,27 @@ impl Learner {
         let d = match anchoring {
             Anchoring::Unlabelled => m.trajectory.start(&s),
             Anchoring::AfterObservedOutput => {
-                let mut o = motion(&steps[t - 1].object, &current);
-                scaling.output.apply_in_place(&mut o);
-                m.trajectory.start_after(&s, m.q_out.quantize(&o))
+                let y = output_symbol(scaling, m.q_out, &steps[t - 1].object, &current);
+                m.trajectory.start_after(&s, y)
+            }
+            Anchoring::Filtered => {
+                // From b(1), placed after o(0), condition on every observed output since.
+                let y0 = output_symbol(scaling, m.q_out, &steps[0].object, &steps[1].object);
+                let mut d = m
+                    .trajectory
+                    .start_after(&normalised_state(scaling, &steps[1].object), y0);
+                for k in 1..t {
+                    let x = input_symbol(scaling, m.q_in, motor, &steps[k].finger, &steps[k - 1].object);
+                    let y = output_symbol(scaling, m.q_out, &steps[k].object, &steps[k + 1].object);
+                    let next = m.trajectory.observe(&d, x, y);
+                    d = if next.is_empty() {
+                        m.trajectory
+                            .start_after(&normalised_state(scaling, &steps[k + 1].object), y)
+                    } else {
+                        next
+                    };
+                }
+                d
             }
         };
         let (pred, reanchored) = step_or_reanchor(m.trajectory, &d, &s, x);
