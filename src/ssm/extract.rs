@@ -15,6 +15,9 @@
 //! - A split that leaves fewer than two non-empty children (e.g. classes with identical means)
 //!   is not applied; the next most entropic input is tried instead, up to
 //!   [`ExtractParams::split_attempts`] inputs per state. Empty children are dropped.
+//! - Classes of split data smaller than [`ExtractParams::min_class_points`] or
+//!   [`ExtractParams::min_class_fraction`] of the split data get no model vector of their own;
+//!   their vectors join the rest (robustness to misquantized symbols, §6.1 with σ ≥ 0.2).
 //! - Complete split (Jacobsson 2006): after a split, each child whose split data still hold
 //!   mixed classes is split again with its own data, to [`ExtractParams::max_split_depth`].
 //!   Basic split (the thesis's default): no recursion.
@@ -57,6 +60,12 @@ pub struct ExtractParams {
     /// when its routing removes at least this fraction of the output entropy of the split data,
     /// else the label-constrained split (Eqs. 30–32) is used.
     pub geometric_separation: f64,
+    /// A class of split data needs at least this many vectors to get its own model vector;
+    /// smaller classes join the leaf's rest. Noise (misquantized inputs and outputs) otherwise
+    /// creates a state per stray label.
+    pub min_class_points: usize,
+    /// … and at least this fraction of the split data.
+    pub min_class_fraction: f64,
 }
 
 impl Default for ExtractParams {
@@ -72,6 +81,8 @@ impl Default for ExtractParams {
             split_attempts: 4,
             merge: true,
             geometric_separation: 0.5,
+            min_class_points: 2,
+            min_class_fraction: 0.02,
         }
     }
 }
@@ -240,13 +251,25 @@ fn plan_split(
     pts: &[u32],
     split: &[(u32, u64)],
     labelled: bool,
+    params: &ExtractParams,
 ) -> Option<Plan> {
     let dim = om.dim;
+    // Classes too small to be more than noise join the rest (see `ExtractParams::min_class_*`).
+    let mut sizes: HashMap<u64, usize> = HashMap::new();
+    for &(_, c) in split {
+        *sizes.entry(c).or_default() += 1;
+    }
+    let min = params
+        .min_class_points
+        .max((params.min_class_fraction * split.len() as f64).ceil() as usize);
     let mut class_ix: HashMap<u64, usize> = HashMap::new();
     let mut classes: Vec<u64> = Vec::new();
     let mut sums: Vec<f64> = Vec::new();
     let mut counts: Vec<usize> = Vec::new();
     for &(p, c) in split {
+        if sizes[&c] < min {
+            continue;
+        }
         mark[p as usize] = true;
         let k = *class_ix.entry(c).or_insert_with(|| {
             classes.push(c);
@@ -368,6 +391,7 @@ fn apply_split(
     split: &[(u32, u64)],
     labelled: bool,
     plan: Plan,
+    params: &ExtractParams,
     depth_left: usize,
 ) -> usize {
     let children = work.cvq.split(node, plan.models, plan.labels);
@@ -389,7 +413,9 @@ fn apply_split(
                 .filter_map(|p| split_class.get(p).map(|&c| (*p, c)))
                 .collect();
             let mixed = child_split.iter().any(|&(_, c)| c != child_split[0].1);
-            if mixed && let Some(sub) = plan_split(om, mark, &child_pts, &child_split, labelled) {
+            if mixed
+                && let Some(sub) = plan_split(om, mark, &child_pts, &child_split, labelled, params)
+            {
                 gained += apply_split(
                     om,
                     work,
@@ -399,6 +425,7 @@ fn apply_split(
                     &child_split,
                     labelled,
                     sub,
+                    params,
                     depth_left - 1,
                 );
             }
@@ -417,10 +444,13 @@ fn split_leaf(
     pts: &[u32],
     split: &[(u32, u64)],
     labelled: bool,
+    params: &ExtractParams,
     depth_left: usize,
 ) -> usize {
-    match plan_split(om, mark, pts, split, labelled) {
-        Some(plan) => apply_split(om, work, mark, node, pts, split, labelled, plan, depth_left),
+    match plan_split(om, mark, pts, split, labelled, params) {
+        Some(plan) => apply_split(
+            om, work, mark, node, pts, split, labelled, plan, params, depth_left,
+        ),
         None => 0,
     }
 }
@@ -488,24 +518,24 @@ fn split_round(
                 // Only when that leaves the outputs mixed — the symmetry problem of Fig. 26 —
                 // the labelled split of Eqs. 30–32 is used.
                 let by_y: Vec<(u32, u64)> = events.clone().map(|e| (e.from, e.y as u64)).collect();
-                let geometric = plan_split(om, mark, &pts_of[q], &by_y, false)
+                let geometric = plan_split(om, mark, &pts_of[q], &by_y, false, p)
                     .filter(|plan| separation(&pts_of[q], &by_y, plan) >= p.geometric_separation);
                 match geometric {
-                    Some(plan) => {
-                        apply_split(om, work, mark, node, &pts_of[q], &by_y, false, plan, depth)
-                    }
+                    Some(plan) => apply_split(
+                        om, work, mark, node, &pts_of[q], &by_y, false, plan, p, depth,
+                    ),
                     None => {
                         let by_label: Vec<(u32, u64)> = events
                             .map(|e| (e.from, encode(om.labels[e.from as usize])))
                             .collect();
-                        split_leaf(om, work, mark, node, &pts_of[q], &by_label, true, depth)
+                        split_leaf(om, work, mark, node, &pts_of[q], &by_label, true, p, depth)
                     }
                 }
             } else {
                 let by_next: Vec<(u32, u64)> = events
                     .map(|e| (e.from, work.state(e.to as usize) as u64))
                     .collect();
-                split_leaf(om, work, mark, node, &pts_of[q], &by_next, false, depth)
+                split_leaf(om, work, mark, node, &pts_of[q], &by_next, false, p, depth)
             };
             if gained > 0 {
                 splits += 1;
@@ -646,6 +676,14 @@ pub fn extract(
             }
         }
         let e = ssm.entropy();
+        if std::env::var_os("SSM_TRACE").is_some() {
+            eprintln!(
+                "it {it}: splits {splits}, {split_states} -> {} states, merged {merged}, entropy {e:.4} (best {:.4} @{})",
+                ssm.n_states(),
+                best.0,
+                best.2
+            );
+        }
         history.push(IterationStats {
             iteration: it,
             split_states,
@@ -810,6 +848,15 @@ mod tests {
         }
     }
 
+    /// Parameters that keep every class, for the hand-made split tests.
+    fn tiny() -> ExtractParams {
+        ExtractParams {
+            min_class_points: 1,
+            min_class_fraction: 0.0,
+            ..ExtractParams::default()
+        }
+    }
+
     fn leaf_points(n: usize, xs: &[f64]) -> (Omega, Vec<u32>) {
         let om = Omega {
             dim: 1,
@@ -836,7 +883,17 @@ mod tests {
                 terminal: vec![0; 6],
             };
             let mut mark = vec![false; 6];
-            let gained = split_leaf(&om, &mut w, &mut mark, 0, &pts, &split, false, depth);
+            let gained = split_leaf(
+                &om,
+                &mut w,
+                &mut mark,
+                0,
+                &pts,
+                &split,
+                false,
+                &tiny(),
+                depth,
+            );
             w.cvq.renumber();
             (gained, w)
         };
@@ -872,7 +929,7 @@ mod tests {
         };
         let mut mark = vec![false; 4];
         assert_eq!(
-            split_leaf(&om, &mut w, &mut mark, 0, &pts, &split, false, 8),
+            split_leaf(&om, &mut w, &mut mark, 0, &pts, &split, false, &tiny(), 8),
             0
         );
         assert_eq!(w.cvq.nodes().len(), 1);
