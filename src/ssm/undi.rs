@@ -21,7 +21,8 @@
 //! states scan the groups of their block, so a round costs O(Σ transitions · groups tried),
 //! and the number of rounds is that of Moore's minimisation — no all-pairs loop.
 //!
-//! States with no observed transition (ends of sequences) are left alone.
+//! States with no observed transition (ends of sequences) are left alone. In Moore machines
+//! the output support of the state itself is compared too (it does not depend on the input).
 use std::collections::HashMap;
 
 use super::machine::Ssm;
@@ -35,9 +36,17 @@ type GroupMap = HashMap<u32, (Vec<u32>, Vec<u32>)>;
 fn entries(ssm: &Ssm) -> Vec<Vec<Entry>> {
     (0..ssm.n_states())
         .map(|q| {
-            ssm.groups_of(q)
-                .iter()
-                .map(|g| {
+            // Moore: the output belongs to the state, so it is compared whatever the inputs.
+            let moore_output = ssm.is_moore() && !ssm.state_outputs(q).is_empty();
+            let own: Option<Entry> = moore_output.then(|| {
+                (
+                    u32::MAX,
+                    ssm.state_outputs(q).iter().map(|o| o.y).collect(),
+                    vec![],
+                )
+            });
+            own.into_iter()
+                .chain(ssm.groups_of(q).iter().map(|g| {
                     let edges = ssm.edges_of(g);
                     let mut ys: Vec<u32> = if ssm.is_moore() {
                         ssm.state_outputs(q).iter().map(|o| o.y).collect()
@@ -50,7 +59,7 @@ fn entries(ssm: &Ssm) -> Vec<Vec<Entry>> {
                     ns.sort_unstable();
                     ns.dedup();
                     (g.x, ys, ns)
-                })
+                }))
                 .collect()
         })
         .collect()
@@ -205,6 +214,18 @@ mod tests {
         let set_of = |q: usize| sets.iter().position(|s| s.contains(&q)).unwrap();
         assert_ne!(set_of(0), set_of(3));
         assert_ne!(set_of(2), set_of(4));
+    }
+
+    #[test]
+    fn moore_states_with_different_outputs_never_merge() {
+        // 0 only sees x0, 1 only sees x1: Mealy merges them, Moore keeps them apart because
+        // their own outputs differ.
+        let ev = [[0, 0, 0, 1], [1, 1, 1, 0]];
+        let mut e = ev.to_vec();
+        let mealy = Ssm::from_events(2, 2, 2, false, &mut e);
+        assert_eq!(equivalence_sets(&mealy), vec![vec![0, 1]]);
+        let moore = Ssm::from_events(2, 2, 2, true, &mut e);
+        assert_eq!(equivalence_sets(&moore), vec![vec![0], vec![1]]);
     }
 
     #[test]
