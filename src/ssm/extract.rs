@@ -23,10 +23,16 @@
 //!   Basic split (the thesis's default): no recursion.
 //! - Merging (Alg. 5 lines 9–12): the UNDI sets of the split machine (see `undi`) are merged
 //!   (`merge_cvq`) every iteration.
-//! - Improvement (Alg. 5 line 13, DESIGN §4): a lower total conditional entropy
-//!   Σ p(q,x)·[H(Y|q,x) + H(Q|q,x)], or the same with fewer states. The loop stops when the
-//!   machine is deterministic, after τ iterations without improvement, when nothing could be
-//!   split, or at the caps on states, iterations and time; the best machine is returned.
+//! - Improvement (Alg. 5 line 13; DESIGN §4 leaves it to us): a lower description length of
+//!   the training outputs (see `score`): the filtering parser's log-loss plus ½·log2 N bits per
+//!   free transition probability, or the same with fewer states. DESIGN's first suggestion, the total conditional
+//!   entropy Σ p(q,x)·[H(Y|q,x) + H(Q|q,x)], is reported per iteration but does not work as the
+//!   measure: splitting the *targets* of transitions raises H(Q|q,x), so on a stochastic source
+//!   the first splits all look worse (measured: a 50-state stochastic Mealy source stopped at
+//!   one state), and label-constrained splits make H(Y|q,x) zero by construction. The loop
+//!   stops when the machine is deterministic, after τ iterations without improvement, when
+//!   nothing could be split, or at the caps on states, iterations and time; the best machine is
+//!   returned.
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -124,6 +130,8 @@ pub struct IterationStats {
     /// Whether the UNDI merge was applied.
     pub merged: bool,
     pub entropy: f64,
+    /// The improvement measure (bits, see the module doc).
+    pub score: f64,
     pub deterministic: bool,
     pub seconds: f64,
 }
@@ -159,6 +167,8 @@ struct Omega {
     n_inputs: usize,
     n_outputs: usize,
     moore: bool,
+    /// Event ranges of the sequences.
+    seq_events: Vec<(u32, u32)>,
 }
 
 impl Omega {
@@ -548,6 +558,86 @@ fn split_round(
     splits
 }
 
+/// Most states a distribution keeps while scoring (the largest by probability).
+const SCORE_SUPPORT: usize = 64;
+/// Probability floor of an output the machine says is impossible (20 bits).
+const SCORE_FLOOR: f64 = 1e-6;
+
+/// The description length (bits) of the training outputs given the inputs under the machine,
+/// the improvement measure of the main loop: Σ_t −log2 p(y(t) | s(0), x(0..=t), y(0..t)) by
+/// the filtering parser (Eqs. 33–36 conditioned on each observed output; started, and
+/// re-anchored when the mass vanishes, on the training state of the vector — in-sample the
+/// label-constrained state is known, and the measure is about the transitions), plus ½·log2 N bits per free transition
+/// probability (transitions minus observed (q, x) pairs, N events; the BIC) for the model — the MDL principle of RobustGNG applied to the machine. Distributions are
+/// cut to their [`SCORE_SUPPORT`] most probable states to bound the cost.
+fn score(om: &Omega, work: &Work, ssm: &Ssm) -> f64 {
+    let mut bits = 0.0;
+    let mut d: Vec<(u32, f64)> = Vec::new();
+    let mut next: Vec<(u32, f64)> = Vec::new();
+    for &(a, b) in &om.seq_events {
+        d.clear();
+        for i in a..b {
+            let e = om.events[i as usize];
+            for attempt in 0..2 {
+                if d.is_empty() || attempt == 1 {
+                    d.clear();
+                    d.push((work.state(e.from as usize), 1.0));
+                }
+                next.clear();
+                let mut mass = 0.0;
+                let mut py = 0.0;
+                for &(q, pq) in &d {
+                    let Some(g) = ssm.group(q as usize, e.x as usize) else {
+                        continue;
+                    };
+                    mass += pq;
+                    let p_out = if ssm.is_moore() {
+                        ssm.state_outputs(q as usize)
+                            .iter()
+                            .find(|o| o.y == e.y)
+                            .map_or(0.0, |o| o.p)
+                    } else {
+                        1.0
+                    };
+                    for edge in ssm.edges_of(g) {
+                        if ssm.is_moore() || edge.y == e.y {
+                            let w = pq * edge.p * p_out;
+                            py += w;
+                            next.push((edge.next, w));
+                        }
+                    }
+                }
+                if mass <= 0.0 && attempt == 0 {
+                    continue;
+                }
+                let p = if mass > 0.0 { py / mass } else { 0.0 };
+                bits -= p.max(SCORE_FLOOR).log2();
+                next.sort_unstable_by_key(|x| x.0);
+                d.clear();
+                for &(q, w) in &next {
+                    match d.last_mut() {
+                        Some(l) if l.0 == q => l.1 += w,
+                        _ => d.push((q, w)),
+                    }
+                }
+                if d.len() > SCORE_SUPPORT {
+                    d.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
+                    d.truncate(SCORE_SUPPORT);
+                }
+                let total: f64 = d.iter().map(|x| x.1).sum();
+                if total > 0.0 {
+                    d.iter_mut().for_each(|x| x.1 /= total);
+                } else {
+                    d.clear();
+                }
+                break;
+            }
+        }
+    }
+    let n = om.events.len().max(2) as f64;
+    bits + 0.5 * n.log2() * (ssm.n_transitions() - ssm.n_groups()) as f64
+}
+
 fn build_omega(
     seqs: &[Sequence],
     state_dim: usize,
@@ -563,6 +653,7 @@ fn build_omega(
         n_inputs,
         n_outputs,
         moore,
+        seq_events: Vec::new(),
     };
     for (i, s) in seqs.iter().enumerate() {
         s.validate(i, state_dim, n_inputs, n_outputs)?;
@@ -585,6 +676,8 @@ fn build_omega(
             };
             om.labels.push((prev, next));
         }
+        om.seq_events
+            .push((om.events.len() as u32, (om.events.len() + n) as u32));
         for t in 0..n {
             om.events.push(Event {
                 from: base + t as u32,
@@ -634,7 +727,12 @@ pub fn extract(
     };
     let mut mark = vec![false; om.labels.len()];
     let mut ssm = work.build(&om);
-    let mut best = (ssm.entropy(), ssm.n_states(), 0usize, work.clone());
+    let mut best = (
+        score(&om, &work, &ssm),
+        ssm.n_states(),
+        0usize,
+        work.clone(),
+    );
     let mut history = Vec::new();
     let mut it = 0;
     let mut last_improvement = 0;
@@ -676,10 +774,13 @@ pub fn extract(
             }
         }
         let e = ssm.entropy();
+        let sc = score(&om, &work, &ssm);
         if std::env::var_os("SSM_TRACE").is_some() {
             eprintln!(
-                "it {it}: splits {splits}, {split_states} -> {} states, merged {merged}, entropy {e:.4} (best {:.4} @{})",
+                "it {it}: splits {splits}, {split_states} -> {} states, {} groups, {} edges, merged {merged}, entropy {e:.4}, score {sc:.2} (best {:.2} @{})",
                 ssm.n_states(),
+                ssm.n_groups(),
+                ssm.n_transitions(),
                 best.0,
                 best.2
             );
@@ -691,12 +792,13 @@ pub fn extract(
             states: ssm.n_states(),
             merged,
             entropy: e,
+            score: sc,
             deterministic: ssm.is_deterministic(),
             seconds: t0.elapsed().as_secs_f64(),
         });
         let tol = 1e-9 * best.0.max(1.0);
-        if e < best.0 - tol || (e <= best.0 + tol && ssm.n_states() < best.1) {
-            best = (e, ssm.n_states(), it, work.clone());
+        if sc < best.0 - tol || (sc <= best.0 + tol && ssm.n_states() < best.1) {
+            best = (sc, ssm.n_states(), it, work.clone());
             last_improvement = it;
         }
         if splits == 0 && !merged {
@@ -866,6 +968,7 @@ mod tests {
             n_inputs: 1,
             n_outputs: 1,
             moore: false,
+            seq_events: Vec::new(),
         };
         (om, (0..n as u32).collect())
     }
