@@ -86,7 +86,7 @@ impl Default for ExtractParams {
             max_split_depth: 8,
             split_attempts: 4,
             merge: true,
-            geometric_separation: 0.5,
+            geometric_separation: 0.1,
             min_class_points: 2,
             min_class_fraction: 0.02,
         }

@@ -53,33 +53,6 @@ impl StateDist {
     pub fn entropy(&self) -> f64 {
         entropy(self.probs.iter().copied())
     }
-    fn from_pairs(mut pairs: Vec<(u32, f64)>) -> (StateDist, f64) {
-        pairs.sort_unstable_by_key(|p| p.0);
-        let mut d = StateDist {
-            states: Vec::with_capacity(pairs.len()),
-            probs: Vec::with_capacity(pairs.len()),
-        };
-        for (q, p) in pairs {
-            if d.states.last() == Some(&q) {
-                if let Some(l) = d.probs.last_mut() {
-                    *l += p;
-                }
-            } else {
-                d.states.push(q);
-                d.probs.push(p);
-            }
-        }
-        let mass: f64 = d.probs.iter().sum();
-        if mass > 0.0 {
-            for p in &mut d.probs {
-                *p /= mass;
-            }
-        } else {
-            d.states.clear();
-            d.probs.clear();
-        }
-        (d, mass)
-    }
 }
 
 /// The result of feeding one input symbol.
@@ -108,24 +81,58 @@ impl StepPrediction {
     }
 }
 
-fn normalise_outputs(mut outs: Vec<(usize, f64)>) -> Vec<(usize, f64)> {
-    outs.sort_unstable_by_key(|o| o.0);
-    let mut merged: Vec<(usize, f64)> = Vec::with_capacity(outs.len());
-    for (y, p) in outs {
-        match merged.last_mut() {
-            Some(l) if l.0 == y => l.1 += p,
-            _ => merged.push((y, p)),
+/// Dense accumulators reused across steps (one per thread).
+#[derive(Default)]
+struct Scratch {
+    acc: Vec<f64>,
+    touched: Vec<u32>,
+    out_acc: Vec<f64>,
+    out_touched: Vec<u32>,
+}
+
+impl Scratch {
+    fn fit(&mut self, n_states: usize, n_outputs: usize) {
+        if self.acc.len() < n_states {
+            self.acc.resize(n_states, 0.0);
+        }
+        if self.out_acc.len() < n_outputs {
+            self.out_acc.resize(n_outputs, 0.0);
         }
     }
-    let m: f64 = merged.iter().map(|o| o.1).sum();
-    if m > 0.0 {
-        for o in &mut merged {
-            o.1 /= m;
-        }
-    } else {
-        merged.clear();
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+fn add(acc: &mut [f64], touched: &mut Vec<u32>, i: u32, w: f64) {
+    if w <= 0.0 {
+        return;
     }
-    merged
+    let a = &mut acc[i as usize];
+    if *a == 0.0 {
+        touched.push(i);
+    }
+    *a += w;
+}
+
+/// The accumulated distribution, renormalised, with the accumulator reset.
+fn drain_dist(acc: &mut [f64], touched: &mut Vec<u32>) -> StateDist {
+    touched.sort_unstable();
+    let mass: f64 = touched.iter().map(|&i| acc[i as usize]).sum();
+    let mut d = StateDist {
+        states: Vec::with_capacity(touched.len()),
+        probs: Vec::with_capacity(touched.len()),
+    };
+    for &i in touched.iter() {
+        if mass > 0.0 {
+            d.states.push(i);
+            d.probs.push(acc[i as usize] / mass);
+        }
+        acc[i as usize] = 0.0;
+    }
+    touched.clear();
+    d
 }
 
 impl Machine {
@@ -139,65 +146,80 @@ impl Machine {
         self.start(s)
     }
 
-    /// Feeds input symbol `x` (Eqs. 33–36).
+    /// Feeds input symbol `x` (Eqs. 33–36). Accumulates in a per-thread dense scratch so that
+    /// a step costs O(transitions touched + support · log support), whatever |Q|.
     pub fn step(&self, d: &StateDist, x: usize) -> StepPrediction {
         let ssm = &self.ssm;
-        let mut next: Vec<(u32, f64)> = Vec::with_capacity(8);
-        let mut outs: Vec<(usize, f64)> = Vec::with_capacity(8);
-        let mut mass = 0.0;
-        for (&q, &pq) in d.states.iter().zip(&d.probs) {
-            let Some(g) = ssm.group(q as usize, x) else {
-                continue;
-            };
-            mass += pq;
-            for e in ssm.edges_of(g) {
-                next.push((e.next, pq * e.p));
-                if !ssm.is_moore() {
-                    outs.push((e.y as usize, pq * e.p));
+        SCRATCH.with(|cell| {
+            let mut guard = cell.borrow_mut();
+            let sc = &mut *guard;
+            sc.fit(ssm.n_states(), ssm.n_outputs());
+            let mut mass = 0.0;
+            for (&q, &pq) in d.states.iter().zip(&d.probs) {
+                let Some(g) = ssm.group(q as usize, x) else {
+                    continue;
+                };
+                mass += pq;
+                for e in ssm.edges_of(g) {
+                    let w = pq * e.p;
+                    add(&mut sc.acc, &mut sc.touched, e.next, w);
+                    if !ssm.is_moore() {
+                        add(&mut sc.out_acc, &mut sc.out_touched, e.y, w);
+                    }
+                }
+                if ssm.is_moore() {
+                    for o in ssm.state_outputs(q as usize) {
+                        add(&mut sc.out_acc, &mut sc.out_touched, o.y, pq * o.p);
+                    }
                 }
             }
-            if ssm.is_moore() {
-                for o in ssm.state_outputs(q as usize) {
-                    outs.push((o.y as usize, pq * o.p));
-                }
+            let next = drain_dist(&mut sc.acc, &mut sc.touched);
+            let outs = drain_dist(&mut sc.out_acc, &mut sc.out_touched);
+            StepPrediction {
+                vanished: next.is_empty(),
+                next,
+                outputs: outs
+                    .states
+                    .iter()
+                    .zip(&outs.probs)
+                    .map(|(&y, &p)| (y as usize, p))
+                    .collect(),
+                mass,
             }
-        }
-        let (next, _) = StateDist::from_pairs(next);
-        StepPrediction {
-            vanished: next.is_empty(),
-            next,
-            outputs: normalise_outputs(outs),
-            mass,
-        }
+        })
     }
 
     /// Filtering: the next-state distribution after input `x` given that the output of this
     /// step was `y`, p(q_j) ∝ Σ_i p(q_i)·p(q_j, y | q_i, x). Empty when y was impossible.
     pub fn observe(&self, d: &StateDist, x: usize, y: usize) -> StateDist {
         let ssm = &self.ssm;
-        let mut next: Vec<(u32, f64)> = Vec::with_capacity(8);
-        for (&q, &pq) in d.states.iter().zip(&d.probs) {
-            let Some(g) = ssm.group(q as usize, x) else {
-                continue;
-            };
-            let py = if ssm.is_moore() {
-                ssm.state_outputs(q as usize)
-                    .iter()
-                    .find(|o| o.y as usize == y)
-                    .map_or(0.0, |o| o.p)
-            } else {
-                1.0
-            };
-            if py == 0.0 {
-                continue;
-            }
-            for e in ssm.edges_of(g) {
-                if ssm.is_moore() || e.y as usize == y {
-                    next.push((e.next, pq * py * e.p));
+        SCRATCH.with(|cell| {
+            let mut guard = cell.borrow_mut();
+            let sc = &mut *guard;
+            sc.fit(ssm.n_states(), ssm.n_outputs());
+            for (&q, &pq) in d.states.iter().zip(&d.probs) {
+                let Some(g) = ssm.group(q as usize, x) else {
+                    continue;
+                };
+                let py = if ssm.is_moore() {
+                    ssm.state_outputs(q as usize)
+                        .iter()
+                        .find(|o| o.y as usize == y)
+                        .map_or(0.0, |o| o.p)
+                } else {
+                    1.0
+                };
+                if py == 0.0 {
+                    continue;
+                }
+                for e in ssm.edges_of(g) {
+                    if ssm.is_moore() || e.y as usize == y {
+                        add(&mut sc.acc, &mut sc.touched, e.next, pq * py * e.p);
+                    }
                 }
             }
-        }
-        StateDist::from_pairs(next).0
+            drain_dist(&mut sc.acc, &mut sc.touched)
+        })
     }
 
     /// E[Λ_s⁻¹(q)] under the distribution: the expected state vector.

@@ -19,6 +19,24 @@ pub trait SymbolQuantizer {
     }
 }
 
+/// Λ_o⁻¹ in expectation: Σ_y p(y)·prototype(y) of a predicted output distribution (as from
+/// [`crate::ssm::StepPrediction::outputs`]); zeros when the distribution is empty.
+pub fn expected_prototype<Q: SymbolQuantizer + ?Sized>(
+    q: &Q,
+    dist: &[(usize, f64)],
+    dim: usize,
+) -> Vec<f64> {
+    let mut v = vec![0.0; dim];
+    for &(y, p) in dist {
+        if y < q.len() {
+            for (o, w) in v.iter_mut().zip(q.prototype(y)) {
+                *o += p * w;
+            }
+        }
+    }
+    v
+}
+
 /// Nearest of a fixed list of prototypes (row-major).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NearestPrototype {
@@ -95,4 +113,23 @@ pub fn fit_robust_gng(
          oracle quantizer of the automaton experiment"
             .into(),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_prototype_and_expectation() {
+        let q = NearestPrototype::new(2, vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0]).unwrap();
+        assert_eq!(q.len(), 3);
+        assert_eq!(q.quantize(&[0.9, 0.2]), 1);
+        assert_eq!(q.quantize(&[0.1, 0.7]), 2);
+        assert_eq!(
+            expected_prototype(&q, &[(1, 0.25), (2, 0.75)], 2),
+            vec![0.25, 0.75]
+        );
+        assert!(NearestPrototype::new(2, vec![0.0, 1.0, 2.0]).is_none());
+        assert!(NearestPrototype::new(1, vec![f64::NAN]).is_none());
+    }
 }
