@@ -164,9 +164,28 @@ fn main() {
         }
     }
     let per_rollout = t.elapsed().as_secs_f64() / rollouts as f64;
+    // The same rollout with distributions pruned to their 16 most probable states.
+    let t = Instant::now();
+    let mut support = 0usize;
+    for r in 0..rollouts {
+        let mut d = d0.clone();
+        for k in 0..40 {
+            let p = m.step(&d, inputs[(r + k) % inputs.len()]);
+            d = if p.vanished { m.reanchor(s0) } else { p.next };
+            support += d.len();
+            d.prune(1e-4, 16);
+            m.expected_state_into(&d, &mut buf);
+            black_box(&buf);
+        }
+    }
+    let per_pruned = t.elapsed().as_secs_f64() / rollouts as f64;
     println!(
-        "parse: step {:.2} µs, 40-step rollout with expected state {:.1} µs",
+        "parse ({} states): step {:.2} µs, 40-step rollout with expected state {:.1} µs, \
+         pruned to 16 states {:.1} µs (mean support before pruning {:.1})",
+        m.n_states(),
         per_step * 1e6,
-        per_rollout * 1e6
+        per_rollout * 1e6,
+        per_pruned * 1e6,
+        support as f64 / (rollouts * 40) as f64
     );
 }

@@ -40,9 +40,8 @@ pub fn load_machine(path: &std::path::Path) -> Result<MachineFile> {
     let mf: MachineFile = serde_json::from_str(&text)
         .map_err(|e| anyhow!("{}: not a machine file: {e}", path.display()))?;
     mf.machine
-        .cvq()
         .check()
-        .map_err(|e| anyhow!("{}: bad state quantizer: {e}", path.display()))?;
+        .map_err(|e| anyhow!("{}: inconsistent machine: {e}", path.display()))?;
     if mf.machine.n_inputs() != mf.inputs.len() || mf.machine.n_outputs() != mf.outputs.len() {
         bail!("{}: the alphabets do not match the machine", path.display());
     }

@@ -276,6 +276,58 @@ impl Ssm {
         self.groups.iter().all(|g| g.h_y == 0.0 && g.h_q == 0.0)
     }
 
+    /// Checks the invariants of a table read from a file, so that parsing cannot index out of
+    /// range: row offsets, group ranges, symbols and states in range, probabilities in [0, 1].
+    pub fn check(&self) -> Result<(), String> {
+        if self.state_start.len() != self.n_states + 1 || self.state_start.first() != Some(&0) {
+            return Err("state rows do not match the number of states".into());
+        }
+        if self.state_start.windows(2).any(|w| w[0] > w[1])
+            || *self.state_start.last().unwrap_or(&0) as usize != self.groups.len()
+        {
+            return Err("state rows are not monotone".into());
+        }
+        for q in 0..self.n_states {
+            let gs = self.groups_of(q);
+            if gs.windows(2).any(|w| w[0].x >= w[1].x) {
+                return Err(format!("state {q}: inputs not strictly sorted"));
+            }
+            for g in gs {
+                if g.x as usize >= self.n_inputs
+                    || g.start > g.end
+                    || g.end as usize > self.edges.len()
+                    || g.start == g.end
+                {
+                    return Err(format!("state {q}, input {}: bad transition range", g.x));
+                }
+                for e in self.edges_of(g) {
+                    if e.next as usize >= self.n_states
+                        || e.y as usize >= self.n_outputs
+                        || !(0.0..=1.0).contains(&e.p)
+                    {
+                        return Err(format!("state {q}, input {}: bad transition", g.x));
+                    }
+                }
+            }
+        }
+        if self.moore {
+            if self.out_start.len() != self.n_states + 1
+                || self.out_start.windows(2).any(|w| w[0] > w[1])
+                || *self.out_start.last().unwrap_or(&0) as usize != self.outs.len()
+            {
+                return Err("Moore output rows are inconsistent".into());
+            }
+            if self
+                .outs
+                .iter()
+                .any(|o| o.y as usize >= self.n_outputs || !(0.0..=1.0).contains(&o.p))
+            {
+                return Err("bad Moore output".into());
+            }
+        }
+        Ok(())
+    }
+
     /// Number of observed (q, x) pairs.
     pub fn n_groups(&self) -> usize {
         self.groups.len()
@@ -376,6 +428,19 @@ impl Machine {
 
     pub fn ssm(&self) -> &Ssm {
         &self.ssm
+    }
+    /// Checks a machine read from a file (see [`Ssm::check`] and [`Cvq::check`]).
+    pub fn check(&self) -> Result<(), String> {
+        self.ssm.check()?;
+        self.cvq.check()?;
+        if self.cvq.n_states() != self.ssm.n_states()
+            || self.cvq.dim() != self.state_dim
+            || self.state_vectors.len() != self.ssm.n_states() * self.state_dim
+            || self.state_counts.len() != self.ssm.n_states()
+        {
+            return Err("the state quantizer, state vectors and table disagree".into());
+        }
+        Ok(())
     }
     pub fn cvq(&self) -> &Cvq {
         &self.cvq

@@ -53,6 +53,31 @@ impl StateDist {
     pub fn entropy(&self) -> f64 {
         entropy(self.probs.iter().copied())
     }
+    /// Keeps at most `max_len` states, the most probable, dropping those below `min_p`, and
+    /// renormalises: bounds the cost of long rollouts on stochastic machines.
+    pub fn prune(&mut self, min_p: f64, max_len: usize) {
+        if self.states.len() <= max_len && self.probs.iter().all(|&p| p >= min_p) {
+            return;
+        }
+        let mut pairs: Vec<(u32, f64)> = self
+            .states
+            .iter()
+            .copied()
+            .zip(self.probs.iter().copied())
+            .filter(|p| p.1 >= min_p)
+            .collect();
+        if pairs.len() > max_len {
+            pairs.sort_unstable_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            pairs.truncate(max_len);
+        }
+        if pairs.is_empty() {
+            return;
+        }
+        pairs.sort_unstable_by_key(|p| p.0);
+        let mass: f64 = pairs.iter().map(|p| p.1).sum();
+        self.states = pairs.iter().map(|p| p.0).collect();
+        self.probs = pairs.iter().map(|p| p.1 / mass).collect();
+    }
 }
 
 /// The result of feeding one input symbol.
@@ -408,6 +433,17 @@ mod tests {
     }
 
     #[test]
+    fn pruning_keeps_the_most_probable_states() {
+        let mut d = StateDist {
+            states: vec![1, 4, 7, 9],
+            probs: vec![0.1, 0.4, 0.3, 0.2],
+        };
+        d.prune(0.15, 2);
+        assert_eq!(d.states, vec![4, 7]);
+        assert!((d.prob(4) - 4.0 / 7.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn filtering_conditions_on_the_observed_output() {
         let m = branching_machine();
         let states = [0.0, 0.0, 0.0];
@@ -445,7 +481,12 @@ mod tests {
         let json = serde_json::to_string(&ex.machine).unwrap();
         let back: Machine = serde_json::from_str(&json).unwrap();
         assert_eq!(back, ex.machine);
-        assert!(back.cvq().check().is_ok());
+        assert!(back.check().is_ok());
+        // A corrupted file is refused, not parsed into a panic.
+        let bad = json.replacen("\"next\":0", "\"next\":99", 1);
+        assert_ne!(bad, json);
+        let broken: Machine = serde_json::from_str(&bad).unwrap();
+        assert!(broken.check().is_err());
         let a = parse_sequence(&ex.machine, &train.states, &train.inputs, None, false);
         let b = parse_sequence(&back, &train.states, &train.inputs, None, false);
         assert_eq!(a, b);
