@@ -775,16 +775,6 @@ pub fn extract(
         }
         let e = ssm.entropy();
         let sc = score(&om, &work, &ssm);
-        if std::env::var_os("SSM_TRACE").is_some() {
-            eprintln!(
-                "it {it}: splits {splits}, {split_states} -> {} states, {} groups, {} edges, merged {merged}, entropy {e:.4}, score {sc:.2} (best {:.2} @{})",
-                ssm.n_states(),
-                ssm.n_groups(),
-                ssm.n_transitions(),
-                best.0,
-                best.2
-            );
-        }
         history.push(IterationStats {
             iteration: it,
             split_states,
