@@ -346,8 +346,9 @@ pub fn format_table(rows: &[RunResult], tolerance: Option<f64>) -> String {
     line("symb i/o", &|r| {
         format!("{}/{}", r.input_symbols, r.output_symbols)
     });
-    line("bits pl.", &|r| format!("{:.3}", r.logloss_plain));
-    line("bits flt", &|r| format!("{:.3}", r.logloss_filter));
+    // `+ 0.0` turns a −0 into 0; the floor of impossible outputs can exceed the column.
+    line("bits pl.", &|r| format!(" {:.3}", r.logloss_plain + 0.0));
+    line("bits flt", &|r| format!(" {:.3}", r.logloss_filter + 0.0));
     line("reanch.", &|r| format!("{:.3}", r.reanchor_rate));
     if let Some(tol) = tolerance {
         let worst = rows.iter().map(RunResult::max_error).fold(0.0, f64::max);
