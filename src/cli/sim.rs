@@ -69,6 +69,10 @@ pub struct SimSummary {
     pub all_finite: bool,
     pub seconds: f64,
     pub trials_per_second: f64,
+    /// CPU time of the simulating thread (Linux only, else absent): on a machine shared with
+    /// other jobs this, not the wall clock, says what one core can do.
+    pub cpu_seconds: Option<f64>,
+    pub trials_per_cpu_second: Option<f64>,
 }
 
 impl SimSummary {
@@ -93,6 +97,9 @@ impl SimSummary {
             self.seconds,
             self.trials_per_second
         ));
+        if let (Some(c), Some(r)) = (self.cpu_seconds, self.trials_per_cpu_second) {
+            s.push_str(&format!("{c:.2} s of CPU, {r:.1} trials per CPU second\n"));
+        }
         s.push_str("by start pose [sliding flipping tilting]:");
         for (k, c) in self.by_start_pose.iter().enumerate() {
             if k % 6 == 0 {
@@ -118,6 +125,7 @@ pub fn simulate(
     let mut max_sink: f64 = 0.0;
     let mut all_finite = true;
     let mut sim_time = 0.0;
+    let cpu0 = thread_cpu_seconds();
     for _ in 0..n {
         let action = sim.action_space().sample(&mut rng);
         let trial_seed: u64 = rng.random();
@@ -137,6 +145,10 @@ pub fn simulate(
         }
         trials.push(trial);
     }
+    let cpu = match (cpu0, thread_cpu_seconds()) {
+        (Some(a), Some(b)) if b > a => Some(b - a),
+        _ => None,
+    };
     let mut behaviors = std::collections::BTreeMap::new();
     for b in Behavior::ALL {
         behaviors.insert(b.as_str().to_string(), 0);
@@ -163,8 +175,18 @@ pub fn simulate(
         } else {
             0.0
         },
+        cpu_seconds: cpu,
+        trials_per_cpu_second: cpu.map(|c| n as f64 / c),
     };
     (trials, summary)
+}
+
+/// CPU time consumed by the calling thread so far, from Linux's schedstat (nanoseconds on
+/// CPU). It includes the small bookkeeping around each simulation (labelling, noise).
+fn thread_cpu_seconds() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &PathBuf, what: &str) -> anyhow::Result<T> {
