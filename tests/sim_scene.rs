@@ -166,3 +166,39 @@ fn trials_across_the_action_space_are_sane() {
         );
     }
 }
+
+/// Each behaviour owns a third of the start poses, whatever the angle: over random actions
+/// each is about a third of the trials (the issue asks for at least 10% each).
+#[test]
+fn each_behaviour_owns_two_height_rows() {
+    let sim = polyflap();
+    let expected = [
+        Behavior::Sliding,
+        Behavior::Sliding,
+        Behavior::Flipping,
+        Behavior::Flipping,
+        Behavior::Tilting,
+        Behavior::Tilting,
+    ];
+    let mut wrong = Vec::new();
+    for (row, want) in expected.iter().enumerate() {
+        for col in 0..3 {
+            for angle in [62.0, 90.0, 118.0] {
+                let a = Action {
+                    start_pose: start(row, col),
+                    angle_deg: angle,
+                };
+                let got = sim.run(&a, 0).behavior.unwrap();
+                if got != *want {
+                    wrong.push((row, col, angle, got));
+                }
+            }
+        }
+    }
+    // At 0.95 of the height a few oblique pushes flip instead (see the scene docs).
+    assert!(wrong.len() <= 3, "{wrong:?}");
+    assert!(
+        wrong.iter().all(|w| w.0 == 4 && w.3 == Behavior::Flipping),
+        "{wrong:?}"
+    );
+}
