@@ -31,7 +31,7 @@ use crate::trial::{Behavior, Trial};
 pub const SYMBOLS: [f64; 5] = [-1.0, 1.0, 0.0, -0.5, 0.5];
 
 /// Thresholds of the labelling. Per-step values are per *recorded* step, so they depend on
-/// the record rate (the defaults suit the simulator's 30 Hz).
+/// the record rate (the defaults suit the simulator's 24 Hz).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct LabelThresholds {
@@ -49,7 +49,7 @@ pub struct LabelThresholds {
 
 impl Default for LabelThresholds {
     /// 0.3 mm and 0.3° per step for stillness — under a tracker's noise and well under the
-    /// 2.2 mm per step the finger pushes at; 0.5° per step of θ; 45° to flip (the polyflap and
+    /// 2.7 mm per step the finger pushes at; 0.5° per step of θ; 45° to flip (the polyflap and
     /// the box end at 90° when they fall over); 6° for a tilt (sliding rocks the polyflap by
     /// well under 2°).
     fn default() -> Self {

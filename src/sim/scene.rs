@@ -41,9 +41,10 @@
 //!
 //! **Timing**: a 120 Hz physics step (rapier's default 60 Hz lets a falling plate reach
 //! further into the table; at 120 Hz the deepest penetration measured over 500 trials is
-//! ≈ 0.15 mm); poses are recorded at 30 Hz (a tracker's frame rate, thesis ch. 3) while the
-//! finger moves 10 cm at 6.5 cm/s (1.54 s, 46 steps), then until the object rests (0.1 s below
-//! 5 mm/s and 0.1 rad/s) or at most 1.5 s more: trials have 50–65 steps.
+//! ≈ 0.15 mm); poses are recorded at 24 Hz (a tracker's frame rate, thesis ch. 3: 25–50 Hz; 24 divides
+//! the physics rate) while the finger moves 10 cm at 6.5 cm/s (1.54 s, 37 steps), then until the object rests (0.1 s below
+//! 5 mm/s and 0.1 rad/s) or at most 1.5 s more: trials have 40–52 steps,
+//! about the ~40 a learner is sized for.
 use serde::{Deserialize, Serialize};
 
 use crate::features::LabelThresholds;
@@ -170,7 +171,7 @@ impl Default for SceneConfig {
             angle_min_deg: 60.0,
             angle_max_deg: 120.0,
             dt: 1.0 / 120.0,
-            record_hz: 30.0,
+            record_hz: 24.0,
             rest_speed: 0.005,
             rest_angular_speed: 0.1,
             rest_time: 0.1,
@@ -354,7 +355,7 @@ mod tests {
     fn defaults_are_valid_and_checked() {
         let cfg = SceneConfig::default();
         assert_eq!(cfg.validate(), Ok(()));
-        assert_eq!(cfg.steps_per_record(), 4);
+        assert_eq!(cfg.steps_per_record(), 5);
         let bad = SceneConfig {
             record_hz: 70.0,
             ..SceneConfig::default()
