@@ -6,6 +6,9 @@
 
 pub mod cli;
 pub mod experiments;
+pub mod features;
+pub mod geometry;
 pub mod io;
+pub mod sim;
 pub mod ssm;
 pub mod trial;

@@ -24,6 +24,8 @@ enum Command {
         #[command(subcommand)]
         which: Experiment,
     },
+    /// Simulate random pushes in the rapier3d scene and write them as JSON lines.
+    Sim(pushlearn::cli::sim::SimArgs),
 }
 
 #[derive(Subcommand)]
@@ -40,5 +42,6 @@ fn main() -> anyhow::Result<()> {
         Command::Experiment { which } => match which {
             Experiment::Automaton(args) => Ok(pushlearn::experiments::automaton::run(&args)?),
         },
+        Command::Sim(args) => pushlearn::cli::sim::run(args),
     }
 }

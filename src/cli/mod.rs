@@ -2,3 +2,4 @@
 //! runs them on files. Kept in the library so tests can call them directly.
 pub mod extract;
 pub mod parse;
+pub mod sim;
