@@ -379,13 +379,19 @@ fn separation(pts: &[u32], split: &[(u32, u64)], plan: &Plan) -> f64 {
         *by_class.entry(c).or_default() += 1;
         *by_child.entry(k).or_default() += 1;
     }
-    let h_class = entropy_of_counts(by_class.values().copied());
+    // Sorted counts: the sums must not depend on the hash order (same input, same bytes out).
+    let sorted = |v: Vec<u64>| {
+        let mut v = v;
+        v.sort_unstable();
+        v
+    };
+    let h_class = entropy_of_counts(sorted(by_class.into_values().collect()).into_iter());
     if h_class <= 0.0 {
         return 1.0;
     }
     // H(class | child) = H(child, class) − H(child).
-    let h_cond =
-        entropy_of_counts(joint.values().copied()) - entropy_of_counts(by_child.values().copied());
+    let h_cond = entropy_of_counts(sorted(joint.into_values().collect()).into_iter())
+        - entropy_of_counts(sorted(by_child.into_values().collect()).into_iter());
     (1.0 - h_cond / h_class).clamp(0.0, 1.0)
 }
 

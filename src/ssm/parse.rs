@@ -479,6 +479,18 @@ mod tests {
         )
         .unwrap();
         let json = serde_json::to_string(&ex.machine).unwrap();
+        // Deterministic: the same data give the same bytes.
+        let again = extract(
+            std::slice::from_ref(&train),
+            2,
+            3,
+            4,
+            &ExtractParams::default(),
+        );
+        assert_eq!(
+            serde_json::to_string(&again.unwrap().machine).unwrap(),
+            json
+        );
         let back: Machine = serde_json::from_str(&json).unwrap();
         assert_eq!(back, ex.machine);
         assert!(back.check().is_ok());
