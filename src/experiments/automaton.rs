@@ -133,6 +133,25 @@ pub enum AutomatonError {
     Quantizer(#[from] QuantizerError),
     #[error("{0}")]
     Io(String),
+    #[error("invalid argument: {0}")]
+    BadArgs(String),
+}
+
+fn check_args(args: &AutomatonArgs) -> Result<(), AutomatonError> {
+    let bad = |m: String| Err(AutomatonError::BadArgs(m));
+    if let Some(p) = args.points.iter().find(|&&p| p < 3) {
+        return bad(format!("--points {p}: at least 3 points are needed"));
+    }
+    if args.test_points < 3 {
+        return bad(format!("--test-points {}: at least 3", args.test_points));
+    }
+    if let Some(s) = args.sigmas.iter().find(|s| !s.is_finite() || **s < 0.0) {
+        return bad(format!("--sigmas {s}: must be finite and ≥ 0"));
+    }
+    if let Some(x) = args.xs.iter().find(|x| !(0.0..=1.0).contains(*x)) {
+        return bad(format!("--xs {x}: must be in [0, 1]"));
+    }
+    Ok(())
 }
 
 /// One (points, σ, x) run.
@@ -208,6 +227,7 @@ pub fn run_one(
     x: f64,
     args: &AutomatonArgs,
 ) -> Result<RunResult, AutomatonError> {
+    check_args(args)?;
     let t0 = std::time::Instant::now();
     let seed = args
         .seed
@@ -367,6 +387,7 @@ pub fn format_table(rows: &[RunResult], tolerance: Option<f64>) -> String {
 
 /// `pushlearn experiment automaton`.
 pub fn run(args: &AutomatonArgs) -> Result<(), AutomatonError> {
+    check_args(args)?;
     std::fs::create_dir_all(&args.out_dir)
         .map_err(|e| AutomatonError::Io(format!("{}: {e}", args.out_dir.display())))?;
     println!(
