@@ -3,11 +3,15 @@
 //!
 //! Readings of what the thesis leaves open (the garbled lines 12 and 16 of Alg. 4 included):
 //! - Split data of state q (Alg. 4): the input x_max with the highest output entropy
-//!   H(Y|q, x) if any is > 0 — its vectors s(t) are labelled with their label ⟨y(t−1), y(t)⟩
-//!   and the new model vectors carry those labels (Eq. 32); else the input with the highest
-//!   next-state entropy H(Q|q, x) — its vectors are classed by next state and the model vectors
-//!   are wildcards. Moore machines split on output using every event leaving q (their output
-//!   does not depend on the input).
+//!   H(Y|q, x) if any is > 0, else the input with the highest next-state entropy H(Q|q, x).
+//!   Moore machines split on output using every event leaving q (their output does not depend
+//!   on the input).
+//! - Output splits, geometry first: the vectors are classed by output y(t) with wildcard model
+//!   vectors (Jacobsson's CVQ); when the routing removes less than
+//!   [`ExtractParams::geometric_separation`] of the class entropy — the symmetry problem of
+//!   Fig. 26, vectors at the same place with different futures — the thesis's label split is
+//!   used instead: classes by label ⟨y(t−1), y(t)⟩, model vectors carrying it (Eqs. 30–32).
+//!   Next-state splits: classes by next state, wildcard model vectors.
 //! - The vectors of q that are not split data (other inputs, ends of sequences) get one more,
 //!   wildcard, model vector: their mean. Without it they would fall to whichever labelled model
 //!   vector is nearest and pollute its state (e.g. the b and c vectors of the noisy automaton
@@ -24,9 +28,9 @@
 //! - Merging (Alg. 5 lines 9–12): the UNDI sets of the split machine (see `undi`) are merged
 //!   (`merge_cvq`) every iteration.
 //! - Improvement (Alg. 5 line 13; DESIGN §4 leaves it to us): a lower description length of
-//!   the training outputs (see `score`): the filtering parser's log-loss plus ½·log2 N bits per
-//!   free transition probability, or the same with fewer states. DESIGN's first suggestion, the total conditional
-//!   entropy Σ p(q,x)·[H(Y|q,x) + H(Q|q,x)], is reported per iteration but does not work as the
+//!   the training outputs (see `score`): the filtering parser's log-loss plus ½·log2 N bits
+//!   per free transition probability, or the same with fewer states. DESIGN's first
+//!   suggestion, the total conditional entropy Σ p(q,x)·[H(Y|q,x) + H(Q|q,x)], is reported per iteration but does not work as the
 //!   measure: splitting the *targets* of transitions raises H(Q|q,x), so on a stochastic source
 //!   the first splits all look worse (measured: a 50-state stochastic Mealy source stopped at
 //!   one state), and label-constrained splits make H(Y|q,x) zero by construction. The loop
