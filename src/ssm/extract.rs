@@ -52,7 +52,8 @@ pub struct ExtractParams {
     pub moore: bool,
     /// Iterations without improvement before stopping (Def. 24; thesis: 5).
     pub tau: usize,
-    /// Stop once the machine has this many states (memory cap).
+    /// Stop once the machine has this many states (memory cap; the split of one leaf may
+    /// overshoot it, no further leaf is split once it is reached).
     pub max_states: usize,
     /// Stop after this much wall-clock time.
     pub max_seconds: f64,
@@ -1036,6 +1037,34 @@ mod tests {
             0
         );
         assert_eq!(w.cvq.nodes().len(), 1);
+    }
+
+    #[test]
+    fn the_state_cap_stops_the_loop() {
+        let delta = vec![
+            vec![1, 2, 0],
+            vec![3, 0, 4],
+            vec![4, 1, 2],
+            vec![0, 3, 1],
+            vec![2, 4, 3],
+        ];
+        let lambda = vec![
+            vec![0, 1, 0],
+            vec![1, 0, 0],
+            vec![0, 0, 1],
+            vec![1, 1, 0],
+            vec![0, 1, 1],
+        ];
+        let seqs = mealy_sequences(&delta, &lambda, 60, 30, 0.05, 2);
+        let p = ExtractParams {
+            max_states: 2,
+            ..ExtractParams::default()
+        };
+        let ex = extract(&seqs, 3, 3, 2, &p).unwrap();
+        assert_eq!(ex.stop, StopReason::MaxStates);
+        // One leaf's split may overshoot the cap; no further leaf is split after it.
+        assert!(ex.history.iter().all(|h| h.splits <= 1), "{:?}", ex.history);
+        assert!(!ex.machine.is_deterministic());
     }
 
     #[test]
