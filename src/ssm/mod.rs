@@ -20,6 +20,30 @@
 //! The CVQ label of the state vector s(t) is the pair ⟨y(t−1), y(t)⟩ of the outputs around it
 //! (Eqs. 30–32, our reading of DESIGN §4), with [`NO_OUTPUT`] standing for the missing y(−1)
 //! of the first vector and y(n) of the last one.
+//!
+//! ## Use (what the learner does)
+//! ```
+//! use pushlearn::ssm::{extract, ExtractParams, Sequence};
+//! // Parity: input bits, output the parity after the input, state vector = parity before it.
+//! let bits = [1, 0, 1, 1, 0, 0, 1, 0, 1, 1, 1, 0];
+//! let (mut states, mut outputs, mut parity) = (vec![0.0], vec![], 0);
+//! for &b in &bits {
+//!     parity ^= b;
+//!     outputs.push(parity);
+//!     states.push(parity as f64);
+//! }
+//! let seq = Sequence { states, inputs: bits.to_vec(), outputs };
+//! let ex = extract(&[seq], 1, 2, 2, &ExtractParams::default()).unwrap();
+//! let m = &ex.machine;
+//! assert_eq!(m.n_states(), 2);
+//! // One-step prediction: place s(0), feed x(0); long-term: keep stepping, computing the next
+//! // input from `m.expected_state(&d)` (Λ_s⁻¹) where the input depends on the state (Eq. 38).
+//! let d = m.start(&[0.0]);
+//! let p = m.step(&d, 1);
+//! assert_eq!(p.outputs, vec![(1, 1.0)]);
+//! let d = if p.vanished { m.reanchor(&[1.0]) } else { p.next };
+//! assert_eq!(m.expected_state(&d), vec![1.0]);
+//! ```
 pub mod cvq;
 pub mod export;
 pub mod extract;
