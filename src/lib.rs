@@ -8,5 +8,7 @@ pub mod cli;
 pub mod experiments;
 pub mod features;
 pub mod geometry;
+pub mod io;
+pub mod quantize;
 pub mod sim;
 pub mod trial;
