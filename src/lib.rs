@@ -9,6 +9,7 @@ pub mod experiments;
 pub mod features;
 pub mod geometry;
 pub mod io;
+pub mod quantize;
 pub mod sim;
 pub mod ssm;
 pub mod trial;

@@ -19,6 +19,8 @@ enum Command {
     Extract(pushlearn::cli::extract::ExtractArgs),
     /// Predict each step's output distribution of a sequences file with a machine.
     Parse(pushlearn::cli::parse::ParseArgs),
+    /// Train a RobustGNG quantizer on a CSV file of points; print a JSON summary.
+    Quantize(pushlearn::cli::quantize::QuantizeArgs),
     /// Run one of the thesis's experiments and print its tables.
     Experiment {
         #[command(subcommand)]
@@ -32,6 +34,8 @@ enum Command {
 enum Experiment {
     /// The noisy automaton of §6.1: Tables 5 and 6 reconstructed from the parser.
     Automaton(pushlearn::experiments::automaton::AutomatonArgs),
+    /// The thesis's synthetic quantization tables (Tables 2 and 3, Figs. 22-25).
+    Synthetic(pushlearn::cli::quantize::SyntheticArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,8 +43,10 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Extract(args) => pushlearn::cli::extract::run_extract(&args),
         Command::Parse(args) => pushlearn::cli::parse::run_parse(&args),
+        Command::Quantize(args) => pushlearn::cli::quantize::run_quantize(&args),
         Command::Experiment { which } => match which {
             Experiment::Automaton(args) => Ok(pushlearn::experiments::automaton::run(&args)?),
+            Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
         },
         Command::Sim(args) => pushlearn::cli::sim::run(args),
     }

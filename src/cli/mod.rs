@@ -2,4 +2,5 @@
 //! runs them on files. Kept in the library so tests can call them directly.
 pub mod extract;
 pub mod parse;
+pub mod quantize;
 pub mod sim;

@@ -1,9 +1,10 @@
 //! The seam between vector data and the symbol-based machine core: a quantizer maps a vector
 //! to a symbol and back to a prototype (Λ and Λ⁻¹ of the thesis's input and output spaces).
 //!
-//! RobustGNG (`crate::quantize`, issue 2) is the quantizer of the thesis; [`NearestPrototype`]
-//! is a fixed set of prototypes (e.g. the known means of a synthetic source), useful to tell
-//! the machine's errors from the quantizer's.
+//! RobustGNG (`crate::quantize`) is the quantizer of the thesis: [`fit_robust_gng`] fits it and
+//! keeps its prototypes as a [`NearestPrototype`] (quantization is nearest prototype either
+//! way, and the machine file needs nothing more). A [`NearestPrototype`] on fixed prototypes
+//! (e.g. the known means of a synthetic source) tells the machine's errors from the quantizer's.
 use serde::{Deserialize, Serialize};
 
 /// A vector quantizer as the machine layer needs it.
@@ -107,12 +108,23 @@ pub fn fit_robust_gng(
     epsilon: Option<f64>,
     seed: u64,
 ) -> Result<NearestPrototype, QuantizerError> {
-    let _ = (rows, dim, preset, kappa, epsilon, seed);
-    Err(QuantizerError(
-        "RobustGNG (issue 2) is not merged into this build yet; use string symbols, or the \
-         oracle quantizer of the automaton experiment"
-            .into(),
-    ))
+    use crate::quantize::{Params, Points, RobustGng};
+    let mut params = match preset {
+        GngPreset::Synthetic => Params::synthetic(),
+        GngPreset::RobotInput => Params::robot_input(),
+        GngPreset::RobotOutput => Params::robot_output(),
+    };
+    if let Some(k) = kappa {
+        params.kappa = k;
+    }
+    if let Some(e) = epsilon {
+        params.epsilon = e;
+    }
+    let points = Points::new(dim, rows.to_vec()).map_err(|e| QuantizerError(e.to_string()))?;
+    let gng = RobustGng::fit(&points, &params, seed).map_err(|e| QuantizerError(e.to_string()))?;
+    let prototypes: Vec<f64> = gng.prototypes().flatten().copied().collect();
+    NearestPrototype::new(dim, prototypes)
+        .ok_or_else(|| QuantizerError("RobustGNG returned no usable prototypes".into()))
 }
 
 #[cfg(test)]

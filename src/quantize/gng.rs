@@ -1,0 +1,1280 @@
+//! The RobustGNG graph and its training loop (thesis Algorithm 2, §4.1.1; DESIGN §3), warm
+//! start, and the quantizer queries.
+//!
+//! One presented sample x (`present_sample`): winner s1 and second s2; s1 records its
+//! inverse error (Eqs. 9–10) and recomputes its learning-rate factor (Eq. 11); its
+//! restricting distance is updated (Eq. 14); s1 and its neighbours move by Eq. 12 with the
+//! step capped by Eq. 13; s1–s2 are connected with age 0, s1's edges age by one, edges older
+//! than α are removed and a node left without edges by that removal is deleted.
+//!
+//! Every λ samples (an *evaluation*): MDL (Eqs. 19–20) is computed, the graph of minimal MDL
+//! is remembered, and the run stops when MDL has not decreased for T_m evaluations (Def. 14).
+//! When the network error has not decreased for T_e evaluations (Def. 12), the growth stage
+//! ends: inactive nodes (no data point in their Voronoi set) are deleted and a node is
+//! inserted next to q = argmax ⟨e_c⟩ (Eq. 16) at `w_q + 2⟨e_q⟩` (Eqs. 17–18), wired to q and
+//! its neighbour f of highest mean error, the edge q–f removed, the error histories of q, f
+//! and r cleared. Restricting distances of all nodes are re-initialised (Eq. 15) whenever
+//! nodes are added or deleted. At the end the minimal graph is restored and dislocated nodes
+//! are deleted by Eq. 21, one at a time (the most negative ΔMDL first) until none is left.
+//!
+//! Readings where the thesis is loose (see also `learning` and `params`):
+//! - Def. 12 ("the mean error of all nodes is not reduced after T_e epochs") is read on the
+//!   whole network: the harmonic mean of the (offset) distances of all data points to their
+//!   nearest prototypes, computed in the evaluation pass, has not reached a new minimum for
+//!   T_e evaluations since the last insertion. Per-node windowed means are too noisy for a
+//!   conjunction over hundreds of nodes: some node always has a fresh minimum.
+//! - Order inside a sample: the winner's history is updated first, so Eq. 11 at time t sees
+//!   e(t); then Eq. 14 gives d(t) used by Eq. 13; then the weights move (Eq. 12).
+//! - The initial history of the two start nodes is filled with the inverse of "the highest
+//!   distance among the data set", taken as the diagonal of the data's bounding box.
+//! - "Remove all nodes without any edge": only a node that loses its last edge in the
+//!   current step, and has not won since the last evaluation, is deleted. In high
+//!   dimensions with well-separated clusters the second-nearest node is nearly arbitrary, so
+//!   a small cluster's node often sees its edges age out between two of its own wins;
+//!   deleting it then threw away good nodes (an 18-D, 40-cluster set collapsed to 5 nodes).
+//!   A node that still wins reconnects at its next win; one that does not is removed by
+//!   this rule later or as inactive at the end of the growth stage. The two start nodes are
+//!   unconnected and stay. The graph never drops below 2 nodes while training; Eq. 21 may
+//!   leave a single node.
+//! - The inserted node starts on the data point of q's Voronoi set nearest to the Eq. 18
+//!   position `w_q + 2⟨e_q⟩`. In 2-D this is a small correction; in high dimensions the
+//!   Eq. 18 point of a node that covers several clusters lies in empty space (every
+//!   component is offset by about the typical distance), where the node wins nothing and
+//!   is deleted again.
+//! - Data are drawn uniformly with replacement, from a lexicographically sorted copy of the
+//!   data set, so the result depends only on the seed and the multiset of points.
+//! - The MDL history and the epoch count describe the most recent `fit`/`refit` call, so a
+//!   long-lived quantizer's serialised form does not grow with every warm start.
+//! - RNG: ChaCha8 seeded with `seed`, stream = number of previous `fit`/`refit` calls, so a
+//!   deserialised quantizer continues exactly as the original would.
+//!
+//! Cost: a presented sample is a brute-force two-nearest scan over the flat prototype array
+//! plus O(degree) work (Eq. 10's windows are running sums); an evaluation pass uses an
+//! exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples does not
+//! dominate on 5000 points; Eq. 15 uses at most 1000 strided points.
+use super::learning::{
+    self, harmonic_mean_error, insertion_offset, inverse_error, learning_quality, rate_factor,
+    restricted_step, restricting_update, sq_dist,
+};
+use super::mdl::{self, model_length, point_bits, two_nearest, vector_bits};
+use super::{Error, Params, Points};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Points used for Eq. 15 (see `Graph::reinit_restrict`).
+const RESTRICT_SAMPLE: usize = 1000;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+struct Edge {
+    to: u32,
+    age: u32,
+}
+
+/// The node state: everything that changes while training, cloned as the minimal graph.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Graph {
+    dim: usize,
+    /// Prototypes, row-major.
+    w: Vec<f64>,
+    /// Symmetric adjacency lists (each edge stored at both ends with the same age).
+    edges: Vec<Vec<Edge>>,
+    /// Restricting distances d_k (Eqs. 14–15).
+    restrict: Vec<f64>,
+    /// Ring buffers of the last θ+τ+1 inverse errors of each node (Eq. 10).
+    hist: Vec<f64>,
+    hist_cap: usize,
+    hist_pos: Vec<u32>,
+    hist_len: Vec<u32>,
+    /// Running sums of the current (lags 0..=θ) and previous (lags τ..=τ+θ) windows,
+    /// recomputed exactly whenever a ring wraps around.
+    sum_now: Vec<f64>,
+    sum_before: Vec<f64>,
+    /// Cached factor of Eq. 11 (in [0.1, 1]) from each node's current history.
+    rate: Vec<f64>,
+    /// Window means of 1/max(|x_k − w_k|, offset) and of x_k − w_k (Eq. 17), row-major.
+    vec_inv: Vec<f64>,
+    vec_signed: Vec<f64>,
+    vec_count: Vec<u32>,
+    /// Wins since the last evaluation (a node left without edges is only deleted when it
+    /// has not won in the current window).
+    recent_wins: Vec<u32>,
+}
+
+impl Graph {
+    /// `hist_cap` = θ + τ + 1.
+    fn new(dim: usize, hist_cap: usize) -> Graph {
+        Graph {
+            dim,
+            w: Vec::new(),
+            edges: Vec::new(),
+            restrict: Vec::new(),
+            hist: Vec::new(),
+            hist_cap,
+            hist_pos: Vec::new(),
+            hist_len: Vec::new(),
+            sum_now: Vec::new(),
+            sum_before: Vec::new(),
+            rate: Vec::new(),
+            vec_inv: Vec::new(),
+            vec_signed: Vec::new(),
+            vec_count: Vec::new(),
+            recent_wins: Vec::new(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.restrict.len()
+    }
+
+    fn proto(&self, i: usize) -> &[f64] {
+        &self.w[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// Append a node at `w`; its history is prefilled with `prefill` inverse errors or empty.
+    fn push_node(&mut self, w: &[f64], prefill: Option<f64>) -> usize {
+        self.w.extend_from_slice(w);
+        self.edges.push(Vec::new());
+        self.restrict.push(1.0);
+        match prefill {
+            Some(v) => {
+                self.hist.extend(std::iter::repeat_n(v, self.hist_cap));
+                self.hist_len.push(self.hist_cap as u32);
+            }
+            None => {
+                self.hist.extend(std::iter::repeat_n(0.0, self.hist_cap));
+                self.hist_len.push(0);
+            }
+        }
+        self.sum_now.push(0.0);
+        self.sum_before.push(0.0);
+        self.hist_pos.push(0);
+        self.rate.push(1.0);
+        self.vec_inv.extend(std::iter::repeat_n(0.0, self.dim));
+        self.vec_signed.extend(std::iter::repeat_n(0.0, self.dim));
+        self.vec_count.push(0);
+        self.recent_wins.push(0);
+        self.len() - 1
+    }
+
+    /// Forget a node's error history (Algorithm 2: e_r = e_q = e_f = 0).
+    fn clear_history(&mut self, i: usize) {
+        self.hist_len[i] = 0;
+        self.hist_pos[i] = 0;
+        self.sum_now[i] = 0.0;
+        self.sum_before[i] = 0.0;
+        self.rate[i] = 1.0;
+        self.vec_count[i] = 0;
+        self.vec_inv[i * self.dim..(i + 1) * self.dim].fill(0.0);
+        self.vec_signed[i * self.dim..(i + 1) * self.dim].fill(0.0);
+    }
+
+    /// Delete node `i`; the last node takes its index.
+    fn remove_node(&mut self, i: usize) {
+        let last = self.len() - 1;
+        let nbrs: Vec<u32> = self.edges[i].iter().map(|e| e.to).collect();
+        for j in nbrs {
+            self.edges[j as usize].retain(|e| e.to as usize != i);
+        }
+        if i != last {
+            let moved: Vec<u32> = self.edges[last].iter().map(|e| e.to).collect();
+            for j in moved {
+                for e in self.edges[j as usize].iter_mut() {
+                    if e.to as usize == last {
+                        e.to = i as u32;
+                    }
+                }
+            }
+        }
+        let d = self.dim;
+        let c = self.hist_cap;
+        swap_remove_chunk(&mut self.w, i, d);
+        swap_remove_chunk(&mut self.hist, i, c);
+        swap_remove_chunk(&mut self.vec_inv, i, d);
+        swap_remove_chunk(&mut self.vec_signed, i, d);
+        self.edges.swap_remove(i);
+        self.restrict.swap_remove(i);
+        self.hist_pos.swap_remove(i);
+        self.hist_len.swap_remove(i);
+        self.sum_now.swap_remove(i);
+        self.sum_before.swap_remove(i);
+        self.rate.swap_remove(i);
+        self.vec_count.swap_remove(i);
+        self.recent_wins.swap_remove(i);
+    }
+
+    /// Create the edge a–b or reset its age to 0.
+    fn connect(&mut self, a: usize, b: usize) {
+        for (x, y) in [(a, b), (b, a)] {
+            match self.edges[x].iter_mut().find(|e| e.to as usize == y) {
+                Some(e) => e.age = 0,
+                None => self.edges[x].push(Edge {
+                    to: y as u32,
+                    age: 0,
+                }),
+            }
+        }
+    }
+
+    fn disconnect(&mut self, a: usize, b: usize) {
+        self.edges[a].retain(|e| e.to as usize != b);
+        self.edges[b].retain(|e| e.to as usize != a);
+    }
+
+    /// Recompute node `i`'s window sums exactly.
+    fn resum(&mut self, i: usize, theta: usize, tau: usize) {
+        self.sum_now[i] = self.window_sum(i, 0, theta + 1).0;
+        self.sum_before[i] = self.window_sum(i, tau, tau + theta + 1).0;
+    }
+
+    /// Record a new inverse error of node `i` and update the two window sums.
+    fn push_inverse_error(&mut self, i: usize, v: f64, theta: usize, tau: usize) {
+        let c = self.hist_cap;
+        let pos = self.hist_pos[i] as usize;
+        let len = self.hist_len[i] as usize;
+        let ring = &mut self.hist[i * c..(i + 1) * c];
+        // Before the push, lag L sits at (pos − 1 − L) mod c; every lag grows by one.
+        let at = |lag: usize| (pos + c - 1 - lag) % c;
+        let mut now = self.sum_now[i] + v;
+        if len > theta {
+            now -= ring[at(theta)];
+        }
+        let mut before = self.sum_before[i];
+        if len >= tau {
+            before += ring[at(tau - 1)];
+        }
+        if len > tau + theta {
+            before -= ring[at(tau + theta)];
+        }
+        ring[pos] = v;
+        let next = (pos + 1) % c;
+        self.hist_pos[i] = next as u32;
+        if len < c {
+            self.hist_len[i] += 1;
+        }
+        self.sum_now[i] = now;
+        self.sum_before[i] = before;
+        if next == 0 {
+            // Bound the rounding drift of the running sums.
+            self.resum(i, theta, tau);
+        }
+    }
+
+    /// Sum and count of the inverse errors at lags `from..to` (lag 0 = newest) that exist.
+    fn window_sum(&self, i: usize, from: usize, to: usize) -> (f64, usize) {
+        let c = self.hist_cap;
+        let len = self.hist_len[i] as usize;
+        let to = to.min(len);
+        if from >= to {
+            return (0.0, 0);
+        }
+        let pos = self.hist_pos[i] as usize;
+        let ring = &self.hist[i * c..(i + 1) * c];
+        // Lag L sits at (pos − 1 − L) mod c: the window is one or two contiguous slices.
+        let newest = (pos + c - 1 - from) % c;
+        let count = to - from;
+        let s = if count <= newest + 1 {
+            ring[newest + 1 - count..=newest].iter().sum::<f64>()
+        } else {
+            let rest = count - (newest + 1);
+            ring[..=newest].iter().sum::<f64>() + ring[c - rest..].iter().sum::<f64>()
+        };
+        (s, count)
+    }
+
+    /// ⟨e_i(t)⟩ of Eq. 10 over the last θ+1 wins (0 without history).
+    fn mean_error(&self, i: usize, theta: usize) -> f64 {
+        let n = (self.hist_len[i] as usize).min(theta + 1);
+        harmonic_mean_error(self.sum_now[i], n)
+    }
+
+    /// Eq. 11's factor from ⟨e(t)⟩ and ⟨e(t−τ)⟩.
+    fn rate_from_history(&self, i: usize, theta: usize, tau: usize) -> f64 {
+        let len = self.hist_len[i] as usize;
+        let n = len.min(theta + 1);
+        let no = len.saturating_sub(tau).min(theta + 1);
+        let before = if no == 0 {
+            None
+        } else {
+            Some(harmonic_mean_error(self.sum_before[i], no))
+        };
+        rate_factor(learning_quality(
+            harmonic_mean_error(self.sum_now[i], n),
+            before,
+        ))
+    }
+
+    /// Eq. 15 for every node, over at most `RESTRICT_SAMPLE` points evenly strided through
+    /// the canonical (sorted) data: it runs after every insertion and deletion, and the
+    /// harmonic mean is an initial value that Eq. 14 adapts within a few wins anyway.
+    fn reinit_restrict(&mut self, data: &Points, offset: f64) {
+        let n = data.len();
+        let sample: std::borrow::Cow<'_, [f64]> = if n <= RESTRICT_SAMPLE {
+            std::borrow::Cow::Borrowed(data.as_slice())
+        } else {
+            let mut v = Vec::with_capacity(RESTRICT_SAMPLE * self.dim);
+            for j in 0..RESTRICT_SAMPLE {
+                v.extend_from_slice(data.row(j * n / RESTRICT_SAMPLE));
+            }
+            std::borrow::Cow::Owned(v)
+        };
+        for i in 0..self.len() {
+            let d = learning::initial_restricting_distance(&sample, self.proto(i), offset);
+            self.restrict[i] = d;
+        }
+    }
+
+    /// Index of the nearest prototype and its squared distance.
+    #[inline]
+    fn nearest(&self, x: &[f64]) -> (usize, f64) {
+        mdl::nearest(&self.w, self.dim, x)
+    }
+}
+
+/// w ← w + f·(x − w).
+#[inline]
+fn move_towards(w: &mut [f64], x: &[f64], f: f64) {
+    for (wk, xk) in w.iter_mut().zip(x) {
+        *wk += f * (xk - *wk);
+    }
+}
+
+fn swap_remove_chunk(v: &mut Vec<f64>, i: usize, width: usize) {
+    let n = v.len() / width;
+    if i + 1 != n {
+        let (head, tail) = v.split_at_mut((n - 1) * width);
+        head[i * width..(i + 1) * width].copy_from_slice(&tail[..width]);
+    }
+    v.truncate((n - 1) * width);
+}
+
+/// Why a `fit`/`refit` call stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// MDL did not decrease for T_m evaluations (Def. 14).
+    Stable,
+    /// The `max_epochs` safety cap was reached; the minimal graph so far is kept.
+    MaxEpochs,
+}
+
+/// What one `fit`/`refit` call did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitReport {
+    pub stop: StopReason,
+    /// Epochs of |D| samples presented (rounded up).
+    pub epochs: usize,
+    pub samples: u64,
+    pub evaluations: usize,
+    pub insertions: usize,
+    /// Nodes removed by the final Eq. 21 test.
+    pub dislocated_removed: usize,
+    pub nodes: usize,
+    pub mdl: f64,
+}
+
+/// The result of one evaluation pass over the data.
+struct Evaluation {
+    mdl: f64,
+    /// Harmonic mean of the offset distances to the nearest prototype (Def. 12 reading).
+    network_error: f64,
+    counts: Vec<usize>,
+}
+
+/// A RobustGNG quantizer: the graph, its parameters and its RNG position.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RobustGng {
+    params: Params,
+    seed: u64,
+    /// Number of `fit`/`refit` calls so far: the ChaCha stream of the next one.
+    calls: u64,
+    graph: Graph,
+    mdl_history: Vec<f64>,
+    epochs: usize,
+    total_samples: u64,
+}
+
+impl RobustGng {
+    /// Train a quantizer from two random nodes inside the data bounds until stable
+    /// (Algorithm 2).
+    pub fn fit(data: &Points, params: &Params, seed: u64) -> Result<RobustGng, Error> {
+        params.validate()?;
+        if data.is_empty() {
+            return Err(Error::Empty);
+        }
+        let canon = data.canonical();
+        let mut rng = rng_for(seed, 0);
+        let (lo, hi) = canon.bounds().ok_or(Error::Empty)?;
+        let diag = lo
+            .iter()
+            .zip(&hi)
+            .map(|(a, b)| (b - a) * (b - a))
+            .sum::<f64>()
+            .sqrt();
+        let mut graph = Graph::new(data.dim(), params.theta + params.tau + 1);
+        let prefill = inverse_error(diag, params.distance_offset);
+        for _ in 0..2 {
+            let w: Vec<f64> = lo
+                .iter()
+                .zip(&hi)
+                .map(|(&a, &b)| if b > a { rng.random_range(a..b) } else { a })
+                .collect();
+            let i = graph.push_node(&w, Some(prefill));
+            graph.resum(i, params.theta, params.tau);
+        }
+        let mut q = RobustGng {
+            params: params.clone(),
+            seed,
+            calls: 1,
+            graph,
+            mdl_history: Vec::new(),
+            epochs: 0,
+            total_samples: 0,
+        };
+        q.train(&canon, &mut rng);
+        Ok(q)
+    }
+
+    /// An untrained quantizer with the given prototypes, no edges and empty histories
+    /// (for crafted cases, benchmarks, and seeding a quantizer from known centres).
+    pub fn from_prototypes(prototypes: &Points, params: &Params, seed: u64) -> Result<Self, Error> {
+        params.validate()?;
+        if prototypes.is_empty() {
+            return Err(Error::Empty);
+        }
+        let mut graph = Graph::new(prototypes.dim(), params.theta + params.tau + 1);
+        for p in prototypes.rows() {
+            graph.push_node(p, None);
+        }
+        let mut q = RobustGng {
+            params: params.clone(),
+            seed,
+            calls: 0,
+            graph,
+            mdl_history: Vec::new(),
+            epochs: 0,
+            total_samples: 0,
+        };
+        q.graph
+            .reinit_restrict(&prototypes.canonical(), params.distance_offset);
+        Ok(q)
+    }
+
+    /// Warm start: continue training from the current graph on `data` (typically the old
+    /// data set plus a new trial's points) until stable again. On data that barely changed
+    /// this stops after about T_m evaluations without a lower MDL.
+    pub fn refit(&mut self, data: &Points) -> Result<FitReport, Error> {
+        self.params.validate()?;
+        if data.dim() != self.dim() {
+            return Err(Error::DimensionMismatch {
+                got: data.dim(),
+                expected: self.dim(),
+            });
+        }
+        if data.is_empty() {
+            return Err(Error::Empty);
+        }
+        let canon = data.canonical();
+        let mut rng = rng_for(self.seed, self.calls);
+        self.calls += 1;
+        Ok(self.train(&canon, &mut rng))
+    }
+
+    /// Eq. 21, recursively: delete the node whose removal lowers MDL most, until no removal
+    /// lowers it. Returns the number of nodes removed. Never removes the last node.
+    pub fn prune_dislocated(&mut self, data: &Points) -> usize {
+        if data.dim() != self.dim() || data.is_empty() {
+            return 0;
+        }
+        let canon = data.canonical();
+        self.prune_canonical(&canon)
+    }
+
+    fn prune_canonical(&mut self, canon: &Points) -> usize {
+        let mut removed = 0;
+        while self.graph.len() > 1 {
+            let deltas = mdl::dislocation_deltas(
+                canon,
+                &self.graph.w,
+                self.params.kappa,
+                self.params.epsilon,
+            );
+            let (f, &d) = deltas
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .expect("at least two nodes");
+            if d >= 0.0 {
+                break;
+            }
+            self.graph.remove_node(f);
+            removed += 1;
+        }
+        if removed > 0 {
+            self.graph
+                .reinit_restrict(canon, self.params.distance_offset);
+        }
+        removed
+    }
+
+    fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng) -> FitReport {
+        let p = self.params.clone();
+        let n = canon.len();
+        let lambda = p.lambda.unwrap_or(n).max(1) as u64;
+        let k_bits = vector_bits(canon, p.epsilon);
+        self.graph.reinit_restrict(canon, p.distance_offset);
+        self.mdl_history.clear();
+        let mut guesses = vec![u32::MAX; n];
+
+        let ev = self.evaluate(canon, k_bits, &mut guesses);
+        self.mdl_history.push(ev.mdl);
+        let mut best_mdl = ev.mdl;
+        let mut best_graph = self.graph.clone();
+        let mut since_best = 0usize;
+        let mut best_err = ev.network_error;
+        let mut since_err = 0usize;
+        let mut insertions = 0usize;
+        let max_samples = (p.max_epochs as u64).saturating_mul(n as u64);
+        // Def. 14 counts T_m in epochs; MDL is evaluated every λ samples.
+        let stable_after = ((p.t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
+        let mut t: u64 = 0;
+
+        let stop = loop {
+            if t >= max_samples {
+                break StopReason::MaxEpochs;
+            }
+            t += 1;
+            let x = canon.row(rng.random_range(0..n));
+            if self.present_sample(x) {
+                self.graph.reinit_restrict(canon, p.distance_offset);
+            }
+            if !t.is_multiple_of(lambda) {
+                continue;
+            }
+            let mut ev = self.evaluate(canon, k_bits, &mut guesses);
+            self.mdl_history.push(ev.mdl);
+            self.graph.recent_wins.fill(0);
+            if ev.mdl < best_mdl {
+                best_mdl = ev.mdl;
+                best_graph.clone_from(&self.graph);
+                since_best = 0;
+            } else {
+                since_best += 1;
+            }
+            if since_best >= stable_after {
+                break StopReason::Stable;
+            }
+            if ev.network_error < best_err {
+                best_err = ev.network_error;
+                since_err = 0;
+            } else {
+                since_err += 1;
+            }
+            if since_err < p.t_e {
+                continue;
+            }
+            // End of a growth stage: delete inactive nodes, then insert (Algorithm 2).
+            let mut deleted = false;
+            for i in (0..self.graph.len()).rev() {
+                if ev.counts[i] == 0 && self.graph.len() > 2 {
+                    self.graph.remove_node(i);
+                    deleted = true;
+                }
+            }
+            if deleted {
+                self.graph.reinit_restrict(canon, p.distance_offset);
+                ev = self.evaluate(canon, k_bits, &mut guesses);
+                self.mdl_history.push(ev.mdl);
+                if ev.mdl < best_mdl {
+                    best_mdl = ev.mdl;
+                    best_graph.clone_from(&self.graph);
+                    since_best = 0;
+                }
+            }
+            if self.graph.len() < p.max_nodes {
+                self.insert_node(&ev.counts, canon, &guesses);
+                self.graph.reinit_restrict(canon, p.distance_offset);
+                insertions += 1;
+            }
+            best_err = f64::INFINITY;
+            since_err = 0;
+        };
+
+        self.graph = best_graph;
+        let dislocated_removed = self.prune_canonical(canon);
+        self.epochs = t.div_ceil(n as u64) as usize;
+        self.total_samples += t;
+        FitReport {
+            stop,
+            epochs: self.epochs,
+            samples: t,
+            evaluations: self.mdl_history.len(),
+            insertions,
+            dislocated_removed,
+            nodes: self.len(),
+            mdl: mdl::mdl(canon, &self.graph.w, p.kappa, p.epsilon),
+        }
+    }
+
+    /// One inner step of Algorithm 2 for sample `x` (no evaluation, no insertion). Returns
+    /// whether a node was deleted (the caller re-initialises restricting distances).
+    pub fn present_sample(&mut self, x: &[f64]) -> bool {
+        let p = &self.params;
+        let g = &mut self.graph;
+        let dim = g.dim;
+        let off = p.distance_offset;
+        let (s1, d1sq, s2, _) = two_nearest(&g.w, dim, x);
+        let raw1 = d1sq.sqrt();
+        let delta1 = raw1 + off;
+        g.recent_wins[s1] = g.recent_wins[s1].saturating_add(1);
+
+        // Eqs. 9–11: the winner's history and learning-rate factor.
+        g.push_inverse_error(s1, 1.0 / delta1, p.theta, p.tau);
+        g.rate[s1] = g.rate_from_history(s1, p.theta, p.tau);
+        // Eq. 17's window (exponential after θ+1 wins).
+        let c = g.vec_count[s1] as f64;
+        let beta = 1.0 / (c + 1.0).min((p.theta + 1) as f64);
+        let ws1 = &g.w[s1 * dim..(s1 + 1) * dim];
+        let vi = &mut g.vec_inv[s1 * dim..(s1 + 1) * dim];
+        let vs = &mut g.vec_signed[s1 * dim..(s1 + 1) * dim];
+        for (((xk, wk), vi), vs) in x.iter().zip(ws1).zip(vi).zip(vs) {
+            let a = xk - wk;
+            *vi += beta * (1.0 / a.abs().max(off) - *vi);
+            *vs += beta * (a - *vs);
+        }
+        g.vec_count[s1] = g.vec_count[s1].saturating_add(1);
+
+        // Eqs. 13–14 and 12 for the winner.
+        let d_prev = g.restrict[s1];
+        let d_now = restricting_update(d_prev, delta1);
+        g.restrict[s1] = d_now;
+        if raw1 > 0.0 {
+            let sigma = restricted_step(d_prev, d_now, delta1, raw1);
+            let f = p.eta_winner * g.rate[s1] * sigma / raw1;
+            move_towards(&mut g.w[s1 * dim..(s1 + 1) * dim], x, f);
+        }
+        // Eqs. 13 and 12 for the neighbours (their d_k only changes when they win).
+        for e in 0..g.edges[s1].len() {
+            let j = g.edges[s1][e].to as usize;
+            let wj = &g.w[j * dim..(j + 1) * dim];
+            let raw = sq_dist(x, wj).sqrt();
+            if raw > 0.0 {
+                let dj = g.restrict[j];
+                let sigma = restricted_step(dj, dj, raw + off, raw);
+                let f = p.eta_neighbor * g.rate[j] * sigma / raw;
+                move_towards(&mut g.w[j * dim..(j + 1) * dim], x, f);
+            }
+        }
+
+        // Edges: connect s1–s2 (age 0), age s1's edges, drop those older than α.
+        if s2 != usize::MAX {
+            g.connect(s1, s2);
+        }
+        let mut orphans: Vec<usize> = Vec::new();
+        let mut i = 0;
+        while i < g.edges[s1].len() {
+            let j = g.edges[s1][i].to as usize;
+            let age = g.edges[s1][i].age + 1;
+            g.edges[s1][i].age = age;
+            if let Some(e) = g.edges[j].iter_mut().find(|e| e.to as usize == s1) {
+                e.age = age;
+            }
+            if age > p.alpha {
+                g.disconnect(s1, j);
+                if g.edges[j].is_empty() {
+                    orphans.push(j);
+                }
+            } else {
+                i += 1;
+            }
+        }
+        if g.edges[s1].is_empty() && !orphans.is_empty() {
+            orphans.push(s1);
+        }
+        orphans.retain(|&o| g.recent_wins[o] == 0);
+        orphans.sort_unstable();
+        orphans.dedup();
+        let mut deleted = false;
+        for &o in orphans.iter().rev() {
+            if g.len() > 2 {
+                g.remove_node(o);
+                deleted = true;
+            }
+        }
+        deleted
+    }
+
+    /// Eqs. 16–18: insert a node next to the node of highest mean error, snapped onto the
+    /// nearest data point of q's Voronoi set (`assign` holds each canonical point's nearest
+    /// prototype from the evaluation just done).
+    fn insert_node(&mut self, counts: &[usize], canon: &Points, assign: &[u32]) {
+        let theta = self.params.theta;
+        let off = self.params.distance_offset;
+        let g = &mut self.graph;
+        let dim = g.dim;
+        let errs: Vec<f64> = (0..g.len()).map(|i| g.mean_error(i, theta)).collect();
+        let q = if errs.iter().any(|&e| e > 0.0) {
+            argmax(&errs)
+        } else {
+            // No node has a history (only right after a warm start on crafted nodes):
+            // the node with the most points.
+            let c: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
+            argmax(&c)
+        };
+        let f = g.edges[q]
+            .iter()
+            .map(|e| e.to as usize)
+            .max_by(|&a, &b| errs[a].total_cmp(&errs[b]).then(b.cmp(&a)));
+        let mut offset = vec![0.0; dim];
+        if g.vec_count[q] > 0 {
+            insertion_offset(
+                &g.vec_inv[q * dim..(q + 1) * dim],
+                &g.vec_signed[q * dim..(q + 1) * dim],
+                &mut offset,
+            );
+        } else if let Some(f) = f {
+            for (o, (a, b)) in offset.iter_mut().zip(g.proto(f).iter().zip(g.proto(q))) {
+                *o = 0.5 * (a - b);
+            }
+        } else {
+            offset[0] = off;
+        }
+        let target: Vec<f64> = (0..dim).map(|k| g.w[q * dim + k] + offset[k]).collect();
+        let wr = canon
+            .rows()
+            .zip(assign)
+            .filter(|(_, a)| **a as usize == q)
+            .map(|(x, _)| (sq_dist(x, &target), x))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map_or(target.clone(), |(_, x)| x.to_vec());
+        let r = g.push_node(&wr, None);
+        g.connect(r, q);
+        g.clear_history(q);
+        if let Some(f) = f {
+            g.connect(r, f);
+            g.disconnect(q, f);
+            g.clear_history(f);
+        }
+    }
+
+    /// One pass over the data: MDL, the network error and the Voronoi counts. `guesses`
+    /// holds each point's nearest prototype from the previous pass (updated here).
+    fn evaluate(&self, canon: &Points, k_bits: f64, guesses: &mut [u32]) -> Evaluation {
+        let g = &self.graph;
+        let index = ProjectionIndex::new(&g.w, g.dim);
+        let mut counts = vec![0usize; g.len()];
+        let mut bits = 0.0;
+        let mut inv = 0.0;
+        for (x, guess) in canon.rows().zip(guesses.iter_mut()) {
+            let (i, d2) = index.nearest(&g.w, x, *guess as usize);
+            *guess = i as u32;
+            counts[i] += 1;
+            bits += point_bits(x, g.proto(i), self.params.epsilon);
+            inv += inverse_error(d2.sqrt(), self.params.distance_offset);
+        }
+        Evaluation {
+            mdl: model_length(k_bits, g.len(), canon.len()) + self.params.kappa * bits,
+            network_error: harmonic_mean_error(inv, canon.len()),
+            counts,
+        }
+    }
+
+    /// Number of prototypes M.
+    pub fn len(&self) -> usize {
+        self.graph.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.graph.len() == 0
+    }
+
+    pub fn dim(&self) -> usize {
+        self.graph.dim
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Replace the parameters used by later `refit` calls (for example a smaller `t_m` or
+    /// `max_epochs` for cheap warm starts). The graph is kept; θ and τ must stay as they
+    /// were, since the error histories are sized by them.
+    pub fn set_params(&mut self, params: Params) -> Result<(), Error> {
+        params.validate()?;
+        if params.theta != self.params.theta || params.tau != self.params.tau {
+            return Err(Error::HistoryWindow);
+        }
+        self.params = params;
+        Ok(())
+    }
+
+    pub fn prototype(&self, i: usize) -> &[f64] {
+        self.graph.proto(i)
+    }
+
+    pub fn prototypes(&self) -> impl Iterator<Item = &[f64]> {
+        self.graph.w.chunks_exact(self.graph.dim)
+    }
+
+    /// The graph's edges as index pairs (i < j).
+    pub fn edges(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for (i, es) in self.graph.edges.iter().enumerate() {
+            for e in es {
+                if i < e.to as usize {
+                    out.push((i, e.to as usize));
+                }
+            }
+        }
+        out
+    }
+
+    /// Index of the nearest prototype (brute force over the flat prototype array, no
+    /// allocation). `x` must have `dim()` components: a caller bug, not user input, so a
+    /// wrong length panics.
+    #[inline]
+    pub fn quantize(&self, x: &[f64]) -> usize {
+        debug_assert_eq!(x.len(), self.dim());
+        self.graph.nearest(x).0
+    }
+
+    /// Index of the nearest prototype and its Euclidean distance.
+    #[inline]
+    pub fn quantize_with_distance(&self, x: &[f64]) -> (usize, f64) {
+        debug_assert_eq!(x.len(), self.dim());
+        let (i, d2) = self.graph.nearest(x);
+        (i, d2.sqrt())
+    }
+
+    /// Mean squared quantization error: the mean over the points of the squared Euclidean
+    /// distance to the nearest prototype (0 for an empty set).
+    /// NaN when `data` has another dimension.
+    pub fn mse(&self, data: &Points) -> f64 {
+        if data.dim() != self.dim() {
+            return f64::NAN;
+        }
+        if data.is_empty() {
+            return 0.0;
+        }
+        data.rows().map(|x| self.graph.nearest(x).1).sum::<f64>() / data.len() as f64
+    }
+
+    /// MDL of Eq. 19 on `data` (NaN when `data` has another dimension).
+    pub fn mdl(&self, data: &Points) -> f64 {
+        if data.dim() != self.dim() {
+            return f64::NAN;
+        }
+        mdl::mdl(data, &self.graph.w, self.params.kappa, self.params.epsilon)
+    }
+
+    /// errorL of Eq. 20 on `data`, κ included (NaN when `data` has another dimension).
+    pub fn error_l(&self, data: &Points) -> f64 {
+        if data.dim() != self.dim() {
+            return f64::NAN;
+        }
+        mdl::error_length(data, &self.graph.w, self.params.kappa, self.params.epsilon)
+    }
+
+    /// normErrorL of Def. 15: errorL / N (0 for an empty set).
+    pub fn norm_error_l(&self, data: &Points) -> f64 {
+        if data.is_empty() {
+            0.0
+        } else {
+            self.error_l(data) / data.len() as f64
+        }
+    }
+
+    /// MDL at every evaluation of the most recent `fit`/`refit` call.
+    pub fn mdl_history(&self) -> &[f64] {
+        &self.mdl_history
+    }
+
+    /// Epochs (of |D| samples, rounded up) of the most recent `fit`/`refit` call.
+    pub fn epochs(&self) -> usize {
+        self.epochs
+    }
+
+    /// Samples presented over the quantizer's whole life.
+    pub fn total_samples(&self) -> u64 {
+        self.total_samples
+    }
+}
+
+/// Exact nearest-prototype search for a whole pass over the data. Prototypes are sorted by
+/// their projection on a fixed oblique unit direction u (oblique so that grid-like layouts
+/// do not stack many prototypes on one key). A query starts from a guess (the point's
+/// nearest prototype at the previous evaluation, an upper bound on the distance), then
+/// walks outwards from its own key and stops on a side once the key gap alone exceeds the
+/// best distance (|u·(x − w)| ≤ ‖x − w‖). Same answer as the brute-force scan, ties to the
+/// lower index.
+struct ProjectionIndex {
+    dim: usize,
+    u: Vec<f64>,
+    order: Vec<usize>,
+    keys: Vec<f64>,
+    /// Position of each prototype in `order`.
+    rank: Vec<usize>,
+}
+
+impl ProjectionIndex {
+    fn new(w: &[f64], dim: usize) -> ProjectionIndex {
+        let mut u: Vec<f64> = (0..dim).map(|k| 1.0 / (1.0 + 0.618 * k as f64)).collect();
+        let norm = u.iter().map(|v| v * v).sum::<f64>().sqrt();
+        u.iter_mut().for_each(|v| *v /= norm);
+        let m = w.len() / dim;
+        let key = |i: usize| -> f64 { (0..dim).map(|k| w[i * dim + k] * u[k]).sum() };
+        let mut pairs: Vec<(f64, usize)> = (0..m).map(|i| (key(i), i)).collect();
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut rank = vec![0; m];
+        for (pos, p) in pairs.iter().enumerate() {
+            rank[p.1] = pos;
+        }
+        ProjectionIndex {
+            dim,
+            u,
+            order: pairs.iter().map(|p| p.1).collect(),
+            keys: pairs.iter().map(|p| p.0).collect(),
+            rank,
+        }
+    }
+
+    /// (index, squared distance) of the nearest prototype; `guess` is any index (or
+    /// anything ≥ M for none).
+    fn nearest(&self, w: &[f64], x: &[f64], guess: usize) -> (usize, f64) {
+        let dim = self.dim;
+        let m = self.keys.len();
+        let kx: f64 = x.iter().zip(&self.u).map(|(a, b)| a * b).sum();
+        let mut best = usize::MAX;
+        let mut bd = f64::INFINITY;
+        let consider = |i: usize, best: &mut usize, bd: &mut f64| {
+            let d = sq_dist(x, &w[i * dim..(i + 1) * dim]);
+            if d < *bd || (d == *bd && i < *best) {
+                *bd = d;
+                *best = i;
+            }
+        };
+        // Walk outwards from the guess's position (inside the window, since its key gap
+        // is at most its distance) or from the query's own key position. A side stops at
+        // the first prototype beyond the query's key whose key gap exceeds the best
+        // distance; prototypes between the start and the query's key are always visited.
+        let (mut lo, mut hi) = if guess < m {
+            consider(guess, &mut best, &mut bd);
+            let p = self.rank[guess];
+            (p, p + 1)
+        } else {
+            let p = self.keys.partition_point(|&k| k < kx);
+            (p, p)
+        };
+        loop {
+            let mut moved = false;
+            if hi < m {
+                let g = self.keys[hi] - kx;
+                if g <= 0.0 || g * g <= bd {
+                    consider(self.order[hi], &mut best, &mut bd);
+                    hi += 1;
+                    moved = true;
+                } else {
+                    hi = m;
+                }
+            }
+            if lo > 0 {
+                let g = kx - self.keys[lo - 1];
+                if g <= 0.0 || g * g <= bd {
+                    consider(self.order[lo - 1], &mut best, &mut bd);
+                    lo -= 1;
+                    moved = true;
+                } else {
+                    lo = 0;
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+        (best, bd)
+    }
+}
+
+fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
+fn argmax(v: &[f64]) -> usize {
+    let mut best = 0;
+    for i in 1..v.len() {
+        if v[i] > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_distr::{Distribution, Normal};
+
+    /// `k` Gaussian clusters of `per` points, σ = 0.05, centres on a circle of radius 1.
+    fn mixture(k: usize, per: usize, seed: u64) -> Points {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = Normal::new(0.0, 0.05).unwrap();
+        let mut v = Vec::new();
+        for i in 0..per * k {
+            let a = (i % k) as f64 * std::f64::consts::TAU / k as f64;
+            v.push(a.cos() + n.sample(&mut rng));
+            v.push(a.sin() + n.sample(&mut rng));
+        }
+        Points::new(2, v).unwrap()
+    }
+
+    #[test]
+    fn a_small_mixture_gets_its_cluster_count() {
+        for (k, seed) in [(3, 1), (5, 2)] {
+            let data = mixture(k, 60, seed);
+            let q = RobustGng::fit(&data, &Params::synthetic(), seed).unwrap();
+            assert_eq!(q.len(), k, "seed {seed}");
+            // Each prototype sits on a centre: MSE ≈ 2σ² = 0.005.
+            assert!(q.mse(&data) < 0.008, "mse {}", q.mse(&data));
+            assert!(!q.mdl_history().is_empty());
+            assert!(q.epochs() >= Params::synthetic().t_m);
+        }
+    }
+
+    /// Well-separated 18-D clusters are all covered: the graph does not collapse to a few
+    /// nodes (it did, before orphan deletion spared nodes that still win). With 50 points
+    /// per cluster and ε = 10⁻³, MDL is allowed to spend more than one node per cluster:
+    /// a node on a single point saves ~4 bits per component against ~15 bits of model.
+    #[test]
+    fn separated_clusters_in_18_d_are_all_covered() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let n = Normal::new(0.0, 0.05).unwrap();
+        let centres: Vec<Vec<f64>> = (0..40)
+            .map(|_| (0..18).map(|_| rng.random_range(-1.5..1.5)).collect())
+            .collect();
+        let mut v = Vec::new();
+        for i in 0..40 * 50 {
+            for c in &centres[i % 40] {
+                v.push(c + n.sample(&mut rng));
+            }
+        }
+        let data = Points::new(18, v).unwrap();
+        let q = RobustGng::fit(&data, &Params::robot_input(), 1).unwrap();
+        assert!(q.len() >= 40);
+        for c in &centres {
+            let (_, d) = q.quantize_with_distance(c);
+            // σ√d ≈ 0.21: a prototype inside every cluster.
+            assert!(d < 0.4, "a cluster without a prototype: {d}");
+        }
+    }
+
+    #[test]
+    fn deterministic_for_a_seed_and_independent_of_row_order() {
+        let data = mixture(3, 50, 7);
+        let p = Params::synthetic();
+        let a = RobustGng::fit(&data, &p, 11).unwrap();
+        let b = RobustGng::fit(&data, &p, 11).unwrap();
+        assert_eq!(a, b);
+        let mut rows: Vec<Vec<f64>> = data.rows().map(|r| r.to_vec()).collect();
+        rows.reverse();
+        rows.swap(3, 40);
+        let shuffled = Points::from_rows(&rows).unwrap();
+        let c = RobustGng::fit(&shuffled, &p, 11).unwrap();
+        assert_eq!(a, c);
+        // Another seed is another run (RNG really used).
+        let d = RobustGng::fit(&data, &p, 12).unwrap();
+        assert_ne!(a.prototype(0), d.prototype(0));
+    }
+
+    #[test]
+    fn warm_start_keeps_a_good_graph_and_is_cheap() {
+        let p = Params::synthetic();
+        let mut data = mixture(4, 50, 3);
+        let mut q = RobustGng::fit(&data, &p, 5).unwrap();
+        assert_eq!(q.len(), 4);
+        let cold_epochs = q.epochs();
+        let mse_before = q.mse(&data);
+        // The data set grows by 40 points from the same clusters (like one more trial).
+        let more = mixture(4, 10, 99);
+        data.extend(&more).unwrap();
+        let report = q.refit(&data).unwrap();
+        assert_eq!(report.nodes, 4);
+        assert_eq!(q.len(), 4);
+        assert!(q.mse(&data) < 1.5 * mse_before + 1e-3);
+        // Stops on stability after about T_m epochs, not after a re-growth.
+        assert_eq!(report.stop, StopReason::Stable);
+        assert!(report.epochs <= p.t_m + 30, "{} epochs", report.epochs);
+        assert!(report.epochs < cold_epochs);
+        // A data set with a new cluster: the warm start grows the graph.
+        let mut v = data.as_slice().to_vec();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let n = Normal::new(0.0, 0.05).unwrap();
+        for _ in 0..50 {
+            v.push(3.0 + n.sample(&mut rng));
+            v.push(3.0 + n.sample(&mut rng));
+        }
+        let grown = Points::new(2, v).unwrap();
+        q.refit(&grown).unwrap();
+        assert_eq!(q.len(), 5);
+    }
+
+    #[test]
+    fn json_round_trip_gives_the_same_quantizer() {
+        let data = mixture(3, 40, 8);
+        let mut q = RobustGng::fit(&data, &Params::synthetic(), 1).unwrap();
+        let json = serde_json::to_string(&q).unwrap();
+        let mut back: RobustGng = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, q);
+        // And it continues exactly as the original would.
+        q.refit(&data).unwrap();
+        back.refit(&data).unwrap();
+        assert_eq!(back, q);
+    }
+
+    #[test]
+    fn dislocated_nodes_are_pruned_by_eq_21() {
+        // Two tight 1-D clusters and a node far between them owning a single point.
+        let mut v = Vec::new();
+        for i in 0..30 {
+            v.push(i as f64 * 0.001);
+            v.push(5.0 + i as f64 * 0.001);
+        }
+        v.push(2.4);
+        let data = Points::new(1, v).unwrap();
+        let protos = Points::new(1, vec![0.015, 2.5, 5.015]).unwrap();
+        let mut q = RobustGng::from_prototypes(&protos, &Params::synthetic(), 0).unwrap();
+        assert_eq!(q.prune_dislocated(&data), 1);
+        assert_eq!(q.len(), 2);
+        let mut left: Vec<f64> = q.prototypes().map(|p| p[0]).collect();
+        left.sort_by(f64::total_cmp);
+        assert_eq!(left, vec![0.015, 5.015]);
+        // Nothing more to remove: the two cluster nodes are not dislocated.
+        assert_eq!(q.prune_dislocated(&data), 0);
+    }
+
+    #[test]
+    fn an_outlier_moves_the_winner_by_at_most_its_restricting_distance() {
+        let protos = Points::new(2, vec![0.0, 0.0, 5.0, 5.0]).unwrap();
+        let mut q = RobustGng::from_prototypes(&protos, &Params::synthetic(), 0).unwrap();
+        let d_before = q.graph.restrict[0];
+        q.present_sample(&[1.0, 1.0]);
+        let moved = learning::dist(q.prototype(0), &[0.0, 0.0]);
+        // η·σ with σ = d(t) ≤ 2·d(t−1) (harmonic mean with a farther sample).
+        assert!(
+            moved <= 0.3 * 2.0 * d_before + 1e-12,
+            "{moved} vs {d_before}"
+        );
+        assert!(
+            moved < 0.3 * 2f64.sqrt(),
+            "an unrestricted step would be η·‖x − w‖"
+        );
+        // The two nodes are now connected (s1–s2 edge).
+        assert_eq!(q.edges(), vec![(0, 1)]);
+    }
+
+    #[test]
+    fn running_window_sums_match_the_windows() {
+        let (theta, tau) = (5, 3);
+        let mut g = Graph::new(1, theta + tau + 1);
+        g.push_node(&[0.0], None);
+        let i = g.push_node(&[0.0], Some(0.5));
+        g.resum(i, theta, tau);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for step in 0..40 {
+            for node in 0..2 {
+                let (s, n) = g.window_sum(node, 0, theta + 1);
+                let (so, no) = g.window_sum(node, tau, tau + theta + 1);
+                assert!((g.sum_now[node] - s).abs() < 1e-12, "step {step}");
+                assert!((g.sum_before[node] - so).abs() < 1e-12, "step {step}");
+                assert!((g.mean_error(node, theta) - harmonic_mean_error(s, n)).abs() < 1e-12);
+                let before = (no > 0).then(|| harmonic_mean_error(so, no));
+                let r = rate_factor(learning_quality(harmonic_mean_error(s, n), before));
+                assert!((g.rate_from_history(node, theta, tau) - r).abs() < 1e-9);
+                g.push_inverse_error(node, rng.random_range(0.1..10.0), theta, tau);
+            }
+            if step == 20 {
+                g.clear_history(0);
+            }
+        }
+    }
+
+    #[test]
+    fn projection_index_agrees_with_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        for dim in [1, 2, 5, 18] {
+            let w: Vec<f64> = (0..60 * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+            // Duplicate a prototype to exercise ties.
+            let mut w = w;
+            let first: Vec<f64> = w[..dim].to_vec();
+            w.extend_from_slice(&first);
+            let index = ProjectionIndex::new(&w, dim);
+            for t in 0..200 {
+                let x: Vec<f64> = if t == 0 {
+                    first.clone()
+                } else {
+                    (0..dim).map(|_| rng.random_range(-1.2..1.2)).collect()
+                };
+                let brute = mdl::nearest(&w, dim, &x);
+                assert_eq!(index.nearest(&w, &x, usize::MAX), brute);
+                assert_eq!(index.nearest(&w, &x, t % 61), brute);
+            }
+        }
+    }
+
+    #[test]
+    fn caps_and_bad_input() {
+        let data = mixture(3, 30, 1);
+        let p = Params {
+            max_epochs: 2,
+            ..Params::synthetic()
+        };
+        let q = RobustGng::fit(&data, &p, 0).unwrap();
+        assert!(q.epochs() <= 2);
+        let p = Params {
+            max_nodes: 2,
+            t_m: 20,
+            ..Params::synthetic()
+        };
+        assert!(RobustGng::fit(&data, &p, 0).unwrap().len() <= 2);
+        assert_eq!(
+            RobustGng::fit(&Points::empty(2).unwrap(), &Params::synthetic(), 0),
+            Err(Error::Empty)
+        );
+        let bad = Params {
+            tau: 0,
+            ..Params::synthetic()
+        };
+        assert!(matches!(
+            RobustGng::fit(&data, &bad, 0),
+            Err(Error::Params(_))
+        ));
+        let mut q = RobustGng::fit(&data, &Params::synthetic(), 0).unwrap();
+        let other = Points::new(3, vec![0.0; 3]).unwrap();
+        assert_eq!(
+            q.refit(&other),
+            Err(Error::DimensionMismatch {
+                got: 3,
+                expected: 2
+            })
+        );
+        assert!(q.mse(&other).is_nan() && q.norm_error_l(&other).is_nan());
+        let cheaper = Params {
+            t_m: 5,
+            ..Params::synthetic()
+        };
+        q.set_params(cheaper).unwrap();
+        assert!(q.refit(&data).unwrap().epochs <= 5 + 10);
+        let other_window = Params {
+            theta: 10,
+            ..Params::synthetic()
+        };
+        assert_eq!(q.set_params(other_window), Err(Error::HistoryWindow));
+        assert_eq!(q.prune_dislocated(&other), 0);
+        // One point: the graph collapses to a single node on it.
+        let one = Points::new(2, vec![0.5, 0.5]).unwrap();
+        let q = RobustGng::fit(&one, &Params::synthetic(), 0).unwrap();
+        assert_eq!(q.len(), 1);
+        assert_eq!(q.quantize_with_distance(&[0.5, 0.5]).0, 0);
+    }
+}
