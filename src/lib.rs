@@ -4,6 +4,11 @@
 //! synchronous Rust, usable from tests, the command line and the service alike.
 //! See `DESIGN.md` in the shared folder and the thesis for the science.
 
+pub mod api;
 pub mod cli;
+pub mod config;
 pub mod experiments;
+pub mod metrics;
+pub mod store;
+pub mod training;
 pub mod trial;

@@ -20,6 +20,8 @@ enum Command {
         #[command(subcommand)]
         which: Experiment,
     },
+    /// Run the learning service: HTTP API, SQLite store, background training.
+    Serve(pushlearn::cli::serve::ServeArgs),
 }
 
 #[derive(Subcommand)]
@@ -29,5 +31,6 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Experiment { which } => match which {},
+        Command::Serve(args) => pushlearn::cli::serve::run(&args),
     }
 }

@@ -1,2 +1,4 @@
 //! Implementations of the command-line subcommands: argument types (clap) and the code that
 //! runs them on files. Kept in the library so tests can call them directly.
+
+pub mod serve;

@@ -1,0 +1,161 @@
+//! Request extractors whose refusals are `ApiError`s, so malformed paths, queries and bodies
+//! get the same `{"error": …}` shape as everything else, with the offending field named.
+//!
+//! JSON bodies are read as bytes (bounded by `DefaultBodyLimit`) and parsed with
+//! `serde_path_to_error`, which reports the path of the field serde choked on. serde_json
+//! errors of category *data* (wrong type, wrong array length, unknown field) become 422
+//! `invalid_field`; everything else (syntax, truncation, recursion limit) 400 `invalid_json`.
+//! The `Content-Type` is not checked: robots posting with `curl -d` send a form type, and the
+//! body is parsed as JSON either way.
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{FromRequestParts, Path, Query};
+use axum::http::StatusCode;
+use axum::http::request::Parts;
+use serde::de::DeserializeOwned;
+
+use super::error::ApiError;
+
+/// Parses a JSON body, naming the failing field.
+pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let field = (path != ".").then_some(path);
+        json_error(&inner, field)
+    })?;
+    // Trailing characters after the value are a syntax error, not silently ignored.
+    de.end().map_err(|e| json_error(&e, None))?;
+    Ok(value)
+}
+
+fn json_error(e: &serde_json::Error, field: Option<String>) -> ApiError {
+    let err = match e.classify() {
+        serde_json::error::Category::Data => ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_field",
+            e.to_string(),
+        ),
+        _ => ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "invalid_json",
+            format!("body is not valid JSON: {e}"),
+        ),
+    };
+    match field {
+        Some(f) => err.with_field(f),
+        None => err,
+    }
+}
+
+/// Maps a failure to read the body (too large, connection dropped) to an `ApiError`.
+pub fn body_error(rejection: BytesRejection) -> ApiError {
+    let status = rejection.status();
+    if status == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::new(
+            status,
+            "payload_too_large",
+            "request body is over the configured limit (server.body_limit_bytes)",
+        )
+    } else {
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "invalid_body",
+            rejection.body_text(),
+        )
+    }
+}
+
+/// Reads the whole body, bounded by the configured limit.
+pub fn body_bytes(body: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
+    body.map_err(body_error)
+}
+
+/// `axum::extract::Path` with an `ApiError` rejection.
+pub struct ApiPath<T>(pub T);
+
+impl<S, T> FromRequestParts<S> for ApiPath<T>
+where
+    S: Send + Sync,
+    T: DeserializeOwned + Send,
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
+        match Path::<T>::from_request_parts(parts, state).await {
+            Ok(Path(value)) => Ok(ApiPath(value)),
+            Err(e) => Err(ApiError::new(
+                StatusCode::BAD_REQUEST,
+                "invalid_path",
+                e.body_text(),
+            )),
+        }
+    }
+}
+
+/// `axum::extract::Query` with an `ApiError` rejection.
+pub struct ApiQuery<T>(pub T);
+
+impl<S, T> FromRequestParts<S> for ApiQuery<T>
+where
+    S: Send + Sync,
+    T: DeserializeOwned + Send,
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
+        match Query::<T>::from_request_parts(parts, state).await {
+            Ok(Query(value)) => Ok(ApiQuery(value)),
+            Err(e) => Err(ApiError::new(
+                StatusCode::BAD_REQUEST,
+                "invalid_query",
+                e.body_text(),
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trial::Trial;
+
+    #[test]
+    fn serde_failures_name_the_field_and_pick_the_status() {
+        let e = parse_json::<Trial>(br#"{"motor_command":[1,2,3,4,5],"steps":[]}"#).unwrap_err();
+        assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(e.detail.field.as_deref(), Some("motor_command"));
+
+        let e = parse_json::<Trial>(
+            br#"{"motor_command":[1,2,3,4,5,6],"steps":[{"finger":[0,0,0,0,0,"x"],"object":[0,0,0,0,0,0]}]}"#,
+        )
+        .unwrap_err();
+        assert_eq!(e.detail.field.as_deref(), Some("steps[0].finger[5]"));
+
+        let e = parse_json::<Trial>(br#"{"motor_command":[1,2"#).unwrap_err();
+        assert_eq!(
+            (e.status, e.code()),
+            (StatusCode::BAD_REQUEST, "invalid_json")
+        );
+
+        let e =
+            parse_json::<Trial>(br#"{"motor_command":[1,2,3,4,5,6],"steps":[]} x"#).unwrap_err();
+        assert_eq!(e.code(), "invalid_json");
+
+        // Deep nesting in an ignored field hits serde_json's recursion limit, not the stack.
+        let deep = format!("{{\"extra\":{}", "[".repeat(100_000));
+        let e = parse_json::<Trial>(deep.as_bytes()).unwrap_err();
+        assert_eq!(e.code(), "invalid_json");
+    }
+
+    #[test]
+    fn huge_exponents_never_become_accepted_numbers() {
+        // serde_json reads 1e999 as +inf or refuses it; either way the trial is refused.
+        let body = br#"{"motor_command":[1e999,0,0,0,0,0],"steps":[]}"#;
+        match parse_json::<Trial>(body) {
+            Ok(t) => assert!(!t.motor_command[0].is_finite()),
+            Err(e) => assert_eq!(e.status, StatusCode::BAD_REQUEST),
+        }
+    }
+}

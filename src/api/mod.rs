@@ -1,0 +1,196 @@
+//! The HTTP API (axum): routes, the shared `AppState`, and the layers every request passes
+//! through — request metrics, JSON-shaped errors, the request timeout, the body-size limit
+//! and bearer-token auth (DESIGN §8).
+//!
+//! Layer order, outermost first: tracing → metrics (sees the final status and latency per
+//! route template) → `json_errors` (any error a lower layer produced without a JSON body is
+//! rewritten to `{"error": …}`) → timeout → body limit → routing → auth (only on matched
+//! protected routes) → handler.
+//!
+//! Auth reading: with `[[auth.tokens]]` configured, every route except `/healthz` and
+//! `/readyz` (probes) needs a bearer token; GET/HEAD need `read` or `write`, every other
+//! method `write`. Without tokens the service refuses at start-up to listen on anything but
+//! a loopback address (see `server`).
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::body::Body;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::http::{Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+
+use crate::config::{Config, Role};
+use crate::metrics::Metrics;
+use crate::store::Store;
+use crate::training::{Models, QueueNotifier, Snapshot};
+
+pub mod error;
+pub mod extract;
+pub mod openapi;
+pub mod ops;
+pub mod scenes;
+pub mod server;
+pub mod trials;
+
+use error::{ApiError, code_for_status};
+
+/// What every handler can reach. Cheap to clone (all shared behind `Arc`s or pools).
+#[derive(Clone)]
+pub struct AppState {
+    pub store: Store,
+    pub config: Arc<Config>,
+    pub metrics: Arc<Metrics>,
+    /// The published models; handlers read them lock-free.
+    pub models: Arc<Snapshot<Models>>,
+    /// Poked after a commit that created training work.
+    pub queue: QueueNotifier,
+    /// True once migrations ran and the worker started; false again while shutting down.
+    pub ready: Arc<AtomicBool>,
+}
+
+/// The full router with its layers.
+pub fn router(state: AppState) -> Router {
+    let protected = Router::new()
+        .route(
+            "/v1/scenes",
+            get(scenes::list_scenes).post(scenes::create_scene),
+        )
+        .route("/v1/scenes/{scene}", get(scenes::get_scene))
+        .route(
+            "/v1/scenes/{scene}/trials",
+            get(trials::list_trials).post(trials::post_trial),
+        )
+        .route("/v1/scenes/{scene}/trials/{id}", get(trials::get_trial))
+        .route("/metrics", get(ops::metrics))
+        .route("/openapi.json", get(ops::openapi))
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    Router::new()
+        .route("/healthz", get(ops::healthz))
+        .route("/readyz", get(ops::readyz))
+        .merge(protected)
+        .fallback(not_found)
+        .layer(DefaultBodyLimit::max(state.config.server.body_limit_bytes))
+        .layer(middleware::from_fn_with_state(state.clone(), timeout))
+        .layer(middleware::from_fn(json_errors))
+        .layer(middleware::from_fn_with_state(state.clone(), track))
+        .layer(tower_http::trace::TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+async fn not_found() -> ApiError {
+    ApiError::not_found("no such route")
+}
+
+async fn auth(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    if state.config.auth.tokens.is_empty() {
+        return next.run(request).await;
+    }
+    let token = request
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim);
+    let Some(role) = token.and_then(|t| state.config.role_of(t)) else {
+        let mut response = ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "a valid `Authorization: Bearer TOKEN` header is required",
+        )
+        .with_field("Authorization")
+        .into_response();
+        response.headers_mut().insert(
+            header::WWW_AUTHENTICATE,
+            header::HeaderValue::from_static("Bearer"),
+        );
+        return response;
+    };
+    let needs = if matches!(*request.method(), Method::GET | Method::HEAD) {
+        Role::Read
+    } else {
+        Role::Write
+    };
+    if role < needs {
+        return ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            "this token may only read; writing needs a token with role \"write\"",
+        )
+        .into_response();
+    }
+    next.run(request).await
+}
+
+async fn timeout(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let limit = Duration::from_millis(state.config.server.request_timeout_ms);
+    match tokio::time::timeout(limit, next.run(request)).await {
+        Ok(response) => response,
+        // Dropping the handler future rolls back any open transaction: nothing is stored.
+        Err(_) => ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "timeout",
+            format!("the request took longer than {} ms", limit.as_millis()),
+        )
+        .into_response(),
+    }
+}
+
+/// Rewrites error responses that some layer produced without a JSON body.
+async fn json_errors(request: Request, next: Next) -> Response {
+    let response = next.run(request).await;
+    let status = response.status();
+    if !(status.is_client_error() || status.is_server_error()) {
+        return response;
+    }
+    let is_json = response
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if is_json {
+        return response;
+    }
+    let (parts, body) = response.into_parts();
+    let text = axum::body::to_bytes(body, 4096)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).trim().to_owned())
+        .unwrap_or_default();
+    let message = if text.is_empty() {
+        status
+            .canonical_reason()
+            .unwrap_or("request refused")
+            .to_owned()
+    } else {
+        text
+    };
+    let mut rewritten = ApiError::new(status, code_for_status(status), message).into_response();
+    // Keep headers such as `Allow` on a 405.
+    for (name, value) in parts.headers.iter() {
+        if name != header::CONTENT_TYPE && name != header::CONTENT_LENGTH {
+            rewritten.headers_mut().insert(name.clone(), value.clone());
+        }
+    }
+    rewritten
+}
+
+async fn track(State(state): State<AppState>, request: Request<Body>, next: Next) -> Response {
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map(|p| p.as_str().to_owned())
+        .unwrap_or_else(|| "unmatched".to_owned());
+    let method = request.method().as_str().to_owned();
+    let started = Instant::now();
+    let response = next.run(request).await;
+    state.metrics.observe_request(
+        &method,
+        &route,
+        response.status().as_u16(),
+        started.elapsed().as_secs_f64(),
+    );
+    response
+}

@@ -1,0 +1,113 @@
+//! `pushlearn serve`: run the learning service (HTTP API, SQLite store, training worker).
+//!
+//! Configuration: `config/default.toml` (embedded) ← `--config FILE` ← environment
+//! `PUSHLEARN_<SECTION>__<KEY>` ← `--listen` / `--data-dir`. Prints `listening on
+//! http://ADDR` on stdout once the socket accepts connections (so `--listen 127.0.0.1:0`
+//! can be used by scripts and tests); logs go to stderr. SIGTERM or Ctrl-C stops it
+//! gracefully with exit status 0.
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::Context;
+use clap::Args;
+
+use crate::api::server::Service;
+use crate::config::{Config, LogFormat};
+use crate::training::{NoLearner, TrainingJob};
+
+#[derive(Args, Debug, Clone)]
+pub struct ServeArgs {
+    /// A TOML file overriding config/default.toml key by key.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Address to listen on (overrides server.listen), e.g. 127.0.0.1:0 for an ephemeral port.
+    #[arg(long, value_name = "ADDR")]
+    pub listen: Option<SocketAddr>,
+    /// Directory of the SQLite database (overrides server.data_dir); created if missing.
+    #[arg(long, value_name = "DIR")]
+    pub data_dir: Option<PathBuf>,
+}
+
+/// The configuration `serve` would run with.
+pub fn resolve_config(args: &ServeArgs) -> anyhow::Result<Config> {
+    let mut config = Config::load(args.config.as_deref())?;
+    if let Some(listen) = args.listen {
+        config.server.listen = listen;
+    }
+    if let Some(dir) = &args.data_dir {
+        config.server.data_dir = dir.clone();
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+fn init_logging(config: &Config) {
+    let filter = tracing_subscriber::EnvFilter::try_new(&config.log.level)
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    // try_init: a second service in the same process (tests) keeps the first subscriber.
+    let _ = match config.log.format {
+        LogFormat::Human => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = ctrl_c.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}
+
+/// Runs the service with the given training job until SIGTERM/Ctrl-C.
+pub fn run_with_job(args: &ServeArgs, job: Arc<dyn TrainingJob>) -> anyhow::Result<()> {
+    let config = resolve_config(args)?;
+    init_logging(&config);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    runtime.block_on(async move {
+        let running = Service::new(config)
+            .job(job)
+            .start()
+            .await
+            .context("cannot start the service")?;
+        {
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "listening on {}", running.url())?;
+            out.flush()?;
+        }
+        shutdown_signal().await;
+        tracing::info!("shutdown requested");
+        if !running.shutdown().await {
+            tracing::warn!("shutdown was not clean; unfinished training resumes at next start");
+        }
+        Ok(())
+    })
+}
+
+/// `pushlearn serve`. Until the learner exists the worker runs `NoLearner`.
+pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
+    run_with_job(args, Arc::new(NoLearner))
+}

@@ -1,0 +1,200 @@
+//! The service's durable state in SQLite (WAL, bundled SQLite via sqlx): scenes, trials,
+//! idempotency keys, the training queue, training runs and model rows.
+//!
+//! Everything acknowledged to a client is committed before the reply (DESIGN §1): a trial is
+//! inserted in one transaction together with its idempotency key and its training-queue row,
+//! and a model row is written in the same transaction that closes the queue rows it was
+//! trained on. The schema lives in `migrations/`, embedded with `sqlx::migrate!` and applied
+//! at start-up. Queries are runtime-checked (`sqlx::query` + `bind`) so a fresh clone builds
+//! without a database.
+//!
+//! Write transactions start with `BEGIN IMMEDIATE`: SQLite has a single writer, and a deferred
+//! transaction that reads first and writes later can fail with `SQLITE_BUSY` when another
+//! writer committed in between; taking the write lock up front lets the busy timeout queue
+//! writers instead.
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+
+mod queue;
+mod scenes;
+mod trials;
+
+pub use queue::{
+    BatchOutcome, ModelArtifact, ModelRow, PendingGroup, QueueItem, RunRecord, TrainingRunRow,
+};
+pub use scenes::{NewScene, SceneRow};
+pub use trials::{InsertOutcome, StoredTrial};
+
+/// The database file inside the data directory.
+pub const DB_FILE: &str = "pushlearn.sqlite3";
+
+/// Name of the scene that exists from the first start.
+pub const DEFAULT_SCENE: &str = "default";
+
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("data directory {path}: {source}")]
+    DataDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot open database {path}: {source}")]
+    Open { path: PathBuf, source: sqlx::Error },
+    #[error("database migration failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("database error: {0}")]
+    Db(#[from] sqlx::Error),
+    #[error("scene {0:?} already exists")]
+    SceneExists(String),
+    #[error("stored data is unreadable: {0}")]
+    Corrupt(String),
+}
+
+/// Milliseconds since the Unix epoch, the time unit of every table.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}
+
+/// A handle on the database; cheap to clone.
+#[derive(Clone, Debug)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+impl Store {
+    /// Opens (creating if needed) the database under `data_dir`, applies the migrations and
+    /// makes sure the `default` scene exists.
+    pub async fn open(
+        data_dir: &Path,
+        max_connections: u32,
+        default_object_kind: &str,
+    ) -> Result<Store, StoreError> {
+        std::fs::create_dir_all(data_dir).map_err(|source| StoreError::DataDir {
+            path: data_dir.to_owned(),
+            source,
+        })?;
+        // create_dir_all succeeds on an existing directory we cannot write to; find out now
+        // rather than at the first trial.
+        let probe = data_dir.join(".pushlearn-write-test");
+        std::fs::write(&probe, b"")
+            .and_then(|_| std::fs::remove_file(&probe))
+            .map_err(|source| StoreError::DataDir {
+                path: data_dir.to_owned(),
+                source,
+            })?;
+        let path = data_dir.join(DB_FILE);
+        let options = SqliteConnectOptions::new()
+            .filename(&path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            // FULL: a commit is on disk before the reply, even across a power cut.
+            .synchronous(SqliteSynchronous::Full)
+            .foreign_keys(true)
+            .busy_timeout(Duration::from_secs(10));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(max_connections)
+            .connect_with(options)
+            .await
+            .map_err(|source| StoreError::Open {
+                path: path.clone(),
+                source,
+            })?;
+        MIGRATOR.run(&pool).await?;
+        let store = Store { pool };
+        store
+            .ensure_scene(DEFAULT_SCENE, default_object_kind)
+            .await?;
+        Ok(store)
+    }
+
+    /// An in-memory-free temporary handle for unit tests: a fresh database in `dir`.
+    #[cfg(test)]
+    pub(crate) async fn open_temp(dir: &Path) -> Store {
+        Store::open(dir, 4, "box").await.expect("temporary store")
+    }
+
+    pub fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+
+    /// Waits for open connections to finish and closes the pool (at shutdown).
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+
+    pub(crate) async fn begin_write(
+        &self,
+    ) -> Result<sqlx::Transaction<'static, sqlx::Sqlite>, StoreError> {
+        Ok(self.pool.begin_with("BEGIN IMMEDIATE").await?)
+    }
+
+    /// Row counts of every table, for tests that check a refusal stored nothing.
+    pub async fn row_counts(&self) -> Result<RowCounts, StoreError> {
+        let count = |table: &'static str| {
+            let pool = self.pool.clone();
+            async move {
+                let n: i64 = sqlx::query_scalar(&format!("SELECT COUNT(*) FROM {table}"))
+                    .fetch_one(&pool)
+                    .await?;
+                Ok::<i64, StoreError>(n)
+            }
+        };
+        Ok(RowCounts {
+            scenes: count("scenes").await?,
+            trials: count("trials").await?,
+            idempotency_keys: count("idempotency_keys").await?,
+            training_queue: count("training_queue").await?,
+        })
+    }
+}
+
+/// How many rows the ingestion tables hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct RowCounts {
+    pub scenes: i64,
+    pub trials: i64,
+    pub idempotency_keys: i64,
+    pub training_queue: i64,
+}
+
+fn parse_json(what: &str, text: &str) -> Result<serde_json::Value, StoreError> {
+    serde_json::Value::from_str(text).map_err(|e| StoreError::Corrupt(format!("{what}: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn open_creates_default_scene_and_is_reopenable() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_temp(dir.path()).await;
+        let scenes = store.list_scenes().await.unwrap();
+        assert_eq!(scenes.len(), 1);
+        assert_eq!(scenes[0].name, DEFAULT_SCENE);
+        assert_eq!(scenes[0].normalisation, None);
+        store.close().await;
+        // A second start runs no migration twice and creates no second default scene.
+        let store = Store::open_temp(dir.path()).await;
+        assert_eq!(store.list_scenes().await.unwrap().len(), 1);
+    }
+
+    #[tokio::test]
+    async fn unwritable_data_dir_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("a-file");
+        std::fs::write(&file, b"x").unwrap();
+        let e = Store::open(&file.join("sub"), 2, "box").await.unwrap_err();
+        assert!(matches!(e, StoreError::DataDir { .. }), "{e}");
+        assert!(e.to_string().contains("a-file"), "{e}");
+    }
+}

@@ -1,0 +1,444 @@
+//! The training queue, training runs and model rows.
+//!
+//! A queue row is pending while `done_ms` is NULL; nothing else marks a claim, so rows that a
+//! crashed process was working on are simply pending again at the next start (the job must be
+//! safe to run twice on the same trials — training on a trial set is, since the model is only
+//! written together with the closing of the rows). A batch is "every pending row of one
+//! (scene, region) with id ≤ `max_id`", so rows that arrive while a job runs stay pending for
+//! the next batch.
+use sqlx::Row;
+
+use super::{Store, StoreError};
+
+/// Pending work of one (scene, region), summarised for the worker's debounce decision.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PendingGroup {
+    pub scene_id: i64,
+    pub region: i64,
+    pub count: i64,
+    pub oldest_ms: i64,
+    pub newest_ms: i64,
+    /// Earliest time a retry may start (0 when no attempt failed).
+    pub not_before_ms: i64,
+    pub max_id: i64,
+    /// Most failed attempts among the rows.
+    pub attempts: i64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct QueueItem {
+    pub id: i64,
+    pub trial_id: Option<i64>,
+    pub attempts: i64,
+}
+
+/// A serialised model to persist atomically with the closing of its batch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelArtifact {
+    pub version: i64,
+    /// What the bytes are, e.g. `pushlearn-region-v1+json`; lets a loader refuse old formats.
+    pub format: String,
+    pub blob: Vec<u8>,
+}
+
+/// A model row without its blob.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ModelRow {
+    pub scene_id: i64,
+    pub region: i64,
+    pub version: i64,
+    pub format: String,
+    pub created_ms: i64,
+}
+
+/// What a training run was, for the `training_runs` table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RunRecord {
+    pub scene_id: i64,
+    pub region: i64,
+    /// Largest queue id of the batch: the run closes the pending rows up to it.
+    pub max_id: i64,
+    pub items: i64,
+    pub started_ms: i64,
+    pub finished_ms: i64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum BatchOutcome {
+    Done {
+        model: Option<ModelArtifact>,
+        message: Option<String>,
+    },
+    Failed {
+        message: String,
+        /// Rows that reach this many attempts are closed as failed.
+        max_attempts: i64,
+        retry_at_ms: i64,
+    },
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TrainingRunRow {
+    pub id: i64,
+    pub scene_id: i64,
+    pub region: i64,
+    pub items: i64,
+    pub started_ms: i64,
+    pub finished_ms: i64,
+    pub outcome: String,
+    pub message: Option<String>,
+    pub model_version: Option<i64>,
+}
+
+impl Store {
+    /// Pending work grouped by (scene, region), oldest group first.
+    pub async fn pending_groups(&self) -> Result<Vec<PendingGroup>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT scene_id, region, COUNT(*) AS n, MIN(enqueued_ms) AS oldest,
+                    MAX(enqueued_ms) AS newest, MAX(not_before_ms) AS not_before,
+                    MAX(id) AS max_id, MAX(attempts) AS attempts
+             FROM training_queue WHERE done_ms IS NULL
+             GROUP BY scene_id, region ORDER BY MIN(id)",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(PendingGroup {
+                    scene_id: r.try_get("scene_id")?,
+                    region: r.try_get("region")?,
+                    count: r.try_get("n")?,
+                    oldest_ms: r.try_get("oldest")?,
+                    newest_ms: r.try_get("newest")?,
+                    not_before_ms: r.try_get("not_before")?,
+                    max_id: r.try_get("max_id")?,
+                    attempts: r.try_get("attempts")?,
+                })
+            })
+            .collect()
+    }
+
+    /// The pending rows of a batch.
+    pub async fn pending_items(
+        &self,
+        scene_id: i64,
+        region: i64,
+        max_id: i64,
+    ) -> Result<Vec<QueueItem>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT id, trial_id, attempts FROM training_queue
+             WHERE scene_id = ? AND region = ? AND done_ms IS NULL AND id <= ? ORDER BY id",
+        )
+        .bind(scene_id)
+        .bind(region)
+        .bind(max_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(QueueItem {
+                    id: r.try_get("id")?,
+                    trial_id: r.try_get("trial_id")?,
+                    attempts: r.try_get("attempts")?,
+                })
+            })
+            .collect()
+    }
+
+    /// Number of pending queue rows.
+    pub async fn queue_depth(&self) -> Result<i64, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT COUNT(*) FROM training_queue WHERE done_ms IS NULL")
+                .fetch_one(&self.pool)
+                .await?,
+        )
+    }
+
+    /// Pending queue rows of one scene.
+    pub async fn scene_queue_depth(&self, scene_id: i64) -> Result<i64, StoreError> {
+        Ok(sqlx::query_scalar(
+            "SELECT COUNT(*) FROM training_queue WHERE done_ms IS NULL AND scene_id = ?",
+        )
+        .bind(scene_id)
+        .fetch_one(&self.pool)
+        .await?)
+    }
+
+    /// Records a run and, in the same transaction, its model row (if any) and the new state
+    /// of its queue rows. Returns the run id.
+    pub async fn finish_batch(
+        &self,
+        run: &RunRecord,
+        outcome: &BatchOutcome,
+    ) -> Result<i64, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let (label, message, version) = match outcome {
+            BatchOutcome::Done { model, message } => {
+                ("ok", message.clone(), model.as_ref().map(|m| m.version))
+            }
+            BatchOutcome::Failed { message, .. } => ("failed", Some(message.clone()), None),
+        };
+        let run_id: i64 = sqlx::query_scalar(
+            "INSERT INTO training_runs
+               (scene_id, region, items, started_ms, finished_ms, outcome, message, model_version)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+        )
+        .bind(run.scene_id)
+        .bind(run.region)
+        .bind(run.items)
+        .bind(run.started_ms)
+        .bind(run.finished_ms)
+        .bind(label)
+        .bind(message)
+        .bind(version)
+        .fetch_one(&mut *tx)
+        .await?;
+        const BATCH: &str = "scene_id = ? AND region = ? AND done_ms IS NULL AND id <= ?";
+        match outcome {
+            BatchOutcome::Done { model, .. } => {
+                if let Some(m) = model {
+                    sqlx::query(
+                        "INSERT INTO models (scene_id, region, version, format, blob, created_ms)
+                         VALUES (?, ?, ?, ?, ?, ?)",
+                    )
+                    .bind(run.scene_id)
+                    .bind(run.region)
+                    .bind(m.version)
+                    .bind(&m.format)
+                    .bind(&m.blob)
+                    .bind(run.finished_ms)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                sqlx::query(&format!(
+                    "UPDATE training_queue SET done_ms = ?, outcome = 'ok', run_id = ? WHERE {BATCH}"
+                ))
+                .bind(run.finished_ms)
+                .bind(run_id)
+                .bind(run.scene_id)
+                .bind(run.region)
+                .bind(run.max_id)
+                .execute(&mut *tx)
+                .await?;
+            }
+            BatchOutcome::Failed {
+                max_attempts,
+                retry_at_ms,
+                ..
+            } => {
+                sqlx::query(&format!(
+                    "UPDATE training_queue SET attempts = attempts + 1, not_before_ms = ?, run_id = ?
+                     WHERE {BATCH}"
+                ))
+                .bind(retry_at_ms)
+                .bind(run_id)
+                .bind(run.scene_id)
+                .bind(run.region)
+                .bind(run.max_id)
+                .execute(&mut *tx)
+                .await?;
+                sqlx::query(&format!(
+                    "UPDATE training_queue SET done_ms = ?, outcome = 'failed'
+                     WHERE {BATCH} AND attempts >= ?"
+                ))
+                .bind(run.finished_ms)
+                .bind(run.scene_id)
+                .bind(run.region)
+                .bind(run.max_id)
+                .bind(max_attempts)
+                .execute(&mut *tx)
+                .await?;
+            }
+        }
+        tx.commit().await?;
+        Ok(run_id)
+    }
+
+    /// The newest model version of a region, if it has one.
+    pub async fn latest_model_version(
+        &self,
+        scene_id: i64,
+        region: i64,
+    ) -> Result<Option<i64>, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT MAX(version) FROM models WHERE scene_id = ? AND region = ?")
+                .bind(scene_id)
+                .bind(region)
+                .fetch_one(&self.pool)
+                .await?,
+        )
+    }
+
+    /// The newest model row of every region of a scene (without blobs), by region.
+    pub async fn latest_models(&self, scene_id: i64) -> Result<Vec<ModelRow>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT m.scene_id, m.region, m.version, m.format, m.created_ms FROM models m
+             WHERE m.scene_id = ? AND m.version =
+               (SELECT MAX(version) FROM models WHERE scene_id = m.scene_id AND region = m.region)
+             ORDER BY m.region",
+        )
+        .bind(scene_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(ModelRow {
+                    scene_id: r.try_get("scene_id")?,
+                    region: r.try_get("region")?,
+                    version: r.try_get("version")?,
+                    format: r.try_get("format")?,
+                    created_ms: r.try_get("created_ms")?,
+                })
+            })
+            .collect()
+    }
+
+    /// The bytes of one model row.
+    pub async fn model_blob(
+        &self,
+        scene_id: i64,
+        region: i64,
+        version: i64,
+    ) -> Result<Option<(String, Vec<u8>)>, StoreError> {
+        let row = sqlx::query(
+            "SELECT format, blob FROM models WHERE scene_id = ? AND region = ? AND version = ?",
+        )
+        .bind(scene_id)
+        .bind(region)
+        .bind(version)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(|r| Ok((r.try_get("format")?, r.try_get("blob")?)))
+            .transpose()
+    }
+
+    /// The most recent training runs of a scene, newest first.
+    pub async fn training_runs(
+        &self,
+        scene_id: i64,
+        limit: i64,
+    ) -> Result<Vec<TrainingRunRow>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT id, scene_id, region, items, started_ms, finished_ms, outcome, message,
+                    model_version
+             FROM training_runs WHERE scene_id = ? ORDER BY id DESC LIMIT ?",
+        )
+        .bind(scene_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(TrainingRunRow {
+                    id: r.try_get("id")?,
+                    scene_id: r.try_get("scene_id")?,
+                    region: r.try_get("region")?,
+                    items: r.try_get("items")?,
+                    started_ms: r.try_get("started_ms")?,
+                    finished_ms: r.try_get("finished_ms")?,
+                    outcome: r.try_get("outcome")?,
+                    message: r.try_get("message")?,
+                    model_version: r.try_get("model_version")?,
+                })
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::InsertOutcome;
+    use crate::trial::{Step, Trial};
+
+    fn trial(x: f64) -> Trial {
+        Trial {
+            motor_command: [x, 0.0, 0.05, 0.0, 0.0, 0.0],
+            action: None,
+            steps: vec![
+                Step {
+                    finger: [0.0; 6],
+                    object: [0.2, 0.0, 0.0, 0.0, 0.0, 0.0],
+                };
+                3
+            ],
+            behavior: None,
+            symbols: None,
+        }
+    }
+
+    #[tokio::test]
+    async fn batches_close_with_their_model_and_failures_back_off() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_temp(dir.path()).await;
+        let scene = store.scene_by_name("default").await.unwrap().unwrap().id;
+        for k in 0..3 {
+            let r = store
+                .insert_trial(scene, 0, &trial(k as f64), None)
+                .await
+                .unwrap();
+            assert!(matches!(r, InsertOutcome::Created { .. }));
+        }
+        let groups = store.pending_groups().await.unwrap();
+        assert_eq!(groups.len(), 1);
+        assert_eq!(groups[0].count, 3);
+        let g = groups[0];
+        // A row that arrives after the batch was taken stays pending.
+        store
+            .insert_trial(scene, 0, &trial(9.0), None)
+            .await
+            .unwrap();
+        let items = store.pending_items(scene, 0, g.max_id).await.unwrap();
+        assert_eq!(items.len(), 3);
+        let run = RunRecord {
+            scene_id: scene,
+            region: 0,
+            max_id: g.max_id,
+            items: 3,
+            started_ms: 1,
+            finished_ms: 2,
+        };
+        let failed = BatchOutcome::Failed {
+            message: "boom".into(),
+            max_attempts: 2,
+            retry_at_ms: 1000,
+        };
+        store.finish_batch(&run, &failed).await.unwrap();
+        assert_eq!(store.queue_depth().await.unwrap(), 4);
+        let g2 = store.pending_groups().await.unwrap()[0];
+        assert_eq!((g2.attempts, g2.not_before_ms), (1, 1000));
+        // Second failure reaches max_attempts: the three rows close as failed.
+        store.finish_batch(&run, &failed).await.unwrap();
+        assert_eq!(store.queue_depth().await.unwrap(), 1);
+
+        let g3 = store.pending_groups().await.unwrap()[0];
+        let done = BatchOutcome::Done {
+            model: Some(ModelArtifact {
+                version: 1,
+                format: "test-bytes".into(),
+                blob: vec![1, 2, 3],
+            }),
+            message: None,
+        };
+        let run = RunRecord {
+            max_id: g3.max_id,
+            items: 1,
+            ..run
+        };
+        store.finish_batch(&run, &done).await.unwrap();
+        assert_eq!(store.queue_depth().await.unwrap(), 0);
+        assert_eq!(store.latest_model_version(scene, 0).await.unwrap(), Some(1));
+        assert_eq!(store.latest_model_version(scene, 1).await.unwrap(), None);
+        let models = store.latest_models(scene).await.unwrap();
+        assert_eq!(models.len(), 1);
+        assert_eq!(
+            store.model_blob(scene, 0, 1).await.unwrap(),
+            Some(("test-bytes".to_string(), vec![1, 2, 3]))
+        );
+        let runs = store.training_runs(scene, 10).await.unwrap();
+        assert_eq!(
+            runs.iter().map(|r| r.outcome.as_str()).collect::<Vec<_>>(),
+            vec!["ok", "failed", "failed"]
+        );
+    }
+}

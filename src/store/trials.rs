@@ -1,0 +1,249 @@
+//! Trials as the robot sent them, with idempotent insertion.
+//!
+//! `Idempotency-Key` reading: a key is scoped to its scene; a retry with the same key and the
+//! same trial returns the first trial's id and region and stores nothing; the same key with a
+//! different trial is a conflict (the API answers 422, as the IETF idempotency-key draft
+//! prescribes). "The same trial" means the same canonical JSON of the parsed `Trial`, so a
+//! retry that differs only in whitespace or in ignored extra fields counts as the same.
+use sqlx::Row;
+
+use super::{Store, StoreError, now_ms};
+use crate::trial::Trial;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredTrial {
+    pub id: i64,
+    pub scene_id: i64,
+    pub region: i64,
+    pub created_ms: i64,
+    pub trial: Trial,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InsertOutcome {
+    /// Stored now, with its training-queue row.
+    Created { id: i64, region: i64 },
+    /// The key was seen with the same trial: the first result, nothing stored.
+    Replayed { id: i64, region: i64 },
+    /// The key was seen with a different trial: nothing stored.
+    KeyConflict { existing_id: i64 },
+}
+
+fn trial_from_row(row: &sqlx::sqlite::SqliteRow) -> Result<StoredTrial, StoreError> {
+    let id: i64 = row.try_get("id")?;
+    let body: String = row.try_get("body")?;
+    let trial =
+        serde_json::from_str(&body).map_err(|e| StoreError::Corrupt(format!("trial {id}: {e}")))?;
+    Ok(StoredTrial {
+        id,
+        scene_id: row.try_get("scene_id")?,
+        region: row.try_get("region")?,
+        created_ms: row.try_get("created_ms")?,
+        trial,
+    })
+}
+
+impl Store {
+    /// Inserts a validated trial, its idempotency key and its training-queue row in one
+    /// transaction.
+    pub async fn insert_trial(
+        &self,
+        scene_id: i64,
+        region: i64,
+        trial: &Trial,
+        idempotency_key: Option<&str>,
+    ) -> Result<InsertOutcome, StoreError> {
+        let body = serde_json::to_string(trial)
+            .map_err(|e| StoreError::Corrupt(format!("trial does not serialise: {e}")))?;
+        let now = now_ms();
+        let mut tx = self.begin_write().await?;
+        if let Some(key) = idempotency_key {
+            let seen = sqlx::query(
+                "SELECT t.id, t.region, t.body FROM idempotency_keys k
+                 JOIN trials t ON t.id = k.trial_id
+                 WHERE k.scene_id = ? AND k.key = ?",
+            )
+            .bind(scene_id)
+            .bind(key)
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some(row) = seen {
+                let id: i64 = row.try_get("id")?;
+                let stored: String = row.try_get("body")?;
+                tx.rollback().await?;
+                return Ok(if stored == body {
+                    InsertOutcome::Replayed {
+                        id,
+                        region: row.try_get("region")?,
+                    }
+                } else {
+                    InsertOutcome::KeyConflict { existing_id: id }
+                });
+            }
+        }
+        let id: i64 = sqlx::query_scalar(
+            "INSERT INTO trials (scene_id, region, steps, body, created_ms)
+             VALUES (?, ?, ?, ?, ?) RETURNING id",
+        )
+        .bind(scene_id)
+        .bind(region)
+        .bind(trial.len() as i64)
+        .bind(&body)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?;
+        if let Some(key) = idempotency_key {
+            sqlx::query(
+                "INSERT INTO idempotency_keys (scene_id, key, trial_id, created_ms)
+                 VALUES (?, ?, ?, ?)",
+            )
+            .bind(scene_id)
+            .bind(key)
+            .bind(id)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        }
+        sqlx::query(
+            "INSERT INTO training_queue (scene_id, region, trial_id, reason, enqueued_ms)
+             VALUES (?, ?, ?, 'trial', ?)",
+        )
+        .bind(scene_id)
+        .bind(region)
+        .bind(id)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(InsertOutcome::Created { id, region })
+    }
+
+    pub async fn get_trial(
+        &self,
+        scene_id: i64,
+        id: i64,
+    ) -> Result<Option<StoredTrial>, StoreError> {
+        let row = sqlx::query(
+            "SELECT id, scene_id, region, created_ms, body FROM trials WHERE scene_id = ? AND id = ?",
+        )
+        .bind(scene_id)
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(trial_from_row).transpose()
+    }
+
+    /// Trials of a scene with id > `after`, in id order, at most `limit`.
+    pub async fn list_trials(
+        &self,
+        scene_id: i64,
+        after: i64,
+        limit: i64,
+    ) -> Result<Vec<StoredTrial>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT id, scene_id, region, created_ms, body FROM trials
+             WHERE scene_id = ? AND id > ? ORDER BY id LIMIT ?",
+        )
+        .bind(scene_id)
+        .bind(after)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(trial_from_row).collect()
+    }
+
+    /// The trials with the given ids (any scene), in id order; missing ids are skipped.
+    pub async fn trials_by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, StoreError> {
+        let mut out = Vec::with_capacity(ids.len());
+        // SQLite limits bound parameters per statement; 500 is well below every build's limit.
+        for chunk in ids.chunks(500) {
+            let marks = vec!["?"; chunk.len()].join(",");
+            let sql = format!(
+                "SELECT id, scene_id, region, created_ms, body FROM trials WHERE id IN ({marks}) ORDER BY id"
+            );
+            let mut q = sqlx::query(&sql);
+            for id in chunk {
+                q = q.bind(id);
+            }
+            for row in q.fetch_all(&self.pool).await? {
+                out.push(trial_from_row(&row)?);
+            }
+        }
+        out.sort_by_key(|t| t.id);
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trial::Step;
+
+    fn trial(n: usize, x: f64) -> Trial {
+        Trial {
+            motor_command: [x, 0.0, 0.05, 0.0, 0.0, 0.0],
+            action: None,
+            steps: (0..n)
+                .map(|t| Step {
+                    finger: [t as f64 * 0.01, 0.0, 0.05, 0.0, 0.0, 0.0],
+                    object: [0.2, 0.0, 0.0, 0.0, 0.0, 0.0],
+                })
+                .collect(),
+            behavior: None,
+            symbols: None,
+        }
+    }
+
+    #[tokio::test]
+    async fn insert_is_idempotent_per_key_and_queues_work() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_temp(dir.path()).await;
+        let scene = store.scene_by_name("default").await.unwrap().unwrap();
+        let a = store
+            .insert_trial(scene.id, 0, &trial(4, 0.1), Some("k1"))
+            .await
+            .unwrap();
+        let InsertOutcome::Created { id, region } = a else {
+            panic!("{a:?}")
+        };
+        assert_eq!(
+            store
+                .insert_trial(scene.id, 0, &trial(4, 0.1), Some("k1"))
+                .await
+                .unwrap(),
+            InsertOutcome::Replayed { id, region }
+        );
+        assert_eq!(
+            store
+                .insert_trial(scene.id, 0, &trial(4, 0.2), Some("k1"))
+                .await
+                .unwrap(),
+            InsertOutcome::KeyConflict { existing_id: id }
+        );
+        let counts = store.row_counts().await.unwrap();
+        assert_eq!(
+            (
+                counts.trials,
+                counts.idempotency_keys,
+                counts.training_queue
+            ),
+            (1, 1, 1)
+        );
+        // Without a key every post is a new trial.
+        store
+            .insert_trial(scene.id, 0, &trial(4, 0.1), None)
+            .await
+            .unwrap();
+        assert_eq!(store.trial_count(scene.id).await.unwrap(), 2);
+        let back = store.get_trial(scene.id, id).await.unwrap().unwrap();
+        assert_eq!(back.trial, trial(4, 0.1));
+        let page = store.list_trials(scene.id, id, 10).await.unwrap();
+        assert_eq!(page.len(), 1);
+        assert!(page[0].id > id);
+        let both = store.trials_by_ids(&[page[0].id, id, 999]).await.unwrap();
+        assert_eq!(
+            both.iter().map(|t| t.id).collect::<Vec<_>>(),
+            vec![id, page[0].id]
+        );
+    }
+}

@@ -1,0 +1,335 @@
+//! Background training: the worker that turns pending training-queue rows into training
+//! jobs, and the `TrainingJob` seam where the learner plugs in (DESIGN §1, "training
+//! worker").
+//!
+//! How work flows: the API commits a trial together with a queue row and pokes the
+//! `QueueNotifier`. The worker groups pending rows by (scene, region) and runs a group once
+//! it is *due*: no new row arrived for `training.debounce_ms`, or its oldest row waited
+//! `training.max_delay_ms` (so a steady trickle of trials still trains). The job runs on a
+//! blocking thread (`spawn_blocking`), never on the async runtime. Its result — an optional
+//! serialised model — is committed in the same transaction that closes the rows, and only
+//! then is the in-memory model published through the `Snapshot` holder.
+//!
+//! Failures: a job error or panic is recorded in `training_runs`, the rows stay pending with
+//! an exponential back-off, and after `training.max_attempts` attempts they are closed as
+//! failed (the trials themselves stay stored). On restart every row without `done_ms` is
+//! pending again, so interrupted work resumes by construction.
+//!
+//! One worker task runs the jobs one after another: training is CPU-bound and the target
+//! machine has two cores, one of which should keep serving requests.
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::{Notify, watch};
+
+use crate::config::TrainingConfig;
+use crate::metrics::{Metrics, OutcomeLabels, RegionLabels};
+use crate::store::{
+    BatchOutcome, ModelArtifact, PendingGroup, QueueItem, RunRecord, SceneRow, Store, StoreError,
+    StoredTrial, now_ms,
+};
+
+pub mod snapshot;
+
+pub use snapshot::{Models, RegionModel, RegionSnapshot, Snapshot};
+
+/// Region id of the root of every scene's region tree. Until the learner splits regions,
+/// every trial is routed here.
+pub const ROOT_REGION: i64 = 0;
+
+/// Wakes the worker when new work was committed.
+pub type QueueNotifier = Arc<Notify>;
+
+/// What a job is given: one (scene, region) and the trials of its pending rows.
+pub struct JobInput {
+    pub scene: SceneRow,
+    pub region: i64,
+    /// The pending queue rows this job closes.
+    pub items: Vec<QueueItem>,
+    /// The trials those rows refer to, in id order (retrain rows refer to none).
+    pub trials: Vec<StoredTrial>,
+    /// The version a model produced by this job will get.
+    pub next_version: i64,
+    /// The models published when the job started (for warm starts).
+    pub current: Arc<Models>,
+}
+
+/// A model the job trained: the bytes to persist and the live value to publish.
+pub struct TrainedModel {
+    /// What `blob` holds, e.g. `pushlearn-region-v1+json`.
+    pub format: String,
+    pub blob: Vec<u8>,
+    pub live: Arc<RegionModel>,
+}
+
+#[derive(Default)]
+pub struct JobOutput {
+    pub model: Option<TrainedModel>,
+    /// A note for the `training_runs` row.
+    pub message: Option<String>,
+}
+
+pub type JobError = Box<dyn std::error::Error + Send + Sync>;
+
+/// A training job. Runs on a blocking thread; may take seconds.
+pub trait TrainingJob: Send + Sync + 'static {
+    fn run(&self, input: JobInput) -> Result<JobOutput, JobError>;
+}
+
+impl<F> TrainingJob for F
+where
+    F: Fn(JobInput) -> Result<JobOutput, JobError> + Send + Sync + 'static,
+{
+    fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
+        self(input)
+    }
+}
+
+/// The job used while no learner exists: acknowledges the work and produces no model, so
+/// queue rows are closed and model versions stay empty.
+pub struct NoLearner;
+
+impl TrainingJob for NoLearner {
+    fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
+        Ok(JobOutput {
+            model: None,
+            message: Some(format!(
+                "no learner configured; {} trial(s) acknowledged",
+                input.trials.len()
+            )),
+        })
+    }
+}
+
+/// The background worker. Construct it, then `tokio::spawn(worker.run())`.
+pub struct Worker {
+    pub store: Store,
+    pub job: Arc<dyn TrainingJob>,
+    pub models: Arc<Snapshot<Models>>,
+    pub metrics: Arc<Metrics>,
+    pub config: TrainingConfig,
+    pub notify: QueueNotifier,
+    pub shutdown: watch::Receiver<bool>,
+}
+
+/// When a group may run: after its debounce (bounded by the maximal delay), and not before
+/// its retry time.
+fn due_ms(g: &PendingGroup, config: &TrainingConfig) -> i64 {
+    let debounced = g.newest_ms.saturating_add(config.debounce_ms as i64);
+    let capped = g.oldest_ms.saturating_add(config.max_delay_ms as i64);
+    debounced.min(capped).max(g.not_before_ms)
+}
+
+/// Back-off after `attempts` failures: the debounce (at least 100 ms) doubled per failure,
+/// at most five minutes.
+fn backoff_ms(attempts: i64, config: &TrainingConfig) -> i64 {
+    let base = (config.debounce_ms as i64).max(100);
+    let factor = 1i64 << attempts.clamp(0, 20);
+    base.saturating_mul(factor).min(300_000)
+}
+
+impl Worker {
+    pub async fn run(mut self) {
+        tracing::info!("training worker started");
+        loop {
+            if *self.shutdown.borrow() {
+                break;
+            }
+            let wait = match self.step().await {
+                Ok(Some(wait)) => wait,
+                Ok(None) => continue,
+                Err(e) => {
+                    tracing::error!(error = %e, "training worker: database error; retrying in 1 s");
+                    Duration::from_secs(1)
+                }
+            };
+            tokio::select! {
+                _ = self.notify.notified() => {}
+                _ = tokio::time::sleep(wait) => {}
+                _ = self.shutdown.changed() => {}
+            }
+        }
+        tracing::info!("training worker stopped");
+    }
+
+    /// Runs one due group, or says how long to wait for the next one (`Some(wait)`).
+    async fn step(&mut self) -> Result<Option<Duration>, StoreError> {
+        let groups = self.store.pending_groups().await?;
+        self.metrics
+            .queue_depth
+            .set(groups.iter().map(|g| g.count).sum());
+        let now = now_ms();
+        let mut next_due: Option<i64> = None;
+        for g in &groups {
+            let due = due_ms(g, &self.config);
+            if due <= now {
+                self.run_group(g).await?;
+                return Ok(None);
+            }
+            next_due = Some(next_due.map_or(due, |d| d.min(due)));
+        }
+        Ok(Some(match next_due {
+            Some(due) => Duration::from_millis((due - now).max(1) as u64),
+            // Nothing pending: sleep until notified.
+            None => Duration::from_secs(3600),
+        }))
+    }
+
+    async fn run_group(&self, g: &PendingGroup) -> Result<(), StoreError> {
+        let items = self
+            .store
+            .pending_items(g.scene_id, g.region, g.max_id)
+            .await?;
+        if items.is_empty() {
+            return Ok(());
+        }
+        let Some(scene) = self.store.scene_by_id(g.scene_id).await? else {
+            return Err(StoreError::Corrupt(format!(
+                "training queue refers to missing scene {}",
+                g.scene_id
+            )));
+        };
+        let trial_ids: Vec<i64> = items.iter().filter_map(|i| i.trial_id).collect();
+        let trials = self.store.trials_by_ids(&trial_ids).await?;
+        let next_version = self
+            .store
+            .latest_model_version(g.scene_id, g.region)
+            .await?
+            .unwrap_or(0)
+            + 1;
+        let scene_name = scene.name.clone();
+        let input = JobInput {
+            scene,
+            region: g.region,
+            items: items.clone(),
+            trials,
+            next_version,
+            current: self.models.load(),
+        };
+        let started_ms = now_ms();
+        let clock = Instant::now();
+        let job = self.job.clone();
+        let result = tokio::task::spawn_blocking(move || job.run(input)).await;
+        let seconds = clock.elapsed().as_secs_f64();
+        let run = RunRecord {
+            scene_id: g.scene_id,
+            region: g.region,
+            max_id: g.max_id,
+            items: items.len() as i64,
+            started_ms,
+            finished_ms: now_ms(),
+        };
+        let attempts = items.iter().map(|i| i.attempts).max().unwrap_or(0);
+        let failed = |message: String| BatchOutcome::Failed {
+            message,
+            max_attempts: self.config.max_attempts as i64,
+            retry_at_ms: now_ms() + backoff_ms(attempts, &self.config),
+        };
+        let (outcome, live) = match result {
+            Ok(Ok(out)) => {
+                let (artifact, live) = match out.model {
+                    Some(m) => (
+                        Some(ModelArtifact {
+                            version: next_version,
+                            format: m.format,
+                            blob: m.blob,
+                        }),
+                        Some(m.live),
+                    ),
+                    None => (None, None),
+                };
+                (
+                    BatchOutcome::Done {
+                        model: artifact,
+                        message: out.message,
+                    },
+                    live,
+                )
+            }
+            Ok(Err(e)) => (failed(e.to_string()), None),
+            Err(join) => (failed(format!("training job panicked: {join}")), None),
+        };
+        self.store.finish_batch(&run, &outcome).await?;
+        let label = match &outcome {
+            BatchOutcome::Done { .. } => "ok",
+            BatchOutcome::Failed { message, .. } => {
+                tracing::warn!(scene = %scene_name, region = g.region, attempts = attempts + 1,
+                    %message, "training job failed");
+                "failed"
+            }
+        };
+        self.metrics
+            .training_runs
+            .get_or_create(&OutcomeLabels {
+                outcome: label.to_owned(),
+            })
+            .inc();
+        self.metrics.training_duration_seconds.observe(seconds);
+        self.metrics
+            .training_batch_items
+            .observe(items.len() as f64);
+        // Publish only after the commit: a reader never sees a model that is not durable.
+        if let Some(live) = live {
+            let snapshot = RegionSnapshot {
+                version: next_version,
+                model: live,
+            };
+            self.models
+                .update(|m| m.with_region(g.scene_id, g.region, snapshot.clone()));
+            self.metrics
+                .model_version
+                .get_or_create(&RegionLabels {
+                    scene: scene_name.clone(),
+                    region: g.region.to_string(),
+                })
+                .set(next_version);
+        }
+        tracing::info!(scene = %scene_name, region = g.region, items = items.len(),
+            seconds, outcome = label, "training run finished");
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> TrainingConfig {
+        TrainingConfig {
+            debounce_ms: 500,
+            max_delay_ms: 5000,
+            max_attempts: 3,
+        }
+    }
+
+    fn group(oldest: i64, newest: i64, not_before: i64) -> PendingGroup {
+        PendingGroup {
+            scene_id: 1,
+            region: 0,
+            count: 2,
+            oldest_ms: oldest,
+            newest_ms: newest,
+            not_before_ms: not_before,
+            max_id: 2,
+            attempts: 0,
+        }
+    }
+
+    #[test]
+    fn debounce_waits_for_quiet_but_not_forever() {
+        let c = config();
+        assert_eq!(due_ms(&group(1000, 1200, 0), &c), 1700);
+        // A trickle that never goes quiet is still trained after max_delay.
+        assert_eq!(due_ms(&group(1000, 5900, 0), &c), 6000);
+        // A failed group waits for its retry time.
+        assert_eq!(due_ms(&group(1000, 1200, 9000), &c), 9000);
+    }
+
+    #[test]
+    fn backoff_doubles_and_is_capped() {
+        let c = config();
+        assert_eq!(backoff_ms(0, &c), 500);
+        assert_eq!(backoff_ms(2, &c), 2000);
+        assert_eq!(backoff_ms(40, &c), 300_000);
+    }
+}
