@@ -23,6 +23,21 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
         let path = e.path().to_string();
         let inner = e.into_inner();
         let field = (path != ".").then_some(path);
+        // serde_json reports an over-long fixed array ([f64; 6] given 7 numbers) as a syntax
+        // error; if the body is well-formed JSON the problem is its shape, not its syntax.
+        if inner.classify() == serde_json::error::Category::Syntax
+            && serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok()
+        {
+            let err = ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_field",
+                format!("wrong shape: {inner}"),
+            );
+            return match field {
+                Some(f) => err.with_field(f),
+                None => err,
+            };
+        }
         json_error(&inner, field)
     })?;
     // Trailing characters after the value are a syntax error, not silently ignored.
@@ -155,7 +170,10 @@ mod tests {
         let body = br#"{"motor_command":[1e999,0,0,0,0,0],"steps":[]}"#;
         match parse_json::<Trial>(body) {
             Ok(t) => assert!(!t.motor_command[0].is_finite()),
-            Err(e) => assert_eq!(e.status, StatusCode::BAD_REQUEST),
+            Err(e) => {
+                assert!(e.status.is_client_error());
+                assert_eq!(e.detail.field.as_deref(), Some("motor_command[0]"));
+            }
         }
     }
 }

@@ -1,0 +1,138 @@
+//! Shared helpers of the service integration tests: a service on an ephemeral loopback port
+//! with a temporary SQLite file, and trial bodies.
+#![allow(dead_code)]
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+use pushlearn::api::server::{RunningService, Service};
+use pushlearn::config::Config;
+use pushlearn::training::{NoLearner, TrainingJob};
+use serde_json::{Value, json};
+
+/// Defaults with an ephemeral port, `dir` as data directory and a short debounce.
+pub fn test_config(dir: &Path) -> Config {
+    let mut c = Config::defaults();
+    c.server.listen = "127.0.0.1:0".parse().unwrap();
+    c.server.data_dir = dir.to_owned();
+    c.server.body_limit_bytes = 64 * 1024;
+    c.trials.max_steps = 50;
+    c.training.debounce_ms = 30;
+    c.training.max_delay_ms = 200;
+    c
+}
+
+pub struct TestService {
+    pub running: RunningService,
+    pub url: String,
+    pub client: reqwest::Client,
+}
+
+impl TestService {
+    pub async fn start(config: Config) -> TestService {
+        Self::start_with(config, Arc::new(NoLearner)).await
+    }
+
+    pub async fn start_with(config: Config, job: Arc<dyn TrainingJob>) -> TestService {
+        let running = Service::new(config)
+            .job(job)
+            .start()
+            .await
+            .expect("service starts");
+        let url = running.url();
+        TestService {
+            running,
+            url,
+            client: reqwest::Client::new(),
+        }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.url)
+    }
+
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.client.get(self.url(path)).send().await.unwrap()
+    }
+
+    pub async fn get_json(&self, path: &str) -> Value {
+        let r = self.get(path).await;
+        assert_eq!(r.status(), 200, "GET {path}");
+        r.json().await.unwrap()
+    }
+
+    pub async fn post(&self, path: &str, body: &Value) -> reqwest::Response {
+        self.client
+            .post(self.url(path))
+            .json(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    pub async fn post_raw(&self, path: &str, body: impl Into<reqwest::Body>) -> reqwest::Response {
+        self.client
+            .post(self.url(path))
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    pub async fn counts(&self) -> pushlearn::store::RowCounts {
+        self.running.state.store.row_counts().await.unwrap()
+    }
+
+    /// Waits until the training queue is empty (or panics after `limit`).
+    pub async fn wait_queue_empty(&self, limit: Duration) {
+        let start = std::time::Instant::now();
+        loop {
+            if self.running.state.store.queue_depth().await.unwrap() == 0 {
+                return;
+            }
+            assert!(
+                start.elapsed() < limit,
+                "training queue not drained in {limit:?}"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    pub async fn stop(self) {
+        assert!(self.running.shutdown().await, "clean shutdown");
+    }
+}
+
+/// A valid trial of `n` steps whose motor command starts with `x`.
+pub fn trial(n: usize, x: f64) -> Value {
+    let steps: Vec<Value> = (0..n)
+        .map(|t| {
+            json!({
+                "finger": [0.1 + 0.01 * t as f64, 0.0, 0.05, 0.0, 0.0, 0.0],
+                "object": [0.2 + 0.005 * t as f64, 0.0, 0.0, 0.0, 0.0, 0.01 * t as f64],
+            })
+        })
+        .collect();
+    json!({
+        "motor_command": [x, 0.0, 0.05, 0.0, 0.0, 0.0],
+        "action": {"start_pose": 2, "angle_deg": 90.0},
+        "steps": steps,
+        "behavior": "sliding",
+    })
+}
+
+/// The `error` object of a refusal, after checking its status.
+pub async fn error_of(r: reqwest::Response, status: u16) -> Value {
+    assert_eq!(r.status(), status);
+    let ct = r
+        .headers()
+        .get("content-type")
+        .map(|v| v.to_str().unwrap().to_owned());
+    assert_eq!(ct.as_deref(), Some("application/json"));
+    let body: Value = r.json().await.unwrap();
+    let e = body["error"].clone();
+    assert!(e["code"].is_string() && e["message"].is_string(), "{body}");
+    e
+}
