@@ -134,6 +134,9 @@ async fn trials_in_and_read_back() {
     svc.stop().await;
 }
 
+/// (what, scene, body, status, code, field)
+type Case<'a> = (&'a str, &'a str, Vec<u8>, u16, &'a str, Option<&'a str>);
+
 #[tokio::test]
 async fn bad_input_is_refused_whole_and_nothing_is_stored() {
     let dir = tempfile::tempdir().unwrap();
@@ -154,7 +157,7 @@ async fn bad_input_is_refused_whole_and_nothing_is_stored() {
     assert!(huge_steps.len() > 64 * 1024);
     let good_text = serde_json::to_string(&good).unwrap();
     // (what, path, body, status, code, field)
-    let cases: Vec<(&str, &str, Vec<u8>, u16, &str, Option<&str>)> = vec![
+    let cases: Vec<Case> = vec![
         (
             "short pose",
             "default",
