@@ -1,0 +1,174 @@
+//! The real `pushlearn serve` binary: `--listen 127.0.0.1:0` prints the bound address, an
+//! environment override takes effect, SIGTERM stops it with exit status 0 and the data is
+//! there at the next start; start-up errors are clear messages, not panics.
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::trial;
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
+
+struct Served {
+    child: Child,
+    url: String,
+}
+
+fn serve(data_dir: &std::path::Path, extra_env: &[(&str, &str)]) -> Served {
+    let mut cmd = Command::new(BIN);
+    cmd.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .env("PUSHLEARN_LOG__LEVEL", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    for (k, v) in extra_env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().expect("binary starts");
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let url = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_owned();
+    assert!(url.starts_with("http://127.0.0.1:"), "{url}");
+    Served { child, url }
+}
+
+fn sigterm_and_wait(mut served: Served) -> std::process::ExitStatus {
+    let pid = served.child.id().to_string();
+    let killed = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(killed.success());
+    let start = Instant::now();
+    loop {
+        if let Some(status) = served.child.try_wait().unwrap() {
+            return status;
+        }
+        if start.elapsed() > Duration::from_secs(20) {
+            let _ = served.child.kill();
+            panic!("no exit within 20 s of SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[tokio::test]
+async fn binary_serves_honours_env_and_stops_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let served = serve(dir.path(), &[("PUSHLEARN_TRIALS__MAX_STEPS", "10")]);
+    let client = reqwest::Client::new();
+    let url = served.url.clone();
+    let health: Value = client
+        .get(format!("{url}/healthz"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(health["status"], "ok");
+    // The environment override of trials.max_steps is in force.
+    let r = client
+        .post(format!("{url}/v1/scenes/default/trials"))
+        .json(&trial(11, 0.1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 422);
+    let r = client
+        .post(format!("{url}/v1/scenes/default/trials"))
+        .json(&trial(10, 0.1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let status = sigterm_and_wait(served);
+    assert!(status.success(), "exit status {status:?}");
+
+    let served = serve(dir.path(), &[]);
+    let url = served.url.clone();
+    let back: Value = client
+        .get(format!("{url}/v1/scenes/default/trials/{id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(back["steps"].as_array().unwrap().len(), 10);
+    assert!(sigterm_and_wait(served).success());
+}
+
+fn start_error(args: &[&str], env: &[(&str, &str)]) -> String {
+    let mut cmd = Command::new(BIN);
+    cmd.arg("serve")
+        .args(args)
+        .env("PUSHLEARN_LOG__LEVEL", "warn");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().unwrap();
+    assert!(!out.status.success(), "started: {args:?}");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "an error exit, not a panic (101)"
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+#[test]
+fn startup_errors_are_clear() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let data = data.to_str().unwrap();
+
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let e = start_error(&["--listen", &addr, "--data-dir", data], &[]);
+    assert!(e.contains("cannot listen on") && e.contains(&addr), "{e}");
+
+    let e = start_error(&["--listen", "0.0.0.0:0", "--data-dir", data], &[]);
+    assert!(e.contains("refusing to listen"), "{e}");
+
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[server]\nrequest_timeout_ms = \"soon\"\n").unwrap();
+    let e = start_error(
+        &["--config", bad.to_str().unwrap(), "--data-dir", data],
+        &[],
+    );
+    assert!(
+        e.contains("server.request_timeout_ms") && e.contains("bad.toml"),
+        "{e}"
+    );
+
+    let e = start_error(&["--config", "/nonexistent/pushlearn.toml"], &[]);
+    assert!(e.contains("cannot read config file"), "{e}");
+
+    let e = start_error(
+        &["--data-dir", data],
+        &[("PUSHLEARN_TRIALS__MIN_STEPS", "1")],
+    );
+    assert!(e.contains("trials.min_steps"), "{e}");
+
+    let file = dir.path().join("plain-file");
+    std::fs::write(&file, b"x").unwrap();
+    let e = start_error(
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--data-dir",
+            file.to_str().unwrap(),
+        ],
+        &[],
+    );
+    assert!(e.contains("data directory"), "{e}");
+}
