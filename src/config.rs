@@ -122,10 +122,10 @@ pub struct AuthConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config file {path}: {source}")]
+    #[error("cannot read config file {path}: {reason}")]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("bad configuration: {0}")]
     Parse(String),
@@ -159,9 +159,9 @@ impl Config {
         if let Some(path) = file {
             // Read it ourselves: figment silently skips a missing file, and a typo in
             // `--config` must be an error.
-            std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
                 path: path.to_owned(),
-                source,
+                reason,
             })?;
             // `file_exact` records the path, so syntax errors name the file.
             figment = figment.merge(Toml::file_exact(path));

@@ -18,12 +18,20 @@ struct Served {
 }
 
 fn serve(data_dir: &std::path::Path, extra_env: &[(&str, &str)]) -> Served {
+    serve_with(data_dir, extra_env, Stdio::inherit())
+}
+
+fn serve_capturing_stderr(data_dir: &std::path::Path, extra_env: &[(&str, &str)]) -> Served {
+    serve_with(data_dir, extra_env, Stdio::piped())
+}
+
+fn serve_with(data_dir: &std::path::Path, extra_env: &[(&str, &str)], stderr: Stdio) -> Served {
     let mut cmd = Command::new(BIN);
     cmd.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
         .arg(data_dir)
         .env("PUSHLEARN_LOG__LEVEL", "warn")
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
+        .stderr(stderr);
     for (k, v) in extra_env {
         cmd.env(k, v);
     }
@@ -91,7 +99,14 @@ async fn binary_serves_honours_env_and_stops_on_sigterm() {
     let status = sigterm_and_wait(served);
     assert!(status.success(), "exit status {status:?}");
 
-    let served = serve(dir.path(), &[]);
+    // Second life: JSON logs on stderr, and the trial is still there.
+    let mut served = serve_capturing_stderr(
+        dir.path(),
+        &[
+            ("PUSHLEARN_LOG__FORMAT", "json"),
+            ("PUSHLEARN_LOG__LEVEL", "info"),
+        ],
+    );
     let url = served.url.clone();
     let back: Value = client
         .get(format!("{url}/v1/scenes/default/trials/{id}"))
@@ -102,7 +117,19 @@ async fn binary_serves_honours_env_and_stops_on_sigterm() {
         .await
         .unwrap();
     assert_eq!(back["steps"].as_array().unwrap().len(), 10);
+    let mut stderr = served.child.stderr.take().unwrap();
     assert!(sigterm_and_wait(served).success());
+    let mut logs = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut logs).unwrap();
+    let lines: Vec<&str> = logs.lines().collect();
+    assert!(
+        lines.iter().any(|l| l.contains("service started")),
+        "{logs}"
+    );
+    for line in lines {
+        let parsed: Result<Value, _> = serde_json::from_str(line);
+        assert!(parsed.is_ok(), "not a JSON log line: {line}");
+    }
 }
 
 fn start_error(args: &[&str], env: &[(&str, &str)]) -> String {

@@ -729,3 +729,50 @@ async fn restart_keeps_everything_and_resumes_pending_work() {
     assert_eq!(page["trials"].as_array().unwrap().len(), 4);
     svc.stop().await;
 }
+
+#[tokio::test]
+async fn slow_requests_time_out_and_store_nothing() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = test_config(dir.path());
+    config.server.request_timeout_ms = 200;
+    let svc = TestService::start(config).await;
+    let before = svc.counts().await;
+    // A client that announces 1000 bytes and sends a few, then stalls.
+    let mut stream = tokio::net::TcpStream::connect(svc.running.addr)
+        .await
+        .unwrap();
+    stream
+        .write_all(
+            b"POST /v1/scenes/default/trials HTTP/1.1\r\nHost: test\r\n\
+              Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{\"motor_command\":",
+        )
+        .await
+        .unwrap();
+    let started = std::time::Instant::now();
+    let mut reply = Vec::new();
+    let mut buf = [0u8; 1024];
+    while !String::from_utf8_lossy(&reply).contains("}}") {
+        let n = tokio::time::timeout(Duration::from_secs(5), stream.read(&mut buf))
+            .await
+            .expect("an answer within 5 s")
+            .unwrap();
+        if n == 0 {
+            break;
+        }
+        reply.extend_from_slice(&buf[..n]);
+    }
+    let reply = String::from_utf8_lossy(&reply);
+    assert!(reply.starts_with("HTTP/1.1 503"), "{reply}");
+    assert!(reply.contains("\"code\":\"timeout\""), "{reply}");
+    assert!(started.elapsed() >= Duration::from_millis(150));
+    assert_eq!(svc.counts().await, before);
+    // Normal requests are unaffected.
+    assert_eq!(
+        svc.post("/v1/scenes/default/trials", &trial(5, 0.1))
+            .await
+            .status(),
+        201
+    );
+    svc.stop().await;
+}

@@ -29,10 +29,10 @@ pub enum StartError {
     Insecure { addr: SocketAddr },
     #[error(transparent)]
     Store(#[from] StoreError),
-    #[error("cannot listen on {addr}: {source}")]
+    #[error("cannot listen on {addr}: {reason}")]
     Bind {
         addr: SocketAddr,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
 }
 
@@ -87,17 +87,17 @@ impl Service {
         .await?;
         let listener = match tokio::net::TcpListener::bind(listen).await {
             Ok(l) => l,
-            Err(source) => {
+            Err(reason) => {
                 store.close().await;
                 return Err(StartError::Bind {
                     addr: listen,
-                    source,
+                    reason,
                 });
             }
         };
-        let addr = listener.local_addr().map_err(|source| StartError::Bind {
+        let addr = listener.local_addr().map_err(|reason| StartError::Bind {
             addr: listen,
-            source,
+            reason,
         })?;
         let (shutdown_tx, shutdown_rx) = watch::channel(false);
         let state = AppState {

@@ -39,13 +39,13 @@ static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("data directory {path}: {source}")]
+    #[error("data directory {path}: {reason}")]
     DataDir {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
-    #[error("cannot open database {path}: {source}")]
-    Open { path: PathBuf, source: sqlx::Error },
+    #[error("cannot open database {path}: {reason}")]
+    Open { path: PathBuf, reason: sqlx::Error },
     #[error("database migration failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("database error: {0}")]
@@ -78,18 +78,18 @@ impl Store {
         max_connections: u32,
         default_object_kind: &str,
     ) -> Result<Store, StoreError> {
-        std::fs::create_dir_all(data_dir).map_err(|source| StoreError::DataDir {
+        std::fs::create_dir_all(data_dir).map_err(|reason| StoreError::DataDir {
             path: data_dir.to_owned(),
-            source,
+            reason,
         })?;
         // create_dir_all succeeds on an existing directory we cannot write to; find out now
         // rather than at the first trial.
         let probe = data_dir.join(".pushlearn-write-test");
         std::fs::write(&probe, b"")
             .and_then(|_| std::fs::remove_file(&probe))
-            .map_err(|source| StoreError::DataDir {
+            .map_err(|reason| StoreError::DataDir {
                 path: data_dir.to_owned(),
-                source,
+                reason,
             })?;
         let path = data_dir.join(DB_FILE);
         let options = SqliteConnectOptions::new()
@@ -104,9 +104,9 @@ impl Store {
             .max_connections(max_connections)
             .connect_with(options)
             .await
-            .map_err(|source| StoreError::Open {
+            .map_err(|reason| StoreError::Open {
                 path: path.clone(),
-                source,
+                reason,
             })?;
         MIGRATOR.run(&pool).await?;
         let store = Store { pool };
