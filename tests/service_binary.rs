@@ -199,3 +199,82 @@ fn startup_errors_are_clear() {
     );
     assert!(e.contains("data directory"), "{e}");
 }
+
+#[tokio::test]
+async fn sigkill_loses_no_acknowledged_trial_and_pending_work_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    // First life: training debounced far into the future, then killed without warning.
+    let mut served = serve(
+        dir.path(),
+        &[
+            ("PUSHLEARN_TRAINING__DEBOUNCE_MS", "600000"),
+            ("PUSHLEARN_TRAINING__MAX_DELAY_MS", "600000"),
+        ],
+    );
+    let client = reqwest::Client::new();
+    let mut ids = Vec::new();
+    for k in 0..5 {
+        let r = client
+            .post(format!("{}/v1/scenes/default/trials", served.url))
+            .json(&trial(6, k as f64 * 0.01))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 201);
+        ids.push(r.json::<Value>().await.unwrap()["id"].as_i64().unwrap());
+    }
+    served.child.kill().unwrap(); // SIGKILL
+    served.child.wait().unwrap();
+
+    // Second life with the default debounce: everything acknowledged is there, and the
+    // pending training work is picked up and finished.
+    let served = serve(dir.path(), &[]);
+    let page: Value = client
+        .get(format!("{}/v1/scenes/default/trials", served.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let stored: Vec<i64> = page["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["id"].as_i64().unwrap())
+        .collect();
+    assert_eq!(stored, ids);
+    let start = Instant::now();
+    loop {
+        let scene: Value = client
+            .get(format!("{}/v1/scenes/default", served.url))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if scene["queue_pending"] == 0 {
+            break;
+        }
+        assert_eq!(scene["queue_pending"], 5, "all or nothing: one batch");
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "training did not resume"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let metrics = client
+        .get(format!("{}/metrics", served.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains("pushlearn_training_runs_total{outcome=\"ok\"} 1"),
+        "{metrics}"
+    );
+    assert!(sigterm_and_wait(served).success());
+}
