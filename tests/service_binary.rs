@@ -50,7 +50,11 @@ fn serve_with(data_dir: &std::path::Path, extra_env: &[(&str, &str)], stderr: St
 
 fn sigterm_and_wait(mut served: Served) -> std::process::ExitStatus {
     let pid = served.child.id().to_string();
-    let killed = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    // Through the shell's builtin `kill`, which every machine has.
+    let killed = Command::new("sh")
+        .args(["-c", &format!("kill -TERM {pid}")])
+        .status()
+        .unwrap();
     assert!(killed.success());
     let start = Instant::now();
     loop {
