@@ -5,6 +5,11 @@
 //! then inserted — in one transaction with its idempotency key and its training-queue row.
 //! The reply is sent after the commit, then the worker is poked.
 //!
+//! Non-finite numbers: JSON has no NaN or infinity literals (`NaN` is a 400 syntax error), and
+//! serde_json (with `float_roundtrip`, so stored numbers are bit-exact) refuses numbers beyond
+//! the f64 range such as `1e999` with "number out of range" (422 `invalid_field`, naming the
+//! field); `Trial::validate` still checks finiteness for every other entry point.
+//!
 //! `region` in the reply is the region the trial was routed to. Until the learner's region
 //! tree exists every trial goes to the root region, id 0 (`training::ROOT_REGION`).
 //!
