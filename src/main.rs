@@ -28,6 +28,8 @@ enum Command {
     },
     /// Simulate random pushes in the rapier3d scene and write them as JSON lines.
     Sim(pushlearn::cli::sim::SimArgs),
+    /// Run the learning service: HTTP API, SQLite store, background training.
+    Serve(pushlearn::cli::serve::ServeArgs),
 }
 
 #[derive(Subcommand)]
@@ -49,5 +51,6 @@ fn main() -> anyhow::Result<()> {
             Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
         },
         Command::Sim(args) => pushlearn::cli::sim::run(args),
+        Command::Serve(args) => pushlearn::cli::serve::run(&args),
     }
 }

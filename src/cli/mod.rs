@@ -3,4 +3,5 @@
 pub mod extract;
 pub mod parse;
 pub mod quantize;
+pub mod serve;
 pub mod sim;
