@@ -188,8 +188,13 @@ impl Normalizer {
         }
         for start in (0..dim).step_by(group) {
             let end = (start + group).min(dim);
-            let pooled = (var[start..end].iter().sum::<f64>() / ((end - start) * rows) as f64).sqrt();
-            let scale = if pooled > MIN_STD { TARGET_STD / pooled } else { 1.0 };
+            let pooled =
+                (var[start..end].iter().sum::<f64>() / ((end - start) * rows) as f64).sqrt();
+            let scale = if pooled > MIN_STD {
+                TARGET_STD / pooled
+            } else {
+                1.0
+            };
             n.scale[start..end].iter_mut().for_each(|s| *s = scale);
         }
         n

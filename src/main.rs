@@ -15,12 +15,12 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Train a RobustGNG quantizer on a CSV file of points; print a JSON summary.
-    Quantize(pushlearn::cli::quantize::QuantizeArgs),
     /// Extract a substochastic sequential machine (CrySSMEx) from a sequences file.
     Extract(pushlearn::cli::extract::ExtractArgs),
     /// Predict each step's output distribution of a sequences file with a machine.
     Parse(pushlearn::cli::parse::ParseArgs),
+    /// Train a RobustGNG quantizer on a CSV file of points; print a JSON summary.
+    Quantize(pushlearn::cli::quantize::QuantizeArgs),
     /// Run one of the thesis's experiments and print its tables.
     Experiment {
         #[command(subcommand)]
@@ -33,6 +33,8 @@ enum Command {
     },
     /// Simulate random pushes in the rapier3d scene and write them as JSON lines.
     Sim(pushlearn::cli::sim::SimArgs),
+    /// Run the learning service: HTTP API, SQLite store, background training.
+    Serve(pushlearn::cli::serve::ServeArgs),
 }
 
 #[derive(Subcommand)]
@@ -43,10 +45,10 @@ enum Bench {
 
 #[derive(Subcommand)]
 enum Experiment {
-    /// The thesis's synthetic quantization tables (Tables 2 and 3, Figs. 22-25).
-    Synthetic(pushlearn::cli::quantize::SyntheticArgs),
     /// The noisy automaton of §6.1: Tables 5 and 6 reconstructed from the parser.
     Automaton(pushlearn::experiments::automaton::AutomatonArgs),
+    /// The thesis's synthetic quantization tables (Tables 2 and 3, Figs. 22-25).
+    Synthetic(pushlearn::cli::quantize::SyntheticArgs),
     /// The thesis's pushing experiment: online against active learning (Fig. 38, Tables 7, 9, 11, 12).
     Push(pushlearn::cli::experiment_push::Args),
 }
@@ -54,17 +56,18 @@ enum Experiment {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Quantize(args) => pushlearn::cli::quantize::run_quantize(&args),
         Command::Extract(args) => pushlearn::cli::extract::run_extract(&args),
         Command::Parse(args) => pushlearn::cli::parse::run_parse(&args),
-        Command::Sim(args) => pushlearn::cli::sim::run(args),
+        Command::Quantize(args) => pushlearn::cli::quantize::run_quantize(&args),
         Command::Experiment { which } => match which {
-            Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
             Experiment::Automaton(args) => Ok(pushlearn::experiments::automaton::run(&args)?),
+            Experiment::Synthetic(args) => pushlearn::cli::quantize::run_synthetic(&args),
             Experiment::Push(args) => pushlearn::cli::experiment_push::run(&args),
         },
         Command::Bench { which } => match which {
             Bench::Learning(args) => pushlearn::cli::bench_learning::run(&args),
         },
+        Command::Sim(args) => pushlearn::cli::sim::run(args),
+        Command::Serve(args) => pushlearn::cli::serve::run(&args),
     }
 }

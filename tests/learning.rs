@@ -19,18 +19,29 @@ fn predictions_before_models_are_clear_errors() {
     });
     let t = &trials[3];
     assert_eq!(
-        learner.predict_step(&t.motor_command, &t.steps[..3]).unwrap_err(),
+        learner
+            .predict_step(&t.motor_command, &t.steps[..3])
+            .unwrap_err(),
         PredictError::NoScaling
     );
     for trial in &trials[..3] {
         learner.learn(trial.clone()).unwrap();
     }
     // Quantizers exist, machines not yet: the region has no model.
-    let err = learner.predict_step(&t.motor_command, &t.steps[..3]).unwrap_err();
-    assert!(matches!(err, PredictError::NoModel { region: 0 }), "{err:?}");
+    let err = learner
+        .predict_step(&t.motor_command, &t.steps[..3])
+        .unwrap_err();
+    assert!(
+        matches!(err, PredictError::NoModel { region: 0 }),
+        "{err:?}"
+    );
     assert!(err.to_string().contains("no model yet for region 0"));
     learner.rebuild_stale().unwrap();
-    assert!(learner.predict_step(&t.motor_command, &t.steps[..3]).is_ok());
+    assert!(
+        learner
+            .predict_step(&t.motor_command, &t.steps[..3])
+            .is_ok()
+    );
     // Bad queries are refused with the field named.
     let mut bad = t.steps[..3].to_vec();
     bad[1].object[2] = f64::NAN;

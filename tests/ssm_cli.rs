@@ -240,3 +240,72 @@ fn parse_refuses_mismatched_files() {
     assert_eq!(v["steps"][1]["reanchored"], true);
     assert_eq!(v["steps"][1]["outputs"][0]["symbol"], "x");
 }
+
+/// The noisy automaton (σ = 0.05, x = 0.2) written with vector inputs and outputs: RobustGNG
+/// quantizes them; the parser's predictions after "b a" must give P(a→b) ≈ x.
+#[test]
+fn vectors_are_quantized_with_robust_gng() {
+    let dir = tempfile::tempdir().unwrap();
+    let seqs = dir.path().join("automaton.jsonl");
+    let machine = dir.path().join("machine.json");
+    let d = pushlearn::experiments::automaton::generate(1500, 0.05, 0.2, 3);
+    let pts: Vec<&[f64]> = d.points.chunks_exact(2).collect();
+    let mut steps = Vec::new();
+    for t in 0..pts.len() - 1 {
+        let o = [pts[t + 1][0] - pts[t][0], pts[t + 1][1] - pts[t][1]];
+        steps.push(format!(
+            r#"{{"input": [{}, {}], "state": [{}, {}], "output": [{}, {}]}}"#,
+            pts[t][0], pts[t][1], pts[t][0], pts[t][1], o[0], o[1]
+        ));
+    }
+    std::fs::write(&seqs, format!(r#"{{"steps": [{}]}}"#, steps.join(", "))).unwrap();
+    let out = run(&[
+        "extract",
+        "--input",
+        seqs.to_str().unwrap(),
+        "--output",
+        machine.to_str().unwrap(),
+        "--input-epsilon",
+        "1e-4",
+        "--output-kappa",
+        "1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["input_symbols"], 3, "{summary}");
+    assert_eq!(summary["output_symbols"], 4, "{summary}");
+    let out = run(&[
+        "parse",
+        "--machine",
+        machine.to_str().unwrap(),
+        "--input",
+        seqs.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let parsed = v["steps"].as_array().unwrap();
+    let (mut sum, mut n) = (0.0, 0);
+    for (t, step) in parsed.iter().enumerate().skip(1) {
+        if d.symbols[t - 1] == 1 && d.symbols[t] == 0 {
+            for o in step["outputs"].as_array().unwrap() {
+                let proto = o["prototype"].as_array().unwrap();
+                let (px, py) = (proto[0].as_f64().unwrap(), proto[1].as_f64().unwrap());
+                // The a→b transition is the prototype near [1, 0].
+                if (px - 1.0).abs() < 0.3 && py.abs() < 0.3 {
+                    sum += o["p"].as_f64().unwrap();
+                }
+            }
+            n += 1;
+        }
+    }
+    let p = sum / n as f64;
+    assert!((p - 0.2).abs() < 0.08, "P(b|ba) = {p} over {n} contexts");
+}

@@ -100,7 +100,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
 
     let steps: usize = trials.iter().map(|t| t.steps.len()).sum();
-    println!("simulated {} + 50 trials in {:.2} s", args.trials, sim_seconds);
+    println!(
+        "simulated {} + 50 trials in {:.2} s",
+        args.trials, sim_seconds
+    );
     println!(
         "learnt {} trials ({} steps, {:.1} per trial) in {:.2} s: quantizers {:.2} s, machines {:.2} s ({} rebuilds)",
         args.trials,
@@ -113,7 +116,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     );
     let leaves = learner.leaves();
     let sizes = |f: &dyn Fn(&crate::learning::learner::RegionModel) -> Option<usize>| {
-        let v: Vec<usize> = leaves.iter().filter_map(|&r| learner.region(r).and_then(f)).collect();
+        let v: Vec<usize> = leaves
+            .iter()
+            .filter_map(|&r| learner.region(r).and_then(f))
+            .collect();
         let mean = v.iter().sum::<usize>() as f64 / v.len().max(1) as f64;
         (mean, v.iter().copied().max().unwrap_or(0))
     };

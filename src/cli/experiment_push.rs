@@ -61,10 +61,19 @@ pub enum ObjectArg {
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(!args.trials.is_empty(), "--trials needs at least one size");
-    anyhow::ensure!(args.trials.iter().all(|&n| n > 0), "--trials sizes must be positive");
+    anyhow::ensure!(
+        args.trials.iter().all(|&n| n > 0),
+        "--trials sizes must be positive"
+    );
     anyhow::ensure!(args.repeats > 0, "--repeats must be at least 1");
-    anyhow::ensure!(args.validation_sets > 0, "--validation-sets must be at least 1");
-    anyhow::ensure!(args.validation_trials > 0, "--validation-trials must be at least 1");
+    anyhow::ensure!(
+        args.validation_sets > 0,
+        "--validation-sets must be at least 1"
+    );
+    anyhow::ensure!(
+        args.validation_trials > 0,
+        "--validation-trials must be at least 1"
+    );
     anyhow::ensure!(
         (0.0..=1.0).contains(&args.epsilon),
         "--epsilon must be between 0 and 1"

@@ -5,4 +5,5 @@ pub mod experiment_push;
 pub mod extract;
 pub mod parse;
 pub mod quantize;
+pub mod serve;
 pub mod sim;

@@ -13,9 +13,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::learning::evaluate::{
-    Evaluation, LONG_VARIANTS, STEP_VARIANTS, evaluate, variant_name,
-};
+use crate::learning::evaluate::{Evaluation, LONG_VARIANTS, STEP_VARIANTS, evaluate, variant_name};
 use crate::learning::learner::{Learner, LearnerParams};
 use crate::learning::policy::{self};
 use crate::learning::stats::mean_ci;
@@ -116,14 +114,20 @@ pub struct PushReport {
 }
 
 fn mix(seed: u64, a: u64, b: u64) -> u64 {
-    let mut z = seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    let mut z =
+        seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xD6E8_FEB8_6659_FD93);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
 }
 
 /// Simulates `n` random pushes from `seed` (with tracker noise when asked).
-pub fn random_trials(sim: &Simulator, n: usize, seed: u64, noise: Option<&TrackerNoise>) -> Vec<Trial> {
+pub fn random_trials(
+    sim: &Simulator,
+    n: usize,
+    seed: u64,
+    noise: Option<&TrackerNoise>,
+) -> Vec<Trial> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
         .map(|k| {
@@ -149,7 +153,14 @@ impl PushExperiment {
         let sim = Simulator::new(self.object, SceneConfig::default());
         let noise = self.noise.then(TrackerNoise::default);
         let validation: Vec<Vec<Trial>> = (0..self.validation_sets)
-            .map(|v| random_trials(&sim, self.validation_trials, mix(self.seed, 1, v as u64), noise.as_ref()))
+            .map(|v| {
+                random_trials(
+                    &sim,
+                    self.validation_trials,
+                    mix(self.seed, 1, v as u64),
+                    noise.as_ref(),
+                )
+            })
             .collect();
         let mut sizes = self.sizes.clone();
         sizes.sort_unstable();
@@ -184,7 +195,8 @@ impl PushExperiment {
                     let candidates: Vec<_> = (0..learner.params().policy.candidates.max(1))
                         .map(|_| space.sample(&mut rng))
                         .collect();
-                    let motors: Vec<Pose> = candidates.iter().map(|a| space.motor_command(a)).collect();
+                    let motors: Vec<Pose> =
+                        candidates.iter().map(|a| space.motor_command(a)).collect();
                     let regions = learner.route_all(&motors);
                     let choice = policy::choose(
                         &regions,
@@ -252,7 +264,11 @@ impl PushExperiment {
 fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResult {
     let evals: Vec<&Evaluation> = cps.iter().flat_map(|c| c.evals.iter()).collect();
     let col = |f: &dyn Fn(&Evaluation) -> f64| -> Vec<f64> {
-        evals.iter().map(|e| f(e)).filter(|v| v.is_finite()).collect()
+        evals
+            .iter()
+            .map(|e| f(e))
+            .filter(|v| v.is_finite())
+            .collect()
     };
     let mean = |f: &dyn Fn(&Evaluation) -> f64| mean_ci(&col(f)).mean;
     let step = mean_ci(&col(&|e| e.step.nrmse()));
@@ -287,7 +303,10 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
             .iter()
             .enumerate()
             .map(|(k, &(d, a))| {
-                (variant_name(d, Some(a)), mean(&|e| e.step_variants[k].nrmse()))
+                (
+                    variant_name(d, Some(a)),
+                    mean(&|e| e.step_variants[k].nrmse()),
+                )
             })
             .collect(),
         nrmse_long_variants: LONG_VARIANTS
@@ -336,9 +355,18 @@ pub fn format_table(results: &[PushResult]) -> String {
             .nrmse_step_variants
             .iter()
             .map(|(n, v)| format!("step {n} {v:.5}"))
-            .chain(r.nrmse_long_variants.iter().map(|(n, v)| format!("long {n} {v:.5}")))
+            .chain(
+                r.nrmse_long_variants
+                    .iter()
+                    .map(|(n, v)| format!("long {n} {v:.5}")),
+            )
             .collect();
-        s.push_str(&format!("{:>6}  {:<6}  {}\n", r.trials, r.mode.as_str(), parts.join(", ")));
+        s.push_str(&format!(
+            "{:>6}  {:<6}  {}\n",
+            r.trials,
+            r.mode.as_str(),
+            parts.join(", ")
+        ));
     }
     s
 }

@@ -77,7 +77,10 @@ fn norm_error_l(report: &PushReport, path: &Path) -> DrawResult {
     let (x0, x1) = range(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
     let (y0, y1) = range(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
     let mut chart = ChartBuilder::on(&root)
-        .caption("normErrorL of the input quantizer per region (with inherited history)", ("sans-serif", 18))
+        .caption(
+            "normErrorL of the input quantizer per region (with inherited history)",
+            ("sans-serif", 18),
+        )
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
@@ -116,7 +119,10 @@ fn action_frequencies(report: &PushReport, mode: LearningMode, path: &Path) -> D
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("{} learning: start-pose frequency in a window of {WINDOW}", mode.as_str()),
+            format!(
+                "{} learning: start-pose frequency in a window of {WINDOW}",
+                mode.as_str()
+            ),
             ("sans-serif", 18),
         )
         .margin(12)
@@ -169,7 +175,10 @@ fn rmse(report: &PushReport, path: &Path) -> DrawResult {
         ]
     }));
     let mut chart = ChartBuilder::on(&root)
-        .caption("Normalised RMSE against training-set size (mean ± 1.96·s/√n)", ("sans-serif", 18))
+        .caption(
+            "Normalised RMSE against training-set size (mean ± 1.96·s/√n)",
+            ("sans-serif", 18),
+        )
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
@@ -186,7 +195,13 @@ fn rmse(report: &PushReport, path: &Path) -> DrawResult {
             continue;
         }
         for (what, get, ci) in [
-            ("one-step", (|r: &&super::push::PushResult| r.nrmse_step) as fn(&&super::push::PushResult) -> f64, (|r: &&super::push::PushResult| r.nrmse_step_ci) as fn(&&super::push::PushResult) -> f64),
+            (
+                "one-step",
+                (|r: &&super::push::PushResult| r.nrmse_step)
+                    as fn(&&super::push::PushResult) -> f64,
+                (|r: &&super::push::PushResult| r.nrmse_step_ci)
+                    as fn(&&super::push::PushResult) -> f64,
+            ),
             ("long-term", |r| r.nrmse_long, |r| r.nrmse_long_ci),
             ("persistence one-step", |r| r.persistence_step, |_| 0.0),
             ("persistence long-term", |r| r.persistence_long, |_| 0.0),
@@ -197,7 +212,9 @@ fn rmse(report: &PushReport, path: &Path) -> DrawResult {
             chart
                 .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
                 .label(format!("{} {what}", mode.as_str()))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
             chart.draw_series(rows.iter().map(|r| {
                 let (x, y, e) = (r.trials as f64, get(r), ci(r));
                 ErrorBar::new_vertical(x, y - e, y, y + e, c.filled(), 8)
@@ -237,13 +254,21 @@ fn trajectories(report: &PushReport, path: &Path) -> DrawResult {
     let panels = root.split_evenly((1, chosen.len()));
     for (panel, (behavior, trial)) in panels.iter().zip(&chosen) {
         let finger: Vec<_> = trial.steps.iter().map(|s| s.finger).collect();
-        let truth: Vec<(f64, f64)> = trial.steps.iter().map(|s| (s.object[0], s.object[1])).collect();
+        let truth: Vec<(f64, f64)> = trial
+            .steps
+            .iter()
+            .map(|s| (s.object[0], s.object[1]))
+            .collect();
         let long: Vec<(f64, f64)> = learner
             .predict_trajectory(&trial.motor_command, &trial.steps[0].object, &finger)
             .map(|f| f.objects.iter().map(|o| (o[0], o[1])).collect())
             .unwrap_or_default();
         let step: Vec<(f64, f64)> = (1..trial.steps.len().saturating_sub(1))
-            .filter_map(|t| learner.predict_step(&trial.motor_command, &trial.steps[..=t]).ok())
+            .filter_map(|t| {
+                learner
+                    .predict_step(&trial.motor_command, &trial.steps[..=t])
+                    .ok()
+            })
             .map(|f| (f.object[0], f.object[1]))
             .collect();
         let all = truth.iter().chain(&long).chain(&step);
@@ -252,7 +277,10 @@ fn trajectories(report: &PushReport, path: &Path) -> DrawResult {
         let half = ((x1 - x0).max(y1 - y0)) / 2.0;
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
         let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{} (top view, m)", behavior.as_str()), ("sans-serif", 16))
+            .caption(
+                format!("{} (top view, m)", behavior.as_str()),
+                ("sans-serif", 16),
+            )
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(50)
@@ -266,7 +294,9 @@ fn trajectories(report: &PushReport, path: &Path) -> DrawResult {
             chart
                 .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
                 .label(name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, c.filled())))?;
         }
         chart
@@ -281,13 +311,22 @@ fn trajectories(report: &PushReport, path: &Path) -> DrawResult {
 
 /// Writes every figure into `dir`.
 pub fn write_all(report: &PushReport, dir: &Path) -> anyhow::Result<()> {
-    let wrap = |r: DrawResult, name: &str| r.map_err(|e| anyhow::anyhow!("{e}")).with_context(|| format!("drawing {name}"));
-    wrap(norm_error_l(report, &dir.join("norm_error_l.svg")), "norm_error_l.svg")?;
+    let wrap = |r: DrawResult, name: &str| {
+        r.map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("drawing {name}"))
+    };
+    wrap(
+        norm_error_l(report, &dir.join("norm_error_l.svg")),
+        "norm_error_l.svg",
+    )?;
     for mode in [LearningMode::Online, LearningMode::Active] {
         let name = format!("actions_{}.svg", mode.as_str());
         wrap(action_frequencies(report, mode, &dir.join(&name)), &name)?;
     }
     wrap(rmse(report, &dir.join("rmse.svg")), "rmse.svg")?;
-    wrap(trajectories(report, &dir.join("trajectories.svg")), "trajectories.svg")?;
+    wrap(
+        trajectories(report, &dir.join("trajectories.svg")),
+        "trajectories.svg",
+    )?;
     Ok(())
 }

@@ -84,7 +84,12 @@ fn normalised_error(scaling: &FeatureScaling, predicted: &Pose, truth: &Pose) ->
 }
 
 fn add(errors: &mut PoseErrors, scaling: &FeatureScaling, predicted: &Pose, truth: &Pose) {
-    errors.add(&normalised_error(scaling, predicted, truth), &[0.0; 6], predicted, truth);
+    errors.add(
+        &normalised_error(scaling, predicted, truth),
+        &[0.0; 6],
+        predicted,
+        truth,
+    );
 }
 
 /// Evaluates `learner` on `trials`.
@@ -127,12 +132,16 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
                 add(&mut ev.step_variants[k], scaling, &f.object, truth);
             }
             add(&mut ev.persistence_step, scaling, &steps[t].object, truth);
-            let velocity = apply_motion(&steps[t].object, &motion(&steps[t - 1].object, &steps[t].object));
+            let velocity = apply_motion(
+                &steps[t].object,
+                &motion(&steps[t - 1].object, &steps[t].object),
+            );
             add(&mut ev.velocity_step, scaling, &velocity, truth);
             let concept = learner.predict_step_concept(m, &steps[..=t])?;
             let truth_concept = features::concept_symbol(behavior, symbols[t]);
             ev.fine_step.add(concept, truth_concept);
-            ev.coarse_step.add(concept / features::SYMBOLS.len(), behavior.index());
+            ev.coarse_step
+                .add(concept / features::SYMBOLS.len(), behavior.index());
         }
         if skipped {
             ev.skipped += 1;
@@ -142,22 +151,24 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
         let finger: Vec<Pose> = steps.iter().map(|s| s.finger).collect();
         let initial = steps[0].object;
         let traj = learner.predict_trajectory(m, &initial, &finger)?;
-        for t in 1..=n {
-            add(&mut ev.long, scaling, &traj.objects[t], &steps[t].object);
-            add(&mut ev.persistence_long, scaling, &initial, &steps[t].object);
+        for (predicted, step) in traj.objects.iter().zip(steps).skip(1) {
+            add(&mut ev.long, scaling, predicted, &step.object);
+            add(&mut ev.persistence_long, scaling, &initial, &step.object);
         }
         for (k, &d) in LONG_VARIANTS.iter().enumerate() {
             let v = learner.predict_trajectory_with(m, &initial, &finger, d)?;
-            for t in 1..=n {
-                add(&mut ev.long_variants[k], scaling, &v.objects[t], &steps[t].object);
+            for (predicted, step) in v.objects.iter().zip(steps).skip(1) {
+                add(&mut ev.long_variants[k], scaling, predicted, &step.object);
             }
         }
         ev.reanchored += traj.reanchored;
         ev.long_steps += n;
         let concept = learner.predict_concept(m, &initial, &finger)?;
         for (t, &c) in concept.concepts.iter().enumerate() {
-            ev.fine_long.add(c, features::concept_symbol(behavior, symbols[t]));
-            ev.coarse_long.add(c / features::SYMBOLS.len(), behavior.index());
+            ev.fine_long
+                .add(c, features::concept_symbol(behavior, symbols[t]));
+            ev.coarse_long
+                .add(c / features::SYMBOLS.len(), behavior.index());
         }
     }
     Ok(ev)

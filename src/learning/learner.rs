@@ -56,7 +56,14 @@ impl Default for LearnerParams {
             phi: 10,
             scaling_trials: 10,
             policy: PolicyParams::default(),
-            input_quantizer: quantize::Params::robot_input(),
+            // The thesis's robot preset with κ = 8 instead of 1: with K counted per vector
+            // (see `quantize::mdl`) κ = 1 leaves ~14 input symbols per region, too coarse to
+            // tell the object's speed apart; κ = 8 measured one-step NRMSE 0.034 against 0.066
+            // at 100 trials (persistence 0.094), for about twice the training time.
+            input_quantizer: quantize::Params {
+                kappa: 8.0,
+                ..quantize::Params::robot_input()
+            },
             output_quantizer: quantize::Params::robot_output(),
             extract: ExtractParams::default(),
             labels: LabelThresholds::default(),
@@ -308,7 +315,10 @@ impl Learner {
     }
 
     fn learn_scaled(&mut self, trial: Trial) -> Result<Learnt, LearnError> {
-        let scaling = self.scaling.as_ref().expect("scaling fitted before learning");
+        let scaling = self
+            .scaling
+            .as_ref()
+            .expect("scaling fitted before learning");
         let prepared = Prepared::new(trial, scaling, &self.params.labels);
         let index = self.trials.len();
         let region = self.tree.route(&prepared.trial.motor_command);
@@ -389,7 +399,10 @@ impl Learner {
 
     /// Criterion Γ on a full leaf; `None` when its trials cannot be cut.
     fn split_region(&mut self, region: RegionId) -> Result<Option<[RegionId; 2]>, LearnError> {
-        let scaling = self.scaling.as_ref().expect("scaling fitted before learning");
+        let scaling = self
+            .scaling
+            .as_ref()
+            .expect("scaling fitted before learning");
         let summaries: Vec<TrialSummary> = self.regions[region]
             .trials
             .iter()
@@ -402,7 +415,8 @@ impl Learner {
             return Ok(None);
         };
         let parent = std::mem::take(&mut self.regions[region]);
-        self.regions.resize_with(self.tree.len(), RegionModel::default);
+        self.regions
+            .resize_with(self.tree.len(), RegionModel::default);
         for &i in &parent.trials {
             let side = choice.split.side(&self.trials[i].trial.motor_command);
             self.regions[children[side]].trials.push(i);

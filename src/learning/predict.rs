@@ -117,7 +117,10 @@ struct Model<'a> {
     concept: &'a Machine,
 }
 
-fn model<'a>(l: &'a Learner, motor: &Pose) -> Result<(Model<'a>, &'a FeatureScaling), PredictError> {
+fn model<'a>(
+    l: &'a Learner,
+    motor: &Pose,
+) -> Result<(Model<'a>, &'a FeatureScaling), PredictError> {
     let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
     let region = l.tree().route(motor);
     let m: &RegionModel = l.region(region).ok_or(PredictError::NoModel { region })?;
@@ -276,7 +279,13 @@ impl Learner {
         }
         let (m, scaling) = model(self, motor)?;
         let t = steps.len() - 1;
-        let x = input_symbol(scaling, m.q_in, motor, &steps[t].finger, &steps[t - 1].object);
+        let x = input_symbol(
+            scaling,
+            m.q_in,
+            motor,
+            &steps[t].finger,
+            &steps[t - 1].object,
+        );
         let s = normalised_state(scaling, &steps[t].object);
         let current = steps[t].object;
         let d = match anchoring {
@@ -292,7 +301,13 @@ impl Learner {
                     .trajectory
                     .start_after(&normalised_state(scaling, &steps[1].object), y0);
                 for k in 1..t {
-                    let x = input_symbol(scaling, m.q_in, motor, &steps[k].finger, &steps[k - 1].object);
+                    let x = input_symbol(
+                        scaling,
+                        m.q_in,
+                        motor,
+                        &steps[k].finger,
+                        &steps[k - 1].object,
+                    );
                     let y = output_symbol(scaling, m.q_out, &steps[k].object, &steps[k + 1].object);
                     let next = m.trajectory.observe(&d, x, y);
                     d = if next.is_empty() {
@@ -337,13 +352,23 @@ impl Learner {
     }
 
     /// The most probable concept symbol of the next step, one-step (see [`Self::predict_step`]).
-    pub fn predict_step_concept(&self, motor: &Pose, steps: &[Step]) -> Result<usize, PredictError> {
+    pub fn predict_step_concept(
+        &self,
+        motor: &Pose,
+        steps: &[Step],
+    ) -> Result<usize, PredictError> {
         if steps.len() < 2 {
             return Err(invalid("steps", "at least 2 steps are needed"));
         }
         let (m, scaling) = model(self, motor)?;
         let t = steps.len() - 1;
-        let x = input_symbol(scaling, m.q_in, motor, &steps[t].finger, &steps[t - 1].object);
+        let x = input_symbol(
+            scaling,
+            m.q_in,
+            motor,
+            &steps[t].finger,
+            &steps[t - 1].object,
+        );
         let s = normalised_state(scaling, &steps[t].object);
         let d = m.concept.start(&s);
         let (pred, _) = step_or_reanchor(m.concept, &d, &s, x);
@@ -452,7 +477,10 @@ impl Learner {
         Ok(ConceptForecast {
             behavior,
             probabilities,
-            symbols: concepts.iter().map(|&c| SYMBOLS[c % SYMBOLS.len()]).collect(),
+            symbols: concepts
+                .iter()
+                .map(|&c| SYMBOLS[c % SYMBOLS.len()])
+                .collect(),
             concepts,
             region: m.region,
             model_version: m.version,

@@ -3,11 +3,15 @@
 //!
 //! Readings of what the thesis leaves open (the garbled lines 12 and 16 of Alg. 4 included):
 //! - Split data of state q (Alg. 4): the input x_max with the highest output entropy
-//!   H(Y|q, x) if any is > 0 — its vectors s(t) are labelled with their label ⟨y(t−1), y(t)⟩
-//!   and the new model vectors carry those labels (Eq. 32); else the input with the highest
-//!   next-state entropy H(Q|q, x) — its vectors are classed by next state and the model vectors
-//!   are wildcards. Moore machines split on output using every event leaving q (their output
-//!   does not depend on the input).
+//!   H(Y|q, x) if any is > 0, else the input with the highest next-state entropy H(Q|q, x).
+//!   Moore machines split on output using every event leaving q (their output does not depend
+//!   on the input).
+//! - Output splits, geometry first: the vectors are classed by output y(t) with wildcard model
+//!   vectors (Jacobsson's CVQ); when the routing removes less than
+//!   [`ExtractParams::geometric_separation`] of the class entropy — the symmetry problem of
+//!   Fig. 26, vectors at the same place with different futures — the thesis's label split is
+//!   used instead: classes by label ⟨y(t−1), y(t)⟩, model vectors carrying it (Eqs. 30–32).
+//!   Next-state splits: classes by next state, wildcard model vectors.
 //! - The vectors of q that are not split data (other inputs, ends of sequences) get one more,
 //!   wildcard, model vector: their mean. Without it they would fall to whichever labelled model
 //!   vector is nearest and pollute its state (e.g. the b and c vectors of the noisy automaton
@@ -15,15 +19,24 @@
 //! - A split that leaves fewer than two non-empty children (e.g. classes with identical means)
 //!   is not applied; the next most entropic input is tried instead, up to
 //!   [`ExtractParams::split_attempts`] inputs per state. Empty children are dropped.
+//! - Classes of split data smaller than [`ExtractParams::min_class_points`] or
+//!   [`ExtractParams::min_class_fraction`] of the split data get no model vector of their own;
+//!   their vectors join the rest (robustness to misquantized symbols, §6.1 with σ ≥ 0.2).
 //! - Complete split (Jacobsson 2006): after a split, each child whose split data still hold
 //!   mixed classes is split again with its own data, to [`ExtractParams::max_split_depth`].
 //!   Basic split (the thesis's default): no recursion.
 //! - Merging (Alg. 5 lines 9–12): the UNDI sets of the split machine (see `undi`) are merged
 //!   (`merge_cvq`) every iteration.
-//! - Improvement (Alg. 5 line 13, DESIGN §4): a lower total conditional entropy
-//!   Σ p(q,x)·[H(Y|q,x) + H(Q|q,x)], or the same with fewer states. The loop stops when the
-//!   machine is deterministic, after τ iterations without improvement, when nothing could be
-//!   split, or at the caps on states, iterations and time; the best machine is returned.
+//! - Improvement (Alg. 5 line 13; DESIGN §4 leaves it to us): a lower description length of
+//!   the training outputs (see `score`): the filtering parser's log-loss plus ½·log2 N bits
+//!   per free transition probability, or the same with fewer states. DESIGN's first
+//!   suggestion, the total conditional entropy Σ p(q,x)·[H(Y|q,x) + H(Q|q,x)], is reported per iteration but does not work as the
+//!   measure: splitting the *targets* of transitions raises H(Q|q,x), so on a stochastic source
+//!   the first splits all look worse (measured: a 50-state stochastic Mealy source stopped at
+//!   one state), and label-constrained splits make H(Y|q,x) zero by construction. The loop
+//!   stops when the machine is deterministic, after τ iterations without improvement, when
+//!   nothing could be split, or at the caps on states, iterations and time; the best machine is
+//!   returned.
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -40,7 +53,8 @@ pub struct ExtractParams {
     pub moore: bool,
     /// Iterations without improvement before stopping (Def. 24; thesis: 5).
     pub tau: usize,
-    /// Stop once the machine has this many states (memory cap).
+    /// Stop once the machine has this many states (memory cap; the split of one leaf may
+    /// overshoot it, no further leaf is split once it is reached).
     pub max_states: usize,
     /// Stop after this much wall-clock time.
     pub max_seconds: f64,
@@ -58,6 +72,12 @@ pub struct ExtractParams {
     /// when its routing removes at least this fraction of the output entropy of the split data,
     /// else the label-constrained split (Eqs. 30–32) is used.
     pub geometric_separation: f64,
+    /// A class of split data needs at least this many vectors to get its own model vector;
+    /// smaller classes join the leaf's rest. Noise (misquantized inputs and outputs) otherwise
+    /// creates a state per stray label.
+    pub min_class_points: usize,
+    /// … and at least this fraction of the split data.
+    pub min_class_fraction: f64,
 }
 
 impl Default for ExtractParams {
@@ -72,7 +92,9 @@ impl Default for ExtractParams {
             max_split_depth: 8,
             split_attempts: 4,
             merge: true,
-            geometric_separation: 0.5,
+            geometric_separation: 0.1,
+            min_class_points: 2,
+            min_class_fraction: 0.02,
         }
     }
 }
@@ -114,6 +136,8 @@ pub struct IterationStats {
     /// Whether the UNDI merge was applied.
     pub merged: bool,
     pub entropy: f64,
+    /// The improvement measure (bits, see the module doc).
+    pub score: f64,
     pub deterministic: bool,
     pub seconds: f64,
 }
@@ -149,6 +173,8 @@ struct Omega {
     n_inputs: usize,
     n_outputs: usize,
     moore: bool,
+    /// Event ranges of the sequences.
+    seq_events: Vec<(u32, u32)>,
 }
 
 impl Omega {
@@ -241,13 +267,25 @@ fn plan_split(
     pts: &[u32],
     split: &[(u32, u64)],
     labelled: bool,
+    params: &ExtractParams,
 ) -> Option<Plan> {
     let dim = om.dim;
+    // Classes too small to be more than noise join the rest (see `ExtractParams::min_class_*`).
+    let mut sizes: HashMap<u64, usize> = HashMap::new();
+    for &(_, c) in split {
+        *sizes.entry(c).or_default() += 1;
+    }
+    let min = params
+        .min_class_points
+        .max((params.min_class_fraction * split.len() as f64).ceil() as usize);
     let mut class_ix: HashMap<u64, usize> = HashMap::new();
     let mut classes: Vec<u64> = Vec::new();
     let mut sums: Vec<f64> = Vec::new();
     let mut counts: Vec<usize> = Vec::new();
     for &(p, c) in split {
+        if sizes[&c] < min {
+            continue;
+        }
         mark[p as usize] = true;
         let k = *class_ix.entry(c).or_insert_with(|| {
             classes.push(c);
@@ -347,13 +385,19 @@ fn separation(pts: &[u32], split: &[(u32, u64)], plan: &Plan) -> f64 {
         *by_class.entry(c).or_default() += 1;
         *by_child.entry(k).or_default() += 1;
     }
-    let h_class = entropy_of_counts(by_class.values().copied());
+    // Sorted counts: the sums must not depend on the hash order (same input, same bytes out).
+    let sorted = |v: Vec<u64>| {
+        let mut v = v;
+        v.sort_unstable();
+        v
+    };
+    let h_class = entropy_of_counts(sorted(by_class.into_values().collect()).into_iter());
     if h_class <= 0.0 {
         return 1.0;
     }
     // H(class | child) = H(child, class) − H(child).
-    let h_cond =
-        entropy_of_counts(joint.values().copied()) - entropy_of_counts(by_child.values().copied());
+    let h_cond = entropy_of_counts(sorted(joint.into_values().collect()).into_iter())
+        - entropy_of_counts(sorted(by_child.into_values().collect()).into_iter());
     (1.0 - h_cond / h_class).clamp(0.0, 1.0)
 }
 
@@ -369,6 +413,7 @@ fn apply_split(
     split: &[(u32, u64)],
     labelled: bool,
     plan: Plan,
+    params: &ExtractParams,
     depth_left: usize,
 ) -> usize {
     let children = work.cvq.split(node, plan.models, plan.labels);
@@ -390,7 +435,9 @@ fn apply_split(
                 .filter_map(|p| split_class.get(p).map(|&c| (*p, c)))
                 .collect();
             let mixed = child_split.iter().any(|&(_, c)| c != child_split[0].1);
-            if mixed && let Some(sub) = plan_split(om, mark, &child_pts, &child_split, labelled) {
+            if mixed
+                && let Some(sub) = plan_split(om, mark, &child_pts, &child_split, labelled, params)
+            {
                 gained += apply_split(
                     om,
                     work,
@@ -400,6 +447,7 @@ fn apply_split(
                     &child_split,
                     labelled,
                     sub,
+                    params,
                     depth_left - 1,
                 );
             }
@@ -418,10 +466,13 @@ fn split_leaf(
     pts: &[u32],
     split: &[(u32, u64)],
     labelled: bool,
+    params: &ExtractParams,
     depth_left: usize,
 ) -> usize {
-    match plan_split(om, mark, pts, split, labelled) {
-        Some(plan) => apply_split(om, work, mark, node, pts, split, labelled, plan, depth_left),
+    match plan_split(om, mark, pts, split, labelled, params) {
+        Some(plan) => apply_split(
+            om, work, mark, node, pts, split, labelled, plan, params, depth_left,
+        ),
         None => 0,
     }
 }
@@ -489,24 +540,24 @@ fn split_round(
                 // Only when that leaves the outputs mixed — the symmetry problem of Fig. 26 —
                 // the labelled split of Eqs. 30–32 is used.
                 let by_y: Vec<(u32, u64)> = events.clone().map(|e| (e.from, e.y as u64)).collect();
-                let geometric = plan_split(om, mark, &pts_of[q], &by_y, false)
+                let geometric = plan_split(om, mark, &pts_of[q], &by_y, false, p)
                     .filter(|plan| separation(&pts_of[q], &by_y, plan) >= p.geometric_separation);
                 match geometric {
-                    Some(plan) => {
-                        apply_split(om, work, mark, node, &pts_of[q], &by_y, false, plan, depth)
-                    }
+                    Some(plan) => apply_split(
+                        om, work, mark, node, &pts_of[q], &by_y, false, plan, p, depth,
+                    ),
                     None => {
                         let by_label: Vec<(u32, u64)> = events
                             .map(|e| (e.from, encode(om.labels[e.from as usize])))
                             .collect();
-                        split_leaf(om, work, mark, node, &pts_of[q], &by_label, true, depth)
+                        split_leaf(om, work, mark, node, &pts_of[q], &by_label, true, p, depth)
                     }
                 }
             } else {
                 let by_next: Vec<(u32, u64)> = events
                     .map(|e| (e.from, work.state(e.to as usize) as u64))
                     .collect();
-                split_leaf(om, work, mark, node, &pts_of[q], &by_next, false, depth)
+                split_leaf(om, work, mark, node, &pts_of[q], &by_next, false, p, depth)
             };
             if gained > 0 {
                 splits += 1;
@@ -517,6 +568,86 @@ fn split_round(
     }
     work.cvq.renumber();
     splits
+}
+
+/// Most states a distribution keeps while scoring (the largest by probability).
+const SCORE_SUPPORT: usize = 64;
+/// Probability floor of an output the machine says is impossible (20 bits).
+const SCORE_FLOOR: f64 = 1e-6;
+
+/// The description length (bits) of the training outputs given the inputs under the machine,
+/// the improvement measure of the main loop: Σ_t −log2 p(y(t) | s(0), x(0..=t), y(0..t)) by
+/// the filtering parser (Eqs. 33–36 conditioned on each observed output; started, and
+/// re-anchored when the mass vanishes, on the training state of the vector — in-sample the
+/// label-constrained state is known, and the measure is about the transitions), plus ½·log2 N bits per free transition
+/// probability (transitions minus observed (q, x) pairs, N events; the BIC) for the model — the MDL principle of RobustGNG applied to the machine. Distributions are
+/// cut to their [`SCORE_SUPPORT`] most probable states to bound the cost.
+fn score(om: &Omega, work: &Work, ssm: &Ssm) -> f64 {
+    let mut bits = 0.0;
+    let mut d: Vec<(u32, f64)> = Vec::new();
+    let mut next: Vec<(u32, f64)> = Vec::new();
+    for &(a, b) in &om.seq_events {
+        d.clear();
+        for i in a..b {
+            let e = om.events[i as usize];
+            for attempt in 0..2 {
+                if d.is_empty() || attempt == 1 {
+                    d.clear();
+                    d.push((work.state(e.from as usize), 1.0));
+                }
+                next.clear();
+                let mut mass = 0.0;
+                let mut py = 0.0;
+                for &(q, pq) in &d {
+                    let Some(g) = ssm.group(q as usize, e.x as usize) else {
+                        continue;
+                    };
+                    mass += pq;
+                    let p_out = if ssm.is_moore() {
+                        ssm.state_outputs(q as usize)
+                            .iter()
+                            .find(|o| o.y == e.y)
+                            .map_or(0.0, |o| o.p)
+                    } else {
+                        1.0
+                    };
+                    for edge in ssm.edges_of(g) {
+                        if ssm.is_moore() || edge.y == e.y {
+                            let w = pq * edge.p * p_out;
+                            py += w;
+                            next.push((edge.next, w));
+                        }
+                    }
+                }
+                if mass <= 0.0 && attempt == 0 {
+                    continue;
+                }
+                let p = if mass > 0.0 { py / mass } else { 0.0 };
+                bits -= p.max(SCORE_FLOOR).log2();
+                next.sort_unstable_by_key(|x| x.0);
+                d.clear();
+                for &(q, w) in &next {
+                    match d.last_mut() {
+                        Some(l) if l.0 == q => l.1 += w,
+                        _ => d.push((q, w)),
+                    }
+                }
+                if d.len() > SCORE_SUPPORT {
+                    d.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
+                    d.truncate(SCORE_SUPPORT);
+                }
+                let total: f64 = d.iter().map(|x| x.1).sum();
+                if total > 0.0 {
+                    d.iter_mut().for_each(|x| x.1 /= total);
+                } else {
+                    d.clear();
+                }
+                break;
+            }
+        }
+    }
+    let n = om.events.len().max(2) as f64;
+    bits + 0.5 * n.log2() * (ssm.n_transitions() - ssm.n_groups()) as f64
 }
 
 fn build_omega(
@@ -534,6 +665,7 @@ fn build_omega(
         n_inputs,
         n_outputs,
         moore,
+        seq_events: Vec::new(),
     };
     for (i, s) in seqs.iter().enumerate() {
         s.validate(i, state_dim, n_inputs, n_outputs)?;
@@ -556,6 +688,8 @@ fn build_omega(
             };
             om.labels.push((prev, next));
         }
+        om.seq_events
+            .push((om.events.len() as u32, (om.events.len() + n) as u32));
         for t in 0..n {
             om.events.push(Event {
                 from: base + t as u32,
@@ -605,7 +739,12 @@ pub fn extract(
     };
     let mut mark = vec![false; om.labels.len()];
     let mut ssm = work.build(&om);
-    let mut best = (ssm.entropy(), ssm.n_states(), 0usize, work.clone());
+    let mut best = (
+        score(&om, &work, &ssm),
+        ssm.n_states(),
+        0usize,
+        work.clone(),
+    );
     let mut history = Vec::new();
     let mut it = 0;
     let mut last_improvement = 0;
@@ -647,6 +786,7 @@ pub fn extract(
             }
         }
         let e = ssm.entropy();
+        let sc = score(&om, &work, &ssm);
         history.push(IterationStats {
             iteration: it,
             split_states,
@@ -654,12 +794,13 @@ pub fn extract(
             states: ssm.n_states(),
             merged,
             entropy: e,
+            score: sc,
             deterministic: ssm.is_deterministic(),
             seconds: t0.elapsed().as_secs_f64(),
         });
         let tol = 1e-9 * best.0.max(1.0);
-        if e < best.0 - tol || (e <= best.0 + tol && ssm.n_states() < best.1) {
-            best = (e, ssm.n_states(), it, work.clone());
+        if sc < best.0 - tol || (sc <= best.0 + tol && ssm.n_states() < best.1) {
+            best = (sc, ssm.n_states(), it, work.clone());
             last_improvement = it;
         }
         if splits == 0 && !merged {
@@ -811,6 +952,15 @@ mod tests {
         }
     }
 
+    /// Parameters that keep every class, for the hand-made split tests.
+    fn tiny() -> ExtractParams {
+        ExtractParams {
+            min_class_points: 1,
+            min_class_fraction: 0.0,
+            ..ExtractParams::default()
+        }
+    }
+
     fn leaf_points(n: usize, xs: &[f64]) -> (Omega, Vec<u32>) {
         let om = Omega {
             dim: 1,
@@ -820,6 +970,7 @@ mod tests {
             n_inputs: 1,
             n_outputs: 1,
             moore: false,
+            seq_events: Vec::new(),
         };
         (om, (0..n as u32).collect())
     }
@@ -837,7 +988,17 @@ mod tests {
                 terminal: vec![0; 6],
             };
             let mut mark = vec![false; 6];
-            let gained = split_leaf(&om, &mut w, &mut mark, 0, &pts, &split, false, depth);
+            let gained = split_leaf(
+                &om,
+                &mut w,
+                &mut mark,
+                0,
+                &pts,
+                &split,
+                false,
+                &tiny(),
+                depth,
+            );
             w.cvq.renumber();
             (gained, w)
         };
@@ -873,10 +1034,38 @@ mod tests {
         };
         let mut mark = vec![false; 4];
         assert_eq!(
-            split_leaf(&om, &mut w, &mut mark, 0, &pts, &split, false, 8),
+            split_leaf(&om, &mut w, &mut mark, 0, &pts, &split, false, &tiny(), 8),
             0
         );
         assert_eq!(w.cvq.nodes().len(), 1);
+    }
+
+    #[test]
+    fn the_state_cap_stops_the_loop() {
+        let delta = vec![
+            vec![1, 2, 0],
+            vec![3, 0, 4],
+            vec![4, 1, 2],
+            vec![0, 3, 1],
+            vec![2, 4, 3],
+        ];
+        let lambda = vec![
+            vec![0, 1, 0],
+            vec![1, 0, 0],
+            vec![0, 0, 1],
+            vec![1, 1, 0],
+            vec![0, 1, 1],
+        ];
+        let seqs = mealy_sequences(&delta, &lambda, 60, 30, 0.05, 2);
+        let p = ExtractParams {
+            max_states: 2,
+            ..ExtractParams::default()
+        };
+        let ex = extract(&seqs, 3, 3, 2, &p).unwrap();
+        assert_eq!(ex.stop, StopReason::MaxStates);
+        // One leaf's split may overshoot the cap; no further leaf is split after it.
+        assert!(ex.history.iter().all(|h| h.splits <= 1), "{:?}", ex.history);
+        assert!(!ex.machine.is_deterministic());
     }
 
     #[test]

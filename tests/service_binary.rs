@@ -1,0 +1,284 @@
+//! The real `pushlearn serve` binary: `--listen 127.0.0.1:0` prints the bound address, an
+//! environment override takes effect, SIGTERM stops it with exit status 0 and the data is
+//! there at the next start; start-up errors are clear messages, not panics.
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::trial;
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
+
+struct Served {
+    child: Child,
+    url: String,
+}
+
+fn serve(data_dir: &std::path::Path, extra_env: &[(&str, &str)]) -> Served {
+    serve_with(data_dir, extra_env, Stdio::inherit())
+}
+
+fn serve_capturing_stderr(data_dir: &std::path::Path, extra_env: &[(&str, &str)]) -> Served {
+    serve_with(data_dir, extra_env, Stdio::piped())
+}
+
+fn serve_with(data_dir: &std::path::Path, extra_env: &[(&str, &str)], stderr: Stdio) -> Served {
+    let mut cmd = Command::new(BIN);
+    cmd.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .env("PUSHLEARN_LOG__LEVEL", "warn")
+        .stdout(Stdio::piped())
+        .stderr(stderr);
+    for (k, v) in extra_env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().expect("binary starts");
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let url = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_owned();
+    assert!(url.starts_with("http://127.0.0.1:"), "{url}");
+    Served { child, url }
+}
+
+fn sigterm_and_wait(mut served: Served) -> std::process::ExitStatus {
+    let pid = served.child.id().to_string();
+    // Through the shell's builtin `kill`, which every machine has.
+    let killed = Command::new("sh")
+        .args(["-c", &format!("kill -TERM {pid}")])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let start = Instant::now();
+    loop {
+        if let Some(status) = served.child.try_wait().unwrap() {
+            return status;
+        }
+        if start.elapsed() > Duration::from_secs(20) {
+            let _ = served.child.kill();
+            panic!("no exit within 20 s of SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[tokio::test]
+async fn binary_serves_honours_env_and_stops_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let served = serve(dir.path(), &[("PUSHLEARN_TRIALS__MAX_STEPS", "10")]);
+    let client = reqwest::Client::new();
+    let url = served.url.clone();
+    let health: Value = client
+        .get(format!("{url}/healthz"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(health["status"], "ok");
+    // The environment override of trials.max_steps is in force.
+    let r = client
+        .post(format!("{url}/v1/scenes/default/trials"))
+        .json(&trial(11, 0.1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 422);
+    let r = client
+        .post(format!("{url}/v1/scenes/default/trials"))
+        .json(&trial(10, 0.1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_i64().unwrap();
+    let status = sigterm_and_wait(served);
+    assert!(status.success(), "exit status {status:?}");
+
+    // Second life: JSON logs on stderr, and the trial is still there.
+    let mut served = serve_capturing_stderr(
+        dir.path(),
+        &[
+            ("PUSHLEARN_LOG__FORMAT", "json"),
+            ("PUSHLEARN_LOG__LEVEL", "info"),
+        ],
+    );
+    let url = served.url.clone();
+    let back: Value = client
+        .get(format!("{url}/v1/scenes/default/trials/{id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(back["steps"].as_array().unwrap().len(), 10);
+    let mut stderr = served.child.stderr.take().unwrap();
+    assert!(sigterm_and_wait(served).success());
+    let mut logs = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut logs).unwrap();
+    let lines: Vec<&str> = logs.lines().collect();
+    assert!(
+        lines.iter().any(|l| l.contains("service started")),
+        "{logs}"
+    );
+    for line in lines {
+        let parsed: Result<Value, _> = serde_json::from_str(line);
+        assert!(parsed.is_ok(), "not a JSON log line: {line}");
+    }
+}
+
+fn start_error(args: &[&str], env: &[(&str, &str)]) -> String {
+    let mut cmd = Command::new(BIN);
+    cmd.arg("serve")
+        .args(args)
+        .env("PUSHLEARN_LOG__LEVEL", "warn");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().unwrap();
+    assert!(!out.status.success(), "started: {args:?}");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "an error exit, not a panic (101)"
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+#[test]
+fn startup_errors_are_clear() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let data = data.to_str().unwrap();
+
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let e = start_error(&["--listen", &addr, "--data-dir", data], &[]);
+    assert!(e.contains("cannot listen on") && e.contains(&addr), "{e}");
+
+    let e = start_error(&["--listen", "0.0.0.0:0", "--data-dir", data], &[]);
+    assert!(e.contains("refusing to listen"), "{e}");
+
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[server]\nrequest_timeout_ms = \"soon\"\n").unwrap();
+    let e = start_error(
+        &["--config", bad.to_str().unwrap(), "--data-dir", data],
+        &[],
+    );
+    assert!(
+        e.contains("server.request_timeout_ms") && e.contains("bad.toml"),
+        "{e}"
+    );
+
+    let e = start_error(&["--config", "/nonexistent/pushlearn.toml"], &[]);
+    assert!(e.contains("cannot read config file"), "{e}");
+
+    let e = start_error(
+        &["--data-dir", data],
+        &[("PUSHLEARN_TRIALS__MIN_STEPS", "1")],
+    );
+    assert!(e.contains("trials.min_steps"), "{e}");
+
+    let file = dir.path().join("plain-file");
+    std::fs::write(&file, b"x").unwrap();
+    let e = start_error(
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--data-dir",
+            file.to_str().unwrap(),
+        ],
+        &[],
+    );
+    assert!(e.contains("data directory"), "{e}");
+}
+
+#[tokio::test]
+async fn sigkill_loses_no_acknowledged_trial_and_pending_work_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    // First life: training debounced far into the future, then killed without warning.
+    let mut served = serve(
+        dir.path(),
+        &[
+            ("PUSHLEARN_TRAINING__DEBOUNCE_MS", "600000"),
+            ("PUSHLEARN_TRAINING__MAX_DELAY_MS", "600000"),
+        ],
+    );
+    let client = reqwest::Client::new();
+    let mut ids = Vec::new();
+    for k in 0..5 {
+        let r = client
+            .post(format!("{}/v1/scenes/default/trials", served.url))
+            .json(&trial(6, k as f64 * 0.01))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 201);
+        ids.push(r.json::<Value>().await.unwrap()["id"].as_i64().unwrap());
+    }
+    served.child.kill().unwrap(); // SIGKILL
+    served.child.wait().unwrap();
+
+    // Second life with the default debounce: everything acknowledged is there, and the
+    // pending training work is picked up and finished.
+    let served = serve(dir.path(), &[]);
+    let page: Value = client
+        .get(format!("{}/v1/scenes/default/trials", served.url))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let stored: Vec<i64> = page["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["id"].as_i64().unwrap())
+        .collect();
+    assert_eq!(stored, ids);
+    let start = Instant::now();
+    loop {
+        let scene: Value = client
+            .get(format!("{}/v1/scenes/default", served.url))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if scene["queue_pending"] == 0 {
+            break;
+        }
+        assert_eq!(scene["queue_pending"], 5, "all or nothing: one batch");
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "training did not resume"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let metrics = client
+        .get(format!("{}/metrics", served.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains("pushlearn_training_runs_total{outcome=\"ok\"} 1"),
+        "{metrics}"
+    );
+    assert!(sigterm_and_wait(served).success());
+}
