@@ -167,6 +167,42 @@ fn input_symbol(
     q_in.quantize(&i)
 }
 
+/// Refuses an observed history that cannot be predicted from: fewer than two steps (b(t−1)
+/// and b(t) are both needed) or a number that is not finite.
+fn check_history(motor: &Pose, steps: &[Step]) -> Result<(), PredictError> {
+    check_pose("motor_command", motor)?;
+    if steps.len() < 2 {
+        return Err(invalid(
+            "steps",
+            format!("has {} steps, at least 2 are needed", steps.len()),
+        ));
+    }
+    for (t, s) in steps.iter().enumerate() {
+        check_pose(&format!("steps[{t}].finger"), &s.finger)?;
+        check_pose(&format!("steps[{t}].object"), &s.object)?;
+    }
+    Ok(())
+}
+
+/// The input symbol x(t) = Λ_i([m, a(t), b(t−1)]) of the last observed step and the
+/// normalised state b(t).
+fn last_input(
+    scaling: &FeatureScaling,
+    m: &Model<'_>,
+    motor: &Pose,
+    steps: &[Step],
+) -> (usize, [f64; STATE_DIM]) {
+    let t = steps.len() - 1;
+    let x = input_symbol(
+        scaling,
+        m.q_in,
+        motor,
+        &steps[t].finger,
+        &steps[t - 1].object,
+    );
+    (x, normalised_state(scaling, &steps[t].object))
+}
+
 fn output_symbol(scaling: &FeatureScaling, q_out: &RobustGng, from: &Pose, to: &Pose) -> usize {
     let mut o = motion(from, to);
     scaling.output.apply_in_place(&mut o);
@@ -266,27 +302,10 @@ impl Learner {
         decoding: Decoding,
         anchoring: Anchoring,
     ) -> Result<StepForecast, PredictError> {
-        check_pose("motor_command", motor)?;
-        if steps.len() < 2 {
-            return Err(invalid(
-                "steps",
-                format!("has {} steps, at least 2 are needed", steps.len()),
-            ));
-        }
-        for (t, s) in steps.iter().enumerate() {
-            check_pose(&format!("steps[{t}].finger"), &s.finger)?;
-            check_pose(&format!("steps[{t}].object"), &s.object)?;
-        }
+        check_history(motor, steps)?;
         let (m, scaling) = model(self, motor)?;
         let t = steps.len() - 1;
-        let x = input_symbol(
-            scaling,
-            m.q_in,
-            motor,
-            &steps[t].finger,
-            &steps[t - 1].object,
-        );
-        let s = normalised_state(scaling, &steps[t].object);
+        let (x, s) = last_input(scaling, &m, motor, steps);
         let current = steps[t].object;
         let d = match anchoring {
             Anchoring::Unlabelled => m.trajectory.start(&s),
@@ -357,19 +376,9 @@ impl Learner {
         motor: &Pose,
         steps: &[Step],
     ) -> Result<usize, PredictError> {
-        if steps.len() < 2 {
-            return Err(invalid("steps", "at least 2 steps are needed"));
-        }
+        check_history(motor, steps)?;
         let (m, scaling) = model(self, motor)?;
-        let t = steps.len() - 1;
-        let x = input_symbol(
-            scaling,
-            m.q_in,
-            motor,
-            &steps[t].finger,
-            &steps[t - 1].object,
-        );
-        let s = normalised_state(scaling, &steps[t].object);
+        let (x, s) = last_input(scaling, &m, motor, steps);
         let d = m.concept.start(&s);
         let (pred, _) = step_or_reanchor(m.concept, &d, &s, x);
         Ok(pred.map_or(still_concept(), |p| argmax(&p.outputs)))

@@ -6,9 +6,9 @@
 //! The orientation error of a step is the angle of the rotation between the predicted and the
 //! true orientation (geodesic on SO(3)), not a difference of Euler angles, which would jump at
 //! ±π. Position error is the Euclidean distance of the positions. Both are averaged over steps.
-use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
+use crate::geometry::pose_distance;
 use crate::trial::Pose;
 
 /// Mean and the half-width of its 95% confidence interval under a normal approximation.
@@ -59,12 +59,9 @@ impl PoseErrors {
             .map(|(a, b)| (a - b).powi(2))
             .sum::<f64>();
         self.steps += 1;
-        let dp = (0..3)
-            .map(|k| (predicted[k] - truth[k]).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let (dp, angle) = pose_distance(predicted, truth);
         self.sum_position_m += dp;
-        self.sum_orientation_rad += orientation_error(predicted, truth);
+        self.sum_orientation_rad += angle;
     }
 
     pub fn merge(&mut self, other: &PoseErrors) {
@@ -95,13 +92,6 @@ impl PoseErrors {
     pub fn orientation_deg(&self) -> f64 {
         (self.sum_orientation_rad / self.steps as f64).to_degrees()
     }
-}
-
-/// Angle of the rotation taking one orientation to the other, radians in [0, π].
-pub fn orientation_error(a: &Pose, b: &Pose) -> f64 {
-    let qa = UnitQuaternion::from_euler_angles(a[3], a[4], a[5]);
-    let qb = UnitQuaternion::from_euler_angles(b[3], b[4], b[5]);
-    qa.angle_to(&qb)
 }
 
 /// Counts right and wrong classifications.
@@ -161,7 +151,7 @@ mod tests {
     fn orientation_error_has_no_wrap_around_jump() {
         let a = [0.0, 0.0, 0.0, 0.0, 0.0, std::f64::consts::PI - 0.01];
         let b = [0.0, 0.0, 0.0, 0.0, 0.0, -std::f64::consts::PI + 0.01];
-        assert!((orientation_error(&a, &b) - 0.02).abs() < 1e-9);
+        assert!((pose_distance(&a, &b).1 - 0.02).abs() < 1e-9);
     }
 
     #[test]
