@@ -10,6 +10,7 @@
 use std::path::Path;
 
 use anyhow::Context;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::push::{LearningMode, PushReport};
@@ -50,6 +51,19 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The series legend every figure carries.
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
 
 fn norm_error_l(report: &PushReport, path: &Path) -> DrawResult {
     let Some(learner) = &report.example else {
@@ -97,11 +111,7 @@ fn norm_error_l(report: &PushReport, path: &Path) -> DrawResult {
             .label(format!("region {r}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    draw_legend(&mut chart)?;
     root.present()?;
     Ok(())
 }
@@ -150,11 +160,7 @@ fn action_frequencies(report: &PushReport, mode: LearningMode, path: &Path) -> D
             .label(format!("start {pose}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    draw_legend(&mut chart)?;
     root.present()?;
     Ok(())
 }
@@ -221,11 +227,7 @@ fn rmse(report: &PushReport, path: &Path) -> DrawResult {
             }))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    draw_legend(&mut chart)?;
     root.present()?;
     Ok(())
 }
@@ -299,11 +301,7 @@ fn trajectories(report: &PushReport, path: &Path) -> DrawResult {
                 });
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, c.filled())))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()?;
+        draw_legend(&mut chart)?;
     }
     root.present()?;
     Ok(())

@@ -913,8 +913,8 @@ mod tests {
         assert_eq!(ex.stop, StopReason::Deterministic);
     }
 
-    #[test]
-    fn five_state_machine_over_three_symbols_is_recovered_exactly() {
+    /// A minimal 5-state Mealy machine over 3 input and 2 output symbols: (δ, λ) per state and input.
+    fn five_state_mealy() -> (Vec<Vec<usize>>, Vec<Vec<usize>>) {
         let delta = vec![
             vec![1, 2, 0],
             vec![3, 0, 4],
@@ -929,6 +929,12 @@ mod tests {
             vec![1, 1, 0],
             vec![0, 1, 1],
         ];
+        (delta, lambda)
+    }
+
+    #[test]
+    fn five_state_machine_over_three_symbols_is_recovered_exactly() {
+        let (delta, lambda) = five_state_mealy();
         assert_eq!(minimal_states(&delta, &lambda), 5);
         for complete in [false, true] {
             let seqs = mealy_sequences(&delta, &lambda, 60, 30, 0.05, 2);
@@ -1042,20 +1048,7 @@ mod tests {
 
     #[test]
     fn the_state_cap_stops_the_loop() {
-        let delta = vec![
-            vec![1, 2, 0],
-            vec![3, 0, 4],
-            vec![4, 1, 2],
-            vec![0, 3, 1],
-            vec![2, 4, 3],
-        ];
-        let lambda = vec![
-            vec![0, 1, 0],
-            vec![1, 0, 0],
-            vec![0, 0, 1],
-            vec![1, 1, 0],
-            vec![0, 1, 1],
-        ];
+        let (delta, lambda) = five_state_mealy();
         let seqs = mealy_sequences(&delta, &lambda, 60, 30, 0.05, 2);
         let p = ExtractParams {
             max_states: 2,
