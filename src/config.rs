@@ -79,6 +79,9 @@ pub struct TrainingConfig {
     pub debounce_ms: u64,
     pub max_delay_ms: u64,
     pub max_attempts: u32,
+    /// Most trials one training job learns before it publishes, so a burst of trials still
+    /// yields a model every few seconds.
+    pub max_batch: u32,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -207,6 +210,12 @@ impl Config {
             return Err(ConfigError::invalid(
                 "server.db_max_connections",
                 "must be positive",
+            ));
+        }
+        if self.training.max_batch == 0 {
+            return Err(ConfigError::invalid(
+                "training.max_batch",
+                "must be at least 1",
             ));
         }
         if self.training.max_attempts == 0 {

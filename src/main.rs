@@ -35,6 +35,10 @@ enum Command {
     Sim(pushlearn::cli::sim::SimArgs),
     /// Run the learning service: HTTP API, SQLite store, background training.
     Serve(pushlearn::cli::serve::ServeArgs),
+    /// The simulated robot as a client of a running service: next push, simulate, post.
+    Robot(pushlearn::cli::robot::RobotArgs),
+    /// The service on ./data plus the simulated robot in one process, learning until stopped.
+    Demo(pushlearn::cli::demo::DemoArgs),
 }
 
 #[derive(Subcommand)]
@@ -69,5 +73,7 @@ fn main() -> anyhow::Result<()> {
         },
         Command::Sim(args) => pushlearn::cli::sim::run(args),
         Command::Serve(args) => pushlearn::cli::serve::run(&args),
+        Command::Robot(args) => pushlearn::cli::robot::run(&args),
+        Command::Demo(args) => pushlearn::cli::demo::run(&args),
     }
 }

@@ -10,6 +10,9 @@ use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
 use prometheus_client::registry::Registry;
+use std::sync::atomic::AtomicU64;
+
+type FloatGauge = Gauge<f64, AtomicU64>;
 
 /// Content type of the encoded metrics.
 pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
@@ -65,6 +68,9 @@ pub struct Metrics {
     pub training_batch_items: Histogram,
     pub queue_depth: Gauge,
     pub model_version: Family<RegionLabels, Gauge>,
+    pub norm_error_l: Family<RegionLabels, FloatGauge>,
+    pub reanchor_rate: Family<SceneLabels, FloatGauge>,
+    pub model_load_failures: Counter,
     pub http_requests: Family<ResponseLabels, Counter>,
     pub http_request_duration_seconds: HistogramFamily<RouteLabels>,
     pub ready: Gauge,
@@ -127,6 +133,26 @@ impl Metrics {
             "Version of the model published for a region",
             model_version.clone(),
         );
+        let norm_error_l = Family::<RegionLabels, FloatGauge>::default();
+        registry.register(
+            "norm_error_l",
+            "normErrorL (Def. 15) of a leaf region's input quantizer: the active learner's reward",
+            norm_error_l.clone(),
+        );
+        let reanchor_rate = Family::<SceneLabels, FloatGauge>::default();
+        registry.register(
+            "reanchor_rate",
+            "Share of long-term prediction steps re-anchored, on the trials learnt most recently \
+             (each predicted before it was learnt)",
+            reanchor_rate.clone(),
+        );
+        let model_load_failures = Counter::default();
+        registry.register(
+            "model_load_failures",
+            "Stored models that failed to load at start-up (corrupt or old format); each is \
+             relearnt from the stored trials",
+            model_load_failures.clone(),
+        );
         let http_requests = Family::<ResponseLabels, Counter>::default();
         registry.register(
             "http_requests",
@@ -156,6 +182,9 @@ impl Metrics {
             training_batch_items,
             queue_depth,
             model_version,
+            norm_error_l,
+            reanchor_rate,
+            model_load_failures,
             http_requests,
             http_request_duration_seconds,
             ready,

@@ -124,13 +124,21 @@ async fn trials_in_and_read_back() {
         ("/v1/scenes/{scene}/trials", "get"),
         ("/v1/scenes/{scene}/trials", "post"),
         ("/v1/scenes/{scene}/trials/{id}", "get"),
+        ("/v1/scenes/{scene}/actions/next", "post"),
+        ("/v1/scenes/{scene}/predict/step", "post"),
+        ("/v1/scenes/{scene}/predict/trajectory", "post"),
+        ("/v1/scenes/{scene}/predict/concept", "post"),
+        ("/v1/scenes/{scene}/regions", "get"),
+        ("/v1/scenes/{scene}/regions/{id}/machine", "get"),
+        ("/v1/scenes/{scene}/metrics/history", "get"),
+        ("/v1/scenes/{scene}/retrain", "post"),
     ] {
         assert!(
             paths.get(path).and_then(|p| p.get(method)).is_some(),
             "{method} {path}"
         );
     }
-    assert_eq!(paths.len(), 8);
+    assert_eq!(paths.len(), 16);
     svc.stop().await;
 }
 

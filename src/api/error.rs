@@ -14,6 +14,8 @@
 //! | 422 | `invalid_field` | JSON of the wrong shape: wrong length, non-number, unknown field |
 //! | 422 | `invalid_trial` | a trial that parses but fails `Trial::validate` (NaN/inf, step counts, …) |
 //! | 422 | `idempotency_key_reused` | the `Idempotency-Key` was used before with a different trial |
+//! | 422 | `no_action_space` | `actions/next` on a scene whose object kind has no known action space |
+//! | 503 | `no_model` | a prediction or machine while the scene or region has no model yet (`Retry-After`) |
 //! | 503 | `not_ready`, `timeout` | start-up not finished; request over `server.request_timeout_ms` |
 //! | 500 | `internal` | a database failure (logged; never caused by input) |
 use axum::Json;
@@ -42,6 +44,8 @@ pub struct ErrorBody {
 pub struct ApiError {
     pub status: StatusCode,
     pub detail: ErrorDetail,
+    /// Seconds for a `Retry-After` header (503, 429).
+    pub retry_after: Option<u32>,
 }
 
 impl ApiError {
@@ -53,7 +57,13 @@ impl ApiError {
                 message: message.into(),
                 field: None,
             },
+            retry_after: None,
         }
+    }
+
+    pub fn with_retry_after(mut self, seconds: u32) -> ApiError {
+        self.retry_after = Some(seconds);
+        self
     }
 
     pub fn with_field(mut self, field: impl Into<String>) -> ApiError {
@@ -99,7 +109,13 @@ impl From<StoreError> for ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (self.status, Json(ErrorBody { error: self.detail })).into_response()
+        let mut response = (self.status, Json(ErrorBody { error: self.detail })).into_response();
+        if let Some(s) = self.retry_after {
+            response
+                .headers_mut()
+                .insert(axum::http::header::RETRY_AFTER, s.into());
+        }
+        response
     }
 }
 

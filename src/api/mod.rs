@@ -21,7 +21,7 @@ use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
 use axum::http::{Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{get, post};
 
 use crate::config::{Config, Role};
 use crate::metrics::Metrics;
@@ -30,8 +30,10 @@ use crate::training::{Models, QueueNotifier, Snapshot};
 
 pub mod error;
 pub mod extract;
+pub mod learning;
 pub mod openapi;
 pub mod ops;
+pub mod predict;
 pub mod scenes;
 pub mod server;
 pub mod trials;
@@ -65,6 +67,29 @@ pub fn router(state: AppState) -> Router {
             get(trials::list_trials).post(trials::post_trial),
         )
         .route("/v1/scenes/{scene}/trials/{id}", get(trials::get_trial))
+        .route(
+            "/v1/scenes/{scene}/actions/next",
+            post(learning::next_action),
+        )
+        .route(
+            "/v1/scenes/{scene}/predict/step",
+            post(predict::predict_step),
+        )
+        .route(
+            "/v1/scenes/{scene}/predict/trajectory",
+            post(predict::predict_trajectory),
+        )
+        .route(
+            "/v1/scenes/{scene}/predict/concept",
+            post(predict::predict_concept),
+        )
+        .route("/v1/scenes/{scene}/regions", get(learning::regions))
+        .route(
+            "/v1/scenes/{scene}/regions/{id}/machine",
+            get(learning::machine),
+        )
+        .route("/v1/scenes/{scene}/metrics/history", get(learning::history))
+        .route("/v1/scenes/{scene}/retrain", post(learning::retrain))
         .route("/metrics", get(ops::metrics))
         .route("/openapi.json", get(ops::openapi))
         .route_layer(middleware::from_fn_with_state(state.clone(), auth));

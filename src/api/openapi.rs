@@ -12,7 +12,16 @@ use utoipa::openapi::{RefOr, schema::Schema};
 use utoipa::{Modify, OpenApi, PartialSchema, ToSchema};
 
 use super::error::{ErrorBody, ErrorDetail};
+use super::learning::{
+    ActionPoint, History, MachineView, NextAction, NextActionRequest, RegionList, RegionView,
+    RetrainQueued, RetrainRequest, RewardSeries, RunView, SplitView, TransitionView,
+    ValidationView,
+};
 use super::ops::Status;
+use super::predict::{
+    BehaviorProbabilities, ConceptReply, OutputProbView, StepReply, StepRequest, TrajectoryReply,
+    TrajectoryRequest,
+};
 use super::scenes::{ModelVersionView, NewSceneBody, SceneList, SceneView};
 use super::trials::{TrialCreated, TrialPage, TrialView};
 use crate::trial::Trial;
@@ -37,10 +46,23 @@ use crate::trial::Trial;
         super::trials::post_trial,
         super::trials::list_trials,
         super::trials::get_trial,
+        super::learning::next_action,
+        super::predict::predict_step,
+        super::predict::predict_trajectory,
+        super::predict::predict_concept,
+        super::learning::regions,
+        super::learning::machine,
+        super::learning::history,
+        super::learning::retrain,
     ),
     components(schemas(
         ErrorBody, ErrorDetail, Status, NewSceneBody, SceneView, SceneList, ModelVersionView,
         Trial, TrialCreated, TrialView, TrialPage,
+        NextActionRequest, NextAction, RegionList, RegionView, SplitView, MachineView,
+        TransitionView, History, RewardSeries, ActionPoint, ValidationView, RunView,
+        RetrainRequest, RetrainQueued,
+        StepRequest, StepReply, OutputProbView, TrajectoryRequest, TrajectoryReply,
+        ConceptReply, BehaviorProbabilities,
     )),
     modifiers(&BearerAuth),
 )]
@@ -60,7 +82,7 @@ impl Modify for BearerAuth {
 
 // The mirror types exist only for their schema; their fields are never read.
 #[allow(dead_code)]
-mod doc {
+pub(super) mod doc {
     use utoipa::ToSchema;
 
     /// One push (thesis Def. 16). Extra fields are ignored.

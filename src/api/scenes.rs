@@ -13,6 +13,7 @@ use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extract::{ApiPath, body_bytes, parse_json};
 use crate::store::{NewScene, SceneRow};
+use crate::training::SceneModel;
 
 /// Body of `POST /v1/scenes`.
 #[derive(Clone, Debug, Deserialize, ToSchema)]
@@ -52,6 +53,12 @@ pub struct SceneView {
     pub model_version: i64,
     /// The published model of every region.
     pub model_versions: Vec<ModelVersionView>,
+    /// Trials the published model has learnt (lags `trials` while training catches up).
+    pub trials_learnt: usize,
+    /// Leaf regions of the published region tree.
+    pub regions: usize,
+    /// States of all leaves' trajectory machines.
+    pub machine_states: usize,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -69,9 +76,13 @@ fn valid_name(name: &str) -> bool {
 pub(super) async fn scene_view(state: &AppState, row: SceneRow) -> Result<SceneView, ApiError> {
     let trials = state.store.trial_count(row.id).await?;
     let queue_pending = state.store.scene_queue_depth(row.id).await?;
-    let versions: Vec<ModelVersionView> = state
-        .models
-        .load()
+    let models = state.models.load();
+    let learner = SceneModel::of(&models, row.id).map(|m| &m.learner);
+    let normalisation = match learner.and_then(|l| l.scaling()) {
+        Some(s) => Some(serde_json::to_value(s).map_err(ApiError::internal)?),
+        None => row.normalisation,
+    };
+    let versions: Vec<ModelVersionView> = models
         .versions(row.id)
         .into_iter()
         .map(|(region, version)| ModelVersionView { region, version })
@@ -80,12 +91,15 @@ pub(super) async fn scene_view(state: &AppState, row: SceneRow) -> Result<SceneV
         name: row.name,
         object_kind: row.object_kind,
         settings: row.settings,
-        normalisation: row.normalisation,
+        normalisation,
         created_ms: row.created_ms,
         trials,
         queue_pending,
         model_version: versions.iter().map(|v| v.version).max().unwrap_or(0),
         model_versions: versions,
+        trials_learnt: learner.map_or(0, |l| l.trials_learnt()),
+        regions: learner.map_or(0, |l| l.leaves().len()),
+        machine_states: learner.map_or(0, |l| l.machine_states()),
     })
 }
 

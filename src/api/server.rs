@@ -16,9 +16,10 @@ use tokio::task::JoinHandle;
 
 use super::{AppState, router};
 use crate::config::Config;
+use crate::learning::learner::LearnerParams;
 use crate::metrics::Metrics;
 use crate::store::{Store, StoreError};
-use crate::training::{Models, NoLearner, Snapshot, TrainingJob, Worker};
+use crate::training::{LearnerJob, Models, Snapshot, TrainingJob, Worker, load_published};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -45,11 +46,11 @@ pub struct Service {
 }
 
 impl Service {
-    /// A service with the `NoLearner` job until `job` sets another.
+    /// A service running the learner (default parameters) unless `job` sets another.
     pub fn new(config: Config) -> Service {
         Service {
             config,
-            job: Arc::new(NoLearner),
+            job: Arc::new(LearnerJob::new(LearnerParams::default())),
             models: Arc::new(Snapshot::default()),
             metrics: None,
         }
@@ -108,6 +109,12 @@ impl Service {
             queue: Arc::new(Notify::new()),
             ready: Arc::new(AtomicBool::new(false)),
         };
+        if let Err(e) =
+            load_published(&store, self.job.as_ref(), &state.models, &state.metrics).await
+        {
+            store.close().await;
+            return Err(e.into());
+        }
         let worker = Worker {
             store: store.clone(),
             job: self.job,

@@ -10,8 +10,9 @@
 //! the f64 range such as `1e999` with "number out of range" (422 `invalid_field`, naming the
 //! field); `Trial::validate` still checks finiteness for every other entry point.
 //!
-//! `region` in the reply is the region the trial was routed to. Until the learner's region
-//! tree exists every trial goes to the root region, id 0 (`training::ROOT_REGION`).
+//! `region` in the reply is the leaf of the published region tree the trial's motor command
+//! falls in (0, the root, before the first model). The trial may still make that region
+//! split when it is learnt.
 //!
 //! `Idempotency-Key` (optional, 1–255 visible ASCII characters, scoped to the scene): a retry
 //! with the same key and trial gets the first reply (201, same `id` and `region`, header
@@ -32,7 +33,7 @@ use super::extract::{ApiPath, ApiQuery, body_bytes, parse_json};
 use super::scenes::find_scene;
 use crate::metrics::{CodeLabels, SceneLabels};
 use crate::store::{InsertOutcome, StoredTrial};
-use crate::training::ROOT_REGION;
+use crate::training::{ROOT_REGION, SceneModel};
 use crate::trial::Trial;
 
 pub const IDEMPOTENCY_KEY: &str = "idempotency-key";
@@ -121,7 +122,9 @@ async fn ingest(
         ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_trial", e.message)
             .with_field(e.field)
     })?;
-    let region = ROOT_REGION;
+    let region = SceneModel::of(&state.models.load(), scene.id).map_or(ROOT_REGION, |m| {
+        m.learner.tree().route(&trial.motor_command) as i64
+    });
     let outcome = state
         .store
         .insert_trial(scene.id, region, &trial, key.as_deref())

@@ -15,7 +15,8 @@ use clap::Args;
 
 use crate::api::server::Service;
 use crate::config::{Config, LogFormat};
-use crate::training::{NoLearner, TrainingJob};
+use crate::learning::learner::LearnerParams;
+use crate::training::{LearnerJob, TrainingJob};
 
 #[derive(Args, Debug, Clone)]
 pub struct ServeArgs {
@@ -43,7 +44,7 @@ pub fn resolve_config(args: &ServeArgs) -> anyhow::Result<Config> {
     Ok(config)
 }
 
-fn init_logging(config: &Config) {
+pub(crate) fn init_logging(config: &Config) {
     let filter = tracing_subscriber::EnvFilter::try_new(&config.log.level)
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt()
@@ -56,7 +57,7 @@ fn init_logging(config: &Config) {
     };
 }
 
-async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
@@ -107,7 +108,7 @@ pub fn run_with_job(args: &ServeArgs, job: Arc<dyn TrainingJob>) -> anyhow::Resu
     })
 }
 
-/// `pushlearn serve`. Until the learner exists the worker runs `NoLearner`.
+/// `pushlearn serve`: the service with the learner.
 pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
-    run_with_job(args, Arc::new(NoLearner))
+    run_with_job(args, Arc::new(LearnerJob::new(LearnerParams::default())))
 }

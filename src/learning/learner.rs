@@ -501,6 +501,14 @@ impl Learner {
         Ok(())
     }
 
+    /// Marks every leaf's machines for re-extraction (a requested retrain).
+    pub fn mark_all_stale(&mut self) {
+        let leaves: Vec<RegionId> = self.tree.leaves().collect();
+        for r in leaves {
+            self.regions[r].stale = true;
+        }
+    }
+
     /// Rebuilds every stale leaf; returns how many were rebuilt.
     pub fn rebuild_stale(&mut self) -> Result<usize, LearnError> {
         let stale = self.stale_regions();

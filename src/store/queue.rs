@@ -25,12 +25,19 @@ pub struct PendingGroup {
     pub attempts: i64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct QueueItem {
     pub id: i64,
     pub trial_id: Option<i64>,
     pub attempts: i64,
+    /// Why the row exists: `trial`, `retrain` (re-extract every machine) or `rebuild`
+    /// (relearn the scene from all its stored trials).
+    pub reason: String,
 }
+
+/// Models kept per (scene, region): the newest few, so a row that fails to load can fall
+/// back without the table growing by a learner's size per training run.
+pub const MODELS_KEPT: i64 = 3;
 
 /// A serialised model to persist atomically with the closing of its batch.
 #[derive(Clone, Debug, PartialEq)]
@@ -126,7 +133,7 @@ impl Store {
         max_id: i64,
     ) -> Result<Vec<QueueItem>, StoreError> {
         let rows = sqlx::query(
-            "SELECT id, trial_id, attempts FROM training_queue
+            "SELECT id, trial_id, attempts, reason FROM training_queue
              WHERE scene_id = ? AND region = ? AND done_ms IS NULL AND id <= ? ORDER BY id",
         )
         .bind(scene_id)
@@ -140,9 +147,32 @@ impl Store {
                     id: r.try_get("id")?,
                     trial_id: r.try_get("trial_id")?,
                     attempts: r.try_get("attempts")?,
+                    reason: r.try_get("reason")?,
                 })
             })
             .collect()
+    }
+
+    /// Queues work not tied to a trial (`retrain`, `rebuild`); returns the row id.
+    pub async fn enqueue(
+        &self,
+        scene_id: i64,
+        region: i64,
+        reason: &str,
+    ) -> Result<i64, StoreError> {
+        let mut tx = self.begin_write().await?;
+        let id = sqlx::query_scalar(
+            "INSERT INTO training_queue (scene_id, region, reason, enqueued_ms)
+             VALUES (?, ?, ?, ?) RETURNING id",
+        )
+        .bind(scene_id)
+        .bind(region)
+        .bind(reason)
+        .bind(super::now_ms())
+        .fetch_one(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(id)
     }
 
     /// Number of pending queue rows.
@@ -207,6 +237,14 @@ impl Store {
                     .bind(&m.format)
                     .bind(&m.blob)
                     .bind(run.finished_ms)
+                    .execute(&mut *tx)
+                    .await?;
+                    sqlx::query(
+                        "DELETE FROM models WHERE scene_id = ? AND region = ? AND version <= ?",
+                    )
+                    .bind(run.scene_id)
+                    .bind(run.region)
+                    .bind(m.version - MODELS_KEPT)
                     .execute(&mut *tx)
                     .await?;
                 }

@@ -104,12 +104,13 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         }
+        // The learner is one per scene (a trial can make its region split), so its work is
+        // queued for the whole scene, under the root region.
         sqlx::query(
             "INSERT INTO training_queue (scene_id, region, trial_id, reason, enqueued_ms)
-             VALUES (?, ?, ?, 'trial', ?)",
+             VALUES (?, 0, ?, 'trial', ?)",
         )
         .bind(scene_id)
-        .bind(region)
         .bind(id)
         .bind(now)
         .execute(&mut *tx)
@@ -147,6 +148,25 @@ impl Store {
         .bind(scene_id)
         .bind(after)
         .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(trial_from_row).collect()
+    }
+
+    /// Every trial of a scene whose training-queue row has an id up to `max_queue_id`, done
+    /// or not, in id order: what a rebuild at that point of the queue must learn.
+    pub async fn trials_queued_up_to(
+        &self,
+        scene_id: i64,
+        max_queue_id: i64,
+    ) -> Result<Vec<StoredTrial>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT t.id, t.scene_id, t.region, t.created_ms, t.body FROM trials t
+             JOIN training_queue q ON q.trial_id = t.id
+             WHERE t.scene_id = ? AND q.id <= ? ORDER BY t.id",
+        )
+        .bind(scene_id)
+        .bind(max_queue_id)
         .fetch_all(&self.pool)
         .await?;
         rows.iter().map(trial_from_row).collect()

@@ -29,8 +29,10 @@ use crate::store::{
     StoredTrial, now_ms,
 };
 
+pub mod learner_job;
 pub mod snapshot;
 
+pub use learner_job::{LearnerJob, SceneModel};
 pub use snapshot::{Models, RegionModel, RegionSnapshot, Snapshot};
 
 /// Region id of the root of every scene's region tree. Until the learner splits regions,
@@ -46,7 +48,8 @@ pub struct JobInput {
     pub region: i64,
     /// The pending queue rows this job closes.
     pub items: Vec<QueueItem>,
-    /// The trials those rows refer to, in id order (retrain rows refer to none).
+    /// The trials those rows refer to, in id order (retrain rows refer to none). When a row
+    /// asks for a `rebuild`, every trial of the scene queued up to this batch instead.
     pub trials: Vec<StoredTrial>,
     /// The version a model produced by this job will get.
     pub next_version: i64,
@@ -74,6 +77,15 @@ pub type JobError = Box<dyn std::error::Error + Send + Sync>;
 /// A training job. Runs on a blocking thread; may take seconds.
 pub trait TrainingJob: Send + Sync + 'static {
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError>;
+
+    /// Turns a stored model row back into the live model (at start-up). An error makes the
+    /// service relearn the scene from its stored trials.
+    fn load(&self, format: &str, _blob: &[u8]) -> Result<Arc<RegionModel>, JobError> {
+        Err(format!("this job cannot load models of format {format:?}").into())
+    }
+
+    /// Called after a model was published, to update the job's own metrics.
+    fn observe(&self, _scene: &str, _model: &RegionModel, _metrics: &Metrics) {}
 }
 
 impl<F> TrainingJob for F
@@ -83,6 +95,49 @@ where
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
         self(input)
     }
+}
+
+/// Publishes the newest stored model of every scene (at start-up, before the service is
+/// ready). A model that does not load is reported, counted, and its scene queued for a
+/// rebuild from the stored trials, so a corrupt or outdated row never stops the service.
+pub async fn load_published(
+    store: &Store,
+    job: &dyn TrainingJob,
+    models: &Snapshot<Models>,
+    metrics: &Metrics,
+) -> Result<(), StoreError> {
+    for scene in store.list_scenes().await? {
+        for row in store.latest_models(scene.id).await? {
+            let Some((format, blob)) = store.model_blob(scene.id, row.region, row.version).await?
+            else {
+                continue;
+            };
+            match job.load(&format, &blob) {
+                Ok(live) => {
+                    job.observe(&scene.name, live.as_ref(), metrics);
+                    let snapshot = RegionSnapshot {
+                        version: row.version,
+                        model: live,
+                    };
+                    models.update(|m| m.with_region(scene.id, row.region, snapshot.clone()));
+                    metrics
+                        .model_version
+                        .get_or_create(&RegionLabels {
+                            scene: scene.name.clone(),
+                            region: row.region.to_string(),
+                        })
+                        .set(row.version);
+                }
+                Err(e) => {
+                    tracing::error!(scene = %scene.name, region = row.region, version = row.version,
+                        error = %e, "stored model does not load; relearning the scene from its trials");
+                    metrics.model_load_failures.inc();
+                    store.enqueue(scene.id, row.region, "rebuild").await?;
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The job used while no learner exists: acknowledges the work and produces no model, so
@@ -176,21 +231,35 @@ impl Worker {
     }
 
     async fn run_group(&self, g: &PendingGroup) -> Result<(), StoreError> {
-        let items = self
+        let mut items = self
             .store
             .pending_items(g.scene_id, g.region, g.max_id)
             .await?;
         if items.is_empty() {
             return Ok(());
         }
+        // Bound a batch so that a burst of trials still publishes models as it goes; a
+        // rebuild row ends the batch it is in (it relearns everything before it anyway).
+        let cap = items
+            .iter()
+            .position(|i| i.reason == "rebuild")
+            .map_or(items.len(), |k| k + 1)
+            .min(self.config.max_batch as usize);
+        items.truncate(cap);
+        let max_id = items.last().map_or(g.max_id, |i| i.id);
+        let rebuild = items.iter().any(|i| i.reason == "rebuild");
         let Some(scene) = self.store.scene_by_id(g.scene_id).await? else {
             return Err(StoreError::Corrupt(format!(
                 "training queue refers to missing scene {}",
                 g.scene_id
             )));
         };
-        let trial_ids: Vec<i64> = items.iter().filter_map(|i| i.trial_id).collect();
-        let trials = self.store.trials_by_ids(&trial_ids).await?;
+        let trials = if rebuild {
+            self.store.trials_queued_up_to(g.scene_id, max_id).await?
+        } else {
+            let trial_ids: Vec<i64> = items.iter().filter_map(|i| i.trial_id).collect();
+            self.store.trials_by_ids(&trial_ids).await?
+        };
         let next_version = self
             .store
             .latest_model_version(g.scene_id, g.region)
@@ -214,7 +283,7 @@ impl Worker {
         let run = RunRecord {
             scene_id: g.scene_id,
             region: g.region,
-            max_id: g.max_id,
+            max_id,
             items: items.len() as i64,
             started_ms,
             finished_ms: now_ms(),
@@ -270,6 +339,7 @@ impl Worker {
             .observe(items.len() as f64);
         // Publish only after the commit: a reader never sees a model that is not durable.
         if let Some(live) = live {
+            self.job.observe(&scene_name, live.as_ref(), &self.metrics);
             let snapshot = RegionSnapshot {
                 version: next_version,
                 model: live,
@@ -299,6 +369,7 @@ mod tests {
             debounce_ms: 500,
             max_delay_ms: 5000,
             max_attempts: 3,
+            max_batch: 10,
         }
     }
 

@@ -1,0 +1,280 @@
+//! `pushlearn robot`: the rapier3d simulator acting as the robot controller of a running
+//! service (thesis Algorithm 3 from the robot's side): ask for the next push, perform it in
+//! simulation, post the trial, repeat.
+//!
+//! What a real controller should copy from it:
+//! - Every trial is posted with an `Idempotency-Key` (`<run id>-<trial number>`), so a post
+//!   whose reply was lost is simply retried: the service stores it once.
+//! - Transient failures (connection refused, 5xx, 429, 503) are retried with exponential
+//!   back-off, bounded; a 4xx refusal is a bug in the trial and stops the robot with the
+//!   service's message.
+//! - Back-pressure: while more than `--max-pending` trials wait for training, the robot waits,
+//!   so that active learning chooses each push with a model that has seen the previous ones.
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use reqwest::StatusCode;
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use crate::sim::{ObjectKind, SceneConfig, Simulator, TrackerNoise};
+use crate::trial::{Action, Pose};
+
+#[derive(Args, Debug, Clone)]
+pub struct RobotArgs {
+    /// Base URL of the service, e.g. http://127.0.0.1:8080.
+    #[arg(long)]
+    pub server: String,
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+    /// Trials to perform; 0 runs until stopped.
+    #[arg(long, default_value_t = 100)]
+    pub trials: u64,
+    /// Bearer token (a `write` token when the service has tokens).
+    #[arg(long, env = "PUSHLEARN_TOKEN")]
+    pub token: Option<String>,
+    /// Add tracker noise (jitter and rare outliers) to the object poses.
+    #[arg(long)]
+    pub noise: bool,
+    /// Probability of a random push (default: the service's, 0.3); 1 is online learning.
+    #[arg(long)]
+    pub epsilon: Option<f64>,
+    /// Wait while more than this many trials are queued for training.
+    #[arg(long, default_value_t = 10)]
+    pub max_pending: i64,
+    /// Seed of the simulation's and noise's random streams.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// No progress bar (logs one line per 25 trials instead).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Deserialize)]
+struct NextAction {
+    action: Action,
+    #[allow(dead_code)]
+    motor_command: Pose,
+    region: i64,
+    model_version: i64,
+}
+
+/// A small client of the service's API with retries.
+pub struct Client {
+    http: reqwest::Client,
+    base: String,
+    token: Option<String>,
+}
+
+/// Retries of one request before the robot gives up.
+const ATTEMPTS: u32 = 8;
+
+impl Client {
+    pub fn new(base: &str, token: Option<String>) -> anyhow::Result<Client> {
+        let http = reqwest::Client::builder()
+            .timeout(Duration::from_secs(30))
+            .build()
+            .context("cannot build the HTTP client")?;
+        Ok(Client {
+            http,
+            base: base.trim_end_matches('/').to_owned(),
+            token,
+        })
+    }
+
+    /// Sends a request, retrying transient failures; returns the JSON body of a 2xx reply.
+    pub async fn send(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        body: Option<&Value>,
+        idempotency_key: Option<&str>,
+    ) -> anyhow::Result<Value> {
+        let url = format!("{}{path}", self.base);
+        let mut delay = Duration::from_millis(100);
+        for attempt in 1..=ATTEMPTS {
+            let mut req = self.http.request(method.clone(), &url);
+            if let Some(t) = &self.token {
+                req = req.bearer_auth(t);
+            }
+            if let Some(k) = idempotency_key {
+                req = req.header("Idempotency-Key", k);
+            }
+            if let Some(b) = body {
+                req = req.json(b);
+            }
+            let transient = match req.send().await {
+                Ok(r) if r.status().is_success() => {
+                    return r
+                        .json()
+                        .await
+                        .with_context(|| format!("{method} {path}: bad JSON"));
+                }
+                Ok(r) => {
+                    let status = r.status();
+                    let text = r.text().await.unwrap_or_default();
+                    if !(status.is_server_error() || status == StatusCode::TOO_MANY_REQUESTS) {
+                        bail!("{method} {path} refused with {status}: {text}");
+                    }
+                    format!("{status}: {text}")
+                }
+                Err(e) => e.to_string(),
+            };
+            if attempt == ATTEMPTS {
+                bail!("{method} {path} failed {ATTEMPTS} times; last: {transient}");
+            }
+            tracing::warn!(%method, path, attempt, error = %transient, "retrying");
+            tokio::time::sleep(delay).await;
+            delay = (delay * 2).min(Duration::from_secs(5));
+        }
+        unreachable!("the loop returns or bails on its last attempt")
+    }
+
+    pub async fn get(&self, path: &str) -> anyhow::Result<Value> {
+        self.send(reqwest::Method::GET, path, None, None).await
+    }
+
+    pub async fn post(&self, path: &str, body: &Value, key: Option<&str>) -> anyhow::Result<Value> {
+        self.send(reqwest::Method::POST, path, Some(body), key)
+            .await
+    }
+}
+
+/// What a robot run did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RobotSummary {
+    pub trials: u64,
+    pub last_model_version: i64,
+}
+
+/// Runs the robot loop; `stop` ends it early (between trials) when it resolves.
+pub async fn run_robot(
+    args: &RobotArgs,
+    stop: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<RobotSummary> {
+    let client = Client::new(&args.server, args.token.clone())?;
+    let scene_path = format!("/v1/scenes/{}", args.scene);
+    let scene = client.get(&scene_path).await?;
+    let kind: ObjectKind = scene["object_kind"]
+        .as_str()
+        .unwrap_or_default()
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.scene))?;
+    let sim = Simulator::new(kind, SceneConfig::default());
+    let noise = args.noise.then(TrackerNoise::default);
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    // Keys unique to this run, so that two runs never collide but retries within one do.
+    let run_id = format!("robot-{}-{}", args.seed, crate::store::now_ms());
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else if args.trials == 0 {
+        ProgressBar::new_spinner()
+    } else {
+        ProgressBar::new(args.trials)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} trials ({per_sec}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut body = json!({});
+    if let Some(e) = args.epsilon {
+        body["epsilon"] = json!(e);
+    }
+    let mut summary = RobotSummary::default();
+    tokio::pin!(stop);
+    let mut i: u64 = 0;
+    while args.trials == 0 || i < args.trials {
+        // Back-pressure first, so the choice below sees the freshest model.
+        loop {
+            let scene = client.get(&scene_path).await?;
+            if scene["queue_pending"].as_i64().unwrap_or(0) <= args.max_pending {
+                break;
+            }
+            tokio::select! {
+                _ = &mut stop => return Ok(finish(&bar, summary)),
+                _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+            }
+        }
+        let next: NextAction = serde_json::from_value(
+            client
+                .post(&format!("{scene_path}/actions/next"), &body, None)
+                .await?,
+        )
+        .context("actions/next: unexpected reply")?;
+        let seed = rand::Rng::random::<u64>(&mut rng);
+        let sim_ref = sim.clone();
+        let action = next.action;
+        let mut trial = tokio::task::spawn_blocking(move || sim_ref.try_run(&action, seed))
+            .await
+            .context("the simulation panicked")?
+            .map_err(|e| anyhow::anyhow!("the service chose an action the scene refuses: {e}"))?;
+        if let Some(n) = &noise {
+            n.apply(&mut trial, &mut rng);
+        }
+        let key = format!("{run_id}-{i}");
+        let created = client
+            .post(
+                &format!("{scene_path}/trials"),
+                &serde_json::to_value(&trial)?,
+                Some(&key),
+            )
+            .await?;
+        i += 1;
+        summary.trials = i;
+        summary.last_model_version = next.model_version;
+        bar.inc(1);
+        bar.set_message(format!(
+            "region {} (chosen {}), model v{}",
+            created["region"], next.region, next.model_version
+        ));
+        if args.quiet && i.is_multiple_of(25) {
+            tracing::info!(
+                trials = i,
+                model_version = next.model_version,
+                "robot progress"
+            );
+        }
+        if futures_ready(&mut stop).await {
+            break;
+        }
+    }
+    Ok(finish(&bar, summary))
+}
+
+/// True if `stop` has resolved (polled once, without waiting).
+async fn futures_ready(
+    stop: &mut std::pin::Pin<&mut impl std::future::Future<Output = ()>>,
+) -> bool {
+    tokio::select! {
+        biased;
+        _ = stop.as_mut() => true,
+        _ = std::future::ready(()) => false,
+    }
+}
+
+fn finish(bar: &ProgressBar, summary: RobotSummary) -> RobotSummary {
+    bar.finish_with_message(format!("{} trials posted", summary.trials));
+    summary
+}
+
+/// `pushlearn robot`.
+pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let summary = runtime.block_on(run_robot(args, async {
+        let _ = tokio::signal::ctrl_c().await;
+    }))?;
+    println!(
+        "{} trials posted to {} (scene {}); the last choice used model v{}",
+        summary.trials, args.server, args.scene, summary.last_model_version
+    );
+    Ok(())
+}

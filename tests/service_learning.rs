@@ -1,0 +1,297 @@
+//! The service with the real learner, over HTTP on an ephemeral port with a temporary SQLite
+//! file: 503 before a model, model versions rising as simulated trials arrive, predictions
+//! that beat persistence, the region tree, machines, history, retraining, reload after a
+//! restart, and a corrupt model row relearnt instead of crashing the service.
+mod common;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use common::{TestService, error_of, test_config};
+use pushlearn::config::Config;
+use pushlearn::experiments::push::random_trials;
+use pushlearn::learning::learner::LearnerParams;
+use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
+use pushlearn::training::LearnerJob;
+use pushlearn::trial::Trial;
+use serde_json::{Value, json};
+
+const SCENE: &str = "/v1/scenes/default";
+
+fn config(dir: &std::path::Path) -> Config {
+    let mut c = test_config(dir);
+    c.server.body_limit_bytes = 1 << 20;
+    c.trials.max_steps = 2000;
+    c.training.max_batch = 8;
+    c
+}
+
+fn job() -> Arc<LearnerJob> {
+    Arc::new(LearnerJob::new(LearnerParams::default()))
+}
+
+fn trials(n: usize, seed: u64) -> Vec<Trial> {
+    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::default());
+    random_trials(&sim, n, seed, None)
+}
+
+/// Waits until the scene's published model has learnt `n` trials.
+async fn wait_learnt(svc: &TestService, n: usize, limit: Duration) -> Value {
+    let start = Instant::now();
+    loop {
+        let scene = svc.get_json(SCENE).await;
+        if scene["trials_learnt"].as_u64().unwrap() as usize >= n {
+            return scene;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "only {} of {n} trials learnt after {limit:?}: {scene}",
+            scene["trials_learnt"]
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn step_body(t: &Trial, upto: usize) -> Value {
+    json!({"motor_command": t.motor_command, "steps": &t.steps[..=upto]})
+}
+
+fn trajectory_body(t: &Trial) -> Value {
+    json!({
+        "motor_command": t.motor_command,
+        "initial_object": t.steps[0].object,
+        "finger": t.steps.iter().map(|s| s.finger).collect::<Vec<_>>(),
+    })
+}
+
+fn position_error(a: &[f64], b: &[f64; 6]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+}
+
+#[tokio::test]
+async fn learns_from_posted_trials_and_serves_predictions() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    let train = trials(40, 3);
+    let fresh = trials(6, 99);
+
+    // Before any model: 503 with a clear code, and a random action all the same.
+    let e = error_of(
+        svc.post(&format!("{SCENE}/predict/step"), &step_body(&fresh[0], 3))
+            .await,
+        503,
+    )
+    .await;
+    assert_eq!(e["code"], "no_model");
+    let next = svc.post(&format!("{SCENE}/actions/next"), &json!({})).await;
+    assert_eq!(next.status(), 200);
+    let next: Value = next.json().await.unwrap();
+    assert_eq!(next["region"], 0);
+    assert_eq!(next["motor_command"].as_array().unwrap().len(), 6);
+    assert_eq!(
+        svc.get_json(&format!("{SCENE}/regions")).await["regions"],
+        json!([])
+    );
+
+    let mut versions = Vec::new();
+    for (k, t) in train.iter().enumerate() {
+        let r = svc
+            .post(
+                &format!("{SCENE}/trials"),
+                &serde_json::to_value(t).unwrap(),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+        if k % 10 == 9 {
+            let scene = wait_learnt(&svc, k + 1, Duration::from_secs(120)).await;
+            versions.push(scene["model_version"].as_i64().unwrap());
+        }
+    }
+    assert!(
+        versions.windows(2).all(|w| w[1] > w[0]),
+        "model versions rise: {versions:?}"
+    );
+    let scene = svc.get_json(SCENE).await;
+    assert_eq!(scene["trials"], 40);
+    assert!(
+        scene["regions"].as_u64().unwrap() >= 2,
+        "regions split: {scene}"
+    );
+    assert!(scene["machine_states"].as_u64().unwrap() >= 2, "{scene}");
+
+    // One-step predictions over HTTP beat persistence on fresh trials.
+    let (mut model_err, mut persist_err, mut n) = (0.0, 0.0, 0);
+    for t in &fresh {
+        for upto in (2..t.steps.len() - 1).step_by(3) {
+            let r = svc
+                .post(&format!("{SCENE}/predict/step"), &step_body(t, upto))
+                .await;
+            assert_eq!(r.status(), 200);
+            let f: Value = r.json().await.unwrap();
+            let object: Vec<f64> = serde_json::from_value(f["object"].clone()).unwrap();
+            let p: f64 = f["output_distribution"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|o| o["p"].as_f64().unwrap())
+                .sum();
+            assert!((p - 1.0).abs() < 1e-6, "distribution sums to {p}");
+            model_err += position_error(&object, &t.steps[upto + 1].object);
+            persist_err += position_error(&t.steps[upto].object, &t.steps[upto + 1].object);
+            n += 1;
+        }
+    }
+    assert!(n > 50);
+    assert!(
+        model_err < 0.8 * persist_err,
+        "mean position error {:.2} mm against persistence {:.2} mm",
+        1000.0 * model_err / n as f64,
+        1000.0 * persist_err / n as f64
+    );
+
+    // Long-term and concept predictions have the shapes of the contract.
+    let t = &fresh[0];
+    let traj: Value = svc
+        .post(&format!("{SCENE}/predict/trajectory"), &trajectory_body(t))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(traj["objects"].as_array().unwrap().len(), t.steps.len());
+    let concept: Value = svc
+        .post(&format!("{SCENE}/predict/concept"), &trajectory_body(t))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let p = &concept["probabilities"];
+    let total = p["sliding"].as_f64().unwrap()
+        + p["flipping"].as_f64().unwrap()
+        + p["tilting"].as_f64().unwrap();
+    assert!((total - 1.0).abs() < 1e-6, "{concept}");
+    assert!(["sliding", "flipping", "tilting"].contains(&concept["behavior"].as_str().unwrap()));
+    // A finger path of one pose is refused, naming the field.
+    let mut bad = trajectory_body(t);
+    bad["finger"] = json!([t.steps[0].finger]);
+    let e = error_of(
+        svc.post(&format!("{SCENE}/predict/trajectory"), &bad).await,
+        422,
+    )
+    .await;
+    assert_eq!(e["field"], "finger");
+
+    // The region tree, a machine in both formats, the history.
+    let regions = svc.get_json(&format!("{SCENE}/regions")).await;
+    let leaf = regions["regions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["leaf"] == true && r["states"].as_u64().unwrap() > 0)
+        .expect("a leaf with a machine")
+        .clone();
+    let id = leaf["id"].as_i64().unwrap();
+    let m = svc.get_json(&format!("{SCENE}/regions/{id}/machine")).await;
+    assert_eq!(m["states"], leaf["states"]);
+    assert!(!m["transitions"].as_array().unwrap().is_empty());
+    let dot = svc
+        .get(&format!(
+            "{SCENE}/regions/{id}/machine?format=dot&kind=concept"
+        ))
+        .await;
+    assert_eq!(dot.status(), 200);
+    assert!(dot.text().await.unwrap().starts_with("digraph"));
+    error_of(svc.get(&format!("{SCENE}/regions/999/machine")).await, 404).await;
+    error_of(
+        svc.get(&format!("{SCENE}/regions/{id}/machine?format=png"))
+            .await,
+        400,
+    )
+    .await;
+
+    let history = svc.get_json(&format!("{SCENE}/metrics/history")).await;
+    assert_eq!(history["actions"].as_array().unwrap().len(), 40);
+    assert!(!history["norm_error_l"].as_array().unwrap().is_empty());
+    let validation = history["validation"].as_array().unwrap();
+    assert!(validation.len() >= 10, "{history}");
+    // Greedy choice goes to a region that exists in the tree.
+    let next: Value = svc
+        .post(&format!("{SCENE}/actions/next"), &json!({"epsilon": 0.0}))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(next["mode"], "greedy");
+    let leaves: Vec<i64> = regions["regions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["leaf"] == true)
+        .map(|r| r["id"].as_i64().unwrap())
+        .collect();
+    assert!(leaves.contains(&next["region"].as_i64().unwrap()), "{next}");
+    let e = error_of(
+        svc.post(&format!("{SCENE}/actions/next"), &json!({"epsilon": 2}))
+            .await,
+        422,
+    )
+    .await;
+    assert_eq!(e["field"], "epsilon");
+
+    let metrics = svc.get("/metrics").await.text().await.unwrap();
+    assert!(metrics.contains("pushlearn_norm_error_l{"), "{metrics}");
+    assert!(metrics.contains("pushlearn_reanchor_rate{"));
+
+    // A retrain re-extracts every machine and publishes a new version.
+    let before = svc.get_json(SCENE).await["model_version"].as_i64().unwrap();
+    let r = svc.post(&format!("{SCENE}/retrain"), &json!({})).await;
+    assert_eq!(r.status(), 202);
+    svc.wait_queue_empty(Duration::from_secs(60)).await;
+    let after = svc.get_json(SCENE).await["model_version"].as_i64().unwrap();
+    assert_eq!(after, before + 1);
+
+    // Restart on the same data: the model is loaded, not relearnt, and predicts identically.
+    let probe = step_body(&fresh[1], 10);
+    let expected = svc
+        .post(&format!("{SCENE}/predict/step"), &probe)
+        .await
+        .text()
+        .await
+        .unwrap();
+    svc.stop().await;
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    let scene = svc.get_json(SCENE).await;
+    assert_eq!(scene["model_version"], after);
+    assert_eq!(scene["trials_learnt"], 40);
+    let again = svc
+        .post(&format!("{SCENE}/predict/step"), &probe)
+        .await
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(again, expected);
+    svc.stop().await;
+
+    // A corrupt model row: reported, counted, relearnt from the stored trials.
+    {
+        let store = pushlearn::store::Store::open(dir.path(), 1, "polyflap")
+            .await
+            .unwrap();
+        sqlx::query("UPDATE models SET blob = x'00ff' WHERE version = ?")
+            .bind(after)
+            .execute(store.pool())
+            .await
+            .unwrap();
+        store.close().await;
+    }
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    let metrics = svc.get("/metrics").await.text().await.unwrap();
+    assert!(
+        metrics.contains("pushlearn_model_load_failures_total 1"),
+        "{metrics}"
+    );
+    let scene = wait_learnt(&svc, 40, Duration::from_secs(120)).await;
+    assert!(scene["model_version"].as_i64().unwrap() > after);
+    let r = svc.post(&format!("{SCENE}/predict/step"), &probe).await;
+    assert_eq!(r.status(), 200);
+    svc.stop().await;
+}
