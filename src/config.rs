@@ -30,6 +30,8 @@ pub struct Config {
     pub training: TrainingConfig,
     pub scenes: ScenesConfig,
     pub auth: AuthConfig,
+    #[serde(default)]
+    pub limits: LimitsConfig,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,6 +43,22 @@ pub struct ServerConfig {
     pub request_timeout_ms: u64,
     pub shutdown_timeout_ms: u64,
     pub db_max_connections: u32,
+    #[serde(default = "default_busy_timeout_ms")]
+    pub db_busy_timeout_ms: u64,
+}
+
+fn default_busy_timeout_ms() -> u64 {
+    10_000
+}
+
+/// `[limits]`: per-client request rate limits (see `api::limits`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Steady rate per client; 0 = no limit.
+    pub requests_per_second: u32,
+    /// Requests allowed at once above the rate; 0 = `requests_per_second`.
+    pub burst: u32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

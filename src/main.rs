@@ -35,6 +35,24 @@ enum Command {
     Sim(pushlearn::cli::sim::SimArgs),
     /// Run the learning service: HTTP API, SQLite store, background training.
     Serve(pushlearn::cli::serve::ServeArgs),
+    /// Write a consistent online backup of the service's database (safe while it runs).
+    Backup(pushlearn::cli::backup::BackupArgs),
+    /// Write a scene's trials as JSON lines, read from a running service.
+    Export(pushlearn::cli::transfer::ExportArgs),
+    /// Post JSON-lines trials to a running service; re-importing stores nothing twice.
+    Import(pushlearn::cli::transfer::ImportArgs),
+    /// Checks of a running service.
+    Check {
+        #[command(subcommand)]
+        which: Check,
+    },
+}
+
+#[derive(Subcommand)]
+enum Check {
+    /// Writers posting trials and readers asking for predictions for a fixed time; prints
+    /// requests/s and latency percentiles per route.
+    Load(pushlearn::cli::load::LoadArgs),
 }
 
 #[derive(Subcommand)]
@@ -69,5 +87,11 @@ fn main() -> anyhow::Result<()> {
         },
         Command::Sim(args) => pushlearn::cli::sim::run(args),
         Command::Serve(args) => pushlearn::cli::serve::run(&args),
+        Command::Backup(args) => pushlearn::cli::backup::run(&args),
+        Command::Export(args) => pushlearn::cli::transfer::run_export(&args),
+        Command::Import(args) => pushlearn::cli::transfer::run_import(&args),
+        Command::Check { which } => match which {
+            Check::Load(args) => pushlearn::cli::load::run(&args),
+        },
     }
 }

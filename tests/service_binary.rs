@@ -282,3 +282,57 @@ async fn sigkill_loses_no_acknowledged_trial_and_pending_work_resumes() {
     );
     assert!(sigterm_and_wait(served).success());
 }
+
+#[tokio::test]
+async fn second_service_and_locked_database_are_clear_startup_errors() {
+    use sqlx::ConnectOptions;
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().to_str().unwrap().to_owned();
+    let served = serve(dir.path(), &[]);
+    let e = start_error(&["--listen", "127.0.0.1:0", "--data-dir", &data], &[]);
+    assert!(e.contains("in use by another pushlearn service"), "{e}");
+    assert!(e.contains(&format!("pid {}", served.child.id())), "{e}");
+    assert!(sigterm_and_wait(served).success());
+
+    // Another process's connection holds the write lock: start-up waits the configured busy
+    // timeout, then fails with a message saying so.
+    let mut holder = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(dir.path().join("pushlearn.sqlite3"))
+        .connect()
+        .await
+        .unwrap();
+    sqlx::query("BEGIN EXCLUSIVE")
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    sqlx::query("INSERT INTO scenes (name, object_kind, created_ms) VALUES ('x', 'box', 0)")
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    let started = Instant::now();
+    let e = start_error(
+        &["--listen", "127.0.0.1:0", "--data-dir", &data],
+        &[("PUSHLEARN_SERVER__DB_BUSY_TIMEOUT_MS", "300")],
+    );
+    let waited = started.elapsed();
+    assert!(e.contains("is locked by another process"), "{e}");
+    assert!(e.contains("300 ms"), "{e}");
+    assert!(waited < Duration::from_secs(8), "bounded wait: {waited:?}");
+    sqlx::query("ROLLBACK").execute(&mut holder).await.unwrap();
+    drop(holder);
+
+    // Lock released: it starts, and the failed attempt left nothing behind.
+    let served = serve(dir.path(), &[]);
+    let scenes: Value = reqwest::get(format!("{}/v1/scenes", served.url))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        scenes["scenes"].as_array().map(Vec::len),
+        Some(1),
+        "{scenes}"
+    );
+    assert!(sigterm_and_wait(served).success());
+}

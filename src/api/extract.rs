@@ -5,6 +5,9 @@
 //! `serde_path_to_error`, which reports the path of the field serde choked on. serde_json
 //! errors of category *data* (wrong type, wrong array length, unknown field) become 422
 //! `invalid_field`; everything else (syntax, truncation, recursion limit) 400 `invalid_json`.
+//! Before parsing, a linear scan refuses bodies nested deeper than `MAX_JSON_DEPTH` (400
+//! `invalid_json`): serde_json skips ignored fields to any depth, and the fuzz tests found a
+//! trial with a 10^5-deep extra field accepted.
 //! The `Content-Type` is not checked: robots posting with `curl -d` send a form type, and the
 //! body is parsed as JSON either way.
 use axum::body::Bytes;
@@ -16,8 +19,54 @@ use serde::de::DeserializeOwned;
 
 use super::error::ApiError;
 
+/// Deepest nesting of arrays and objects a body may have. The API's own bodies need 4
+/// (`steps[k].finger[i]`); scene settings are free JSON, so leave room.
+pub const MAX_JSON_DEPTH: usize = 64;
+
+/// The byte offset where `bytes` first nests arrays/objects deeper than `max`, if it does.
+///
+/// serde_json limits recursion in typed fields (128 levels) but skips ignored fields (extra
+/// keys of a trial) iteratively, to any depth; this linear scan refuses such bodies before
+/// parsing, whatever field they hide in. Brackets inside strings do not count.
+pub fn excess_depth(bytes: &[u8], max: usize) -> Option<usize> {
+    let (mut depth, mut in_string, mut escaped) = (0usize, false, false);
+    for (at, &b) in bytes.iter().enumerate() {
+        if in_string {
+            match b {
+                _ if escaped => escaped = false,
+                b'\\' => escaped = true,
+                b'"' => in_string = false,
+                _ => {}
+            }
+            continue;
+        }
+        match b {
+            b'"' => in_string = true,
+            b'[' | b'{' => {
+                depth += 1;
+                if depth > max {
+                    return Some(at);
+                }
+            }
+            b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    None
+}
+
 /// Parses a JSON body, naming the failing field.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    if let Some(at) = excess_depth(bytes, MAX_JSON_DEPTH) {
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "invalid_json",
+            format!(
+                "body is not acceptable JSON: nested deeper than {MAX_JSON_DEPTH} levels \
+                 at byte {at}"
+            ),
+        ));
+    }
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
@@ -162,6 +211,27 @@ mod tests {
         let deep = format!("{{\"extra\":{}", "[".repeat(100_000));
         let e = parse_json::<Trial>(deep.as_bytes()).unwrap_err();
         assert_eq!(e.code(), "invalid_json");
+    }
+
+    #[test]
+    fn depth_is_counted_outside_strings_only() {
+        assert_eq!(excess_depth(br#"{"a":[[1]]}"#, 3), None);
+        assert_eq!(excess_depth(br#"{"a":[[[1]]]}"#, 3), Some(7));
+        assert_eq!(excess_depth(br#"{"a":"[[[[\"[[[["}"#, 1), None);
+        assert_eq!(excess_depth(br#"[][][][]"#, 1), None);
+        // An ignored field nested 10^5 deep, well-formed: refused before serde sees it.
+        let n = 100_000;
+        let deep = format!(
+            "{{\"motor_command\":[0,0,0,0,0,0],\"steps\":[],\"x\":{}{}}}",
+            "[".repeat(n),
+            "]".repeat(n)
+        );
+        let e = parse_json::<Trial>(deep.as_bytes()).unwrap_err();
+        assert_eq!(
+            (e.status, e.code()),
+            (StatusCode::BAD_REQUEST, "invalid_json")
+        );
+        assert!(e.detail.message.contains("deeper than 64"), "{e:?}");
     }
 
     #[test]

@@ -4,8 +4,8 @@
 //!
 //! Layer order, outermost first: tracing → metrics (sees the final status and latency per
 //! route template) → `json_errors` (any error a lower layer produced without a JSON body is
-//! rewritten to `{"error": …}`) → timeout → body limit → routing → auth (only on matched
-//! protected routes) → handler.
+//! rewritten to `{"error": …}`) → rate limit (`limits`) → timeout → body limit → routing →
+//! auth (only on matched protected routes) → handler.
 //!
 //! Auth reading: with `[[auth.tokens]]` configured, every route except `/healthz` and
 //! `/readyz` (probes) needs a bearer token; GET/HEAD need `read` or `write`, every other
@@ -30,6 +30,7 @@ use crate::training::{Models, QueueNotifier, Snapshot};
 
 pub mod error;
 pub mod extract;
+pub mod limits;
 pub mod openapi;
 pub mod ops;
 pub mod scenes;
@@ -75,6 +76,10 @@ pub fn router(state: AppState) -> Router {
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(state.config.server.body_limit_bytes))
         .layer(middleware::from_fn_with_state(state.clone(), timeout))
+        .layer(middleware::from_fn_with_state(
+            limits::RateLimits::new(state.config.clone()),
+            limits::rate_limit,
+        ))
         .layer(middleware::from_fn(json_errors))
         .layer(middleware::from_fn_with_state(state.clone(), track))
         .layer(tower_http::trace::TraceLayer::new_for_http())

@@ -17,7 +17,7 @@ use tokio::task::JoinHandle;
 use super::{AppState, router};
 use crate::config::Config;
 use crate::metrics::Metrics;
-use crate::store::{Store, StoreError};
+use crate::store::{Store, StoreError, StoreOptions};
 use crate::training::{Models, NoLearner, Snapshot, TrainingJob, Worker};
 
 #[derive(Debug, thiserror::Error)]
@@ -79,10 +79,13 @@ impl Service {
         if config.auth.tokens.is_empty() && !listen.ip().is_loopback() {
             return Err(StartError::Insecure { addr: listen });
         }
-        let store = Store::open(
+        let store = Store::open_with(
             &config.server.data_dir,
-            config.server.db_max_connections,
-            &config.scenes.default_object_kind,
+            &StoreOptions {
+                max_connections: config.server.db_max_connections,
+                default_object_kind: config.scenes.default_object_kind.clone(),
+                busy_timeout: Duration::from_millis(config.server.db_busy_timeout_ms),
+            },
         )
         .await?;
         let listener = match tokio::net::TcpListener::bind(listen).await {
@@ -121,11 +124,15 @@ impl Service {
         let app = router(state.clone());
         let mut server_shutdown = shutdown_rx;
         let server = tokio::spawn(async move {
-            axum::serve(listener, app)
-                .with_graceful_shutdown(async move {
-                    let _ = server_shutdown.wait_for(|stop| *stop).await;
-                })
-                .await
+            // The peer address keys the rate limits of clients without a token.
+            axum::serve(
+                listener,
+                app.into_make_service_with_connect_info::<SocketAddr>(),
+            )
+            .with_graceful_shutdown(async move {
+                let _ = server_shutdown.wait_for(|stop| *stop).await;
+            })
+            .await
         });
         state.ready.store(true, Ordering::Release);
         state.metrics.ready.set(1);

@@ -14,11 +14,14 @@
 //! writers instead.
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
+pub mod backup;
+pub mod lock;
 mod queue;
 mod scenes;
 mod trials;
@@ -54,6 +57,34 @@ pub enum StoreError {
     SceneExists(String),
     #[error("stored data is unreadable: {0}")]
     Corrupt(String),
+    #[error(transparent)]
+    Lock(#[from] lock::LockError),
+    #[error(
+        "database {path} is locked by another process (still locked after waiting {waited_ms} ms \
+         for it); is another program holding a write transaction on it?"
+    )]
+    Locked { path: PathBuf, waited_ms: u64 },
+}
+
+/// SQLITE_BUSY and its extended codes (BUSY_RECOVERY, BUSY_SNAPSHOT, BUSY_TIMEOUT): another
+/// connection held the lock for longer than the busy timeout.
+fn is_busy(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Database(db) => db
+            .code()
+            .and_then(|c| c.parse::<i32>().ok())
+            .is_some_and(|c| c & 0xff == 5),
+        _ => false,
+    }
+}
+
+/// How `Store::open_with` opens the database.
+#[derive(Clone, Debug)]
+pub struct StoreOptions {
+    pub max_connections: u32,
+    pub default_object_kind: String,
+    /// How long a statement waits for another connection's lock before failing.
+    pub busy_timeout: Duration,
 }
 
 /// Milliseconds since the Unix epoch, the time unit of every table.
@@ -68,6 +99,8 @@ pub fn now_ms() -> i64 {
 #[derive(Clone, Debug)]
 pub struct Store {
     pool: SqlitePool,
+    /// The data directory's lock, released by `close` (or when the last handle is dropped).
+    lock: Arc<Mutex<Option<lock::DataDirLock>>>,
 }
 
 impl Store {
@@ -78,6 +111,20 @@ impl Store {
         max_connections: u32,
         default_object_kind: &str,
     ) -> Result<Store, StoreError> {
+        Store::open_with(
+            data_dir,
+            &StoreOptions {
+                max_connections,
+                default_object_kind: default_object_kind.to_owned(),
+                busy_timeout: Duration::from_secs(10),
+            },
+        )
+        .await
+    }
+
+    /// `open` with every option; takes the data directory's lock (`lock`) first, so a second
+    /// service on the same directory is refused before it touches the database.
+    pub async fn open_with(data_dir: &Path, options: &StoreOptions) -> Result<Store, StoreError> {
         std::fs::create_dir_all(data_dir).map_err(|reason| StoreError::DataDir {
             path: data_dir.to_owned(),
             reason,
@@ -91,28 +138,62 @@ impl Store {
                 path: data_dir.to_owned(),
                 reason,
             })?;
+        let dir_lock = lock::DataDirLock::acquire(data_dir)?;
         let path = data_dir.join(DB_FILE);
-        let options = SqliteConnectOptions::new()
+        let busy_timeout = options.busy_timeout;
+        let locked = |e: sqlx::Error| {
+            if is_busy(&e) {
+                StoreError::Locked {
+                    path: path.clone(),
+                    waited_ms: busy_timeout.as_millis() as u64,
+                }
+            } else {
+                StoreError::Db(e)
+            }
+        };
+        let connect = SqliteConnectOptions::new()
             .filename(&path)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             // FULL: a commit is on disk before the reply, even across a power cut.
             .synchronous(SqliteSynchronous::Full)
             .foreign_keys(true)
-            .busy_timeout(Duration::from_secs(10));
+            .busy_timeout(busy_timeout);
         let pool = SqlitePoolOptions::new()
-            .max_connections(max_connections)
-            .connect_with(options)
+            .max_connections(options.max_connections)
+            .connect_with(connect)
             .await
-            .map_err(|reason| StoreError::Open {
-                path: path.clone(),
-                reason,
+            .map_err(|reason| {
+                if is_busy(&reason) {
+                    locked(reason)
+                } else {
+                    StoreError::Open {
+                        path: path.clone(),
+                        reason,
+                    }
+                }
             })?;
-        MIGRATOR.run(&pool).await?;
-        let store = Store { pool };
-        store
-            .ensure_scene(DEFAULT_SCENE, default_object_kind)
-            .await?;
+        let store = Store {
+            pool,
+            lock: Arc::new(Mutex::new(Some(dir_lock))),
+        };
+        let prepared = async {
+            MIGRATOR.run(&store.pool).await.map_err(|e| match e {
+                sqlx::migrate::MigrateError::Execute(e) if is_busy(&e) => locked(e),
+                other => StoreError::Migrate(other),
+            })?;
+            store
+                .ensure_scene(DEFAULT_SCENE, &options.default_object_kind)
+                .await
+                .map_err(|e| match e {
+                    StoreError::Db(e) => locked(e),
+                    other => other,
+                })
+        };
+        if let Err(e) = prepared.await {
+            store.close().await;
+            return Err(e);
+        }
         Ok(store)
     }
 
@@ -129,6 +210,10 @@ impl Store {
     /// Waits for open connections to finish and closes the pool (at shutdown).
     pub async fn close(&self) {
         self.pool.close().await;
+        // Only now may another service open the directory.
+        if let Ok(mut held) = self.lock.lock() {
+            held.take();
+        }
     }
 
     pub(crate) async fn begin_write(
