@@ -124,6 +124,21 @@ async fn sigkill_rounds_lose_nothing_acknowledged_and_store_each_trial_once() {
                 "round {round}: acknowledged key {key} lost"
             );
         }
+        // Whatever model the last life published loads again: versions never go back.
+        let scene: Value = client
+            .get(format!("{url}/v1/scenes/default"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let version = scene["model_version"].as_i64().unwrap_or(0);
+        assert!(
+            version >= last_version,
+            "round {round}: model version {version} after {last_version}"
+        );
+        last_version = version;
         let mut writers = Vec::new();
         for _ in 0..WRITERS {
             let (client, url, ledger) = (client.clone(), url.clone(), ledger.clone());
