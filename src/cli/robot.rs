@@ -5,9 +5,9 @@
 //! What a real controller should copy from it:
 //! - Every trial is posted with an `Idempotency-Key` (`<run id>-<trial number>`), so a post
 //!   whose reply was lost is simply retried: the service stores it once.
-//! - Transient failures (connection refused, 5xx, 429, 503) are retried with exponential
-//!   back-off, bounded; a 4xx refusal is a bug in the trial and stops the robot with the
-//!   service's message.
+//! - Transient failures (no answer, 429, 503 `timeout`/`not_ready`) are retried with
+//!   exponential back-off, bounded (`client::ApiClient::post_idempotent`); a refusal is a bug
+//!   in the trial and stops the robot with the service's message.
 //! - Back-pressure: while more than `--max-pending` trials wait for training, the robot waits,
 //!   so that active learning chooses each push with a model that has seen the previous ones.
 use std::time::Duration;
@@ -17,10 +17,10 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use reqwest::StatusCode;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
+use super::client::{ApiClient, Reply, path_segment};
 use crate::sim::{ObjectKind, SceneConfig, Simulator, TrackerNoise};
 use crate::trial::{Action, Pose};
 
@@ -63,85 +63,15 @@ struct NextAction {
     model_version: i64,
 }
 
-/// A small client of the service's API with retries.
-pub struct Client {
-    http: reqwest::Client,
-    base: String,
-    token: Option<String>,
-}
-
-/// Retries of one request before the robot gives up.
+/// Attempts of one request before the robot gives up.
 const ATTEMPTS: u32 = 8;
 
-impl Client {
-    pub fn new(base: &str, token: Option<String>) -> anyhow::Result<Client> {
-        let http = reqwest::Client::builder()
-            .timeout(Duration::from_secs(30))
-            .build()
-            .context("cannot build the HTTP client")?;
-        Ok(Client {
-            http,
-            base: base.trim_end_matches('/').to_owned(),
-            token,
-        })
+/// The JSON of a 2xx reply, or the service's refusal as an error.
+fn success(what: &str, reply: Reply) -> anyhow::Result<Value> {
+    if !reply.is_success() {
+        bail!("{what} refused: {}", reply.describe_error());
     }
-
-    /// Sends a request, retrying transient failures; returns the JSON body of a 2xx reply.
-    pub async fn send(
-        &self,
-        method: reqwest::Method,
-        path: &str,
-        body: Option<&Value>,
-        idempotency_key: Option<&str>,
-    ) -> anyhow::Result<Value> {
-        let url = format!("{}{path}", self.base);
-        let mut delay = Duration::from_millis(100);
-        for attempt in 1..=ATTEMPTS {
-            let mut req = self.http.request(method.clone(), &url);
-            if let Some(t) = &self.token {
-                req = req.bearer_auth(t);
-            }
-            if let Some(k) = idempotency_key {
-                req = req.header("Idempotency-Key", k);
-            }
-            if let Some(b) = body {
-                req = req.json(b);
-            }
-            let transient = match req.send().await {
-                Ok(r) if r.status().is_success() => {
-                    return r
-                        .json()
-                        .await
-                        .with_context(|| format!("{method} {path}: bad JSON"));
-                }
-                Ok(r) => {
-                    let status = r.status();
-                    let text = r.text().await.unwrap_or_default();
-                    if !(status.is_server_error() || status == StatusCode::TOO_MANY_REQUESTS) {
-                        bail!("{method} {path} refused with {status}: {text}");
-                    }
-                    format!("{status}: {text}")
-                }
-                Err(e) => e.to_string(),
-            };
-            if attempt == ATTEMPTS {
-                bail!("{method} {path} failed {ATTEMPTS} times; last: {transient}");
-            }
-            tracing::warn!(%method, path, attempt, error = %transient, "retrying");
-            tokio::time::sleep(delay).await;
-            delay = (delay * 2).min(Duration::from_secs(5));
-        }
-        unreachable!("the loop returns or bails on its last attempt")
-    }
-
-    pub async fn get(&self, path: &str) -> anyhow::Result<Value> {
-        self.send(reqwest::Method::GET, path, None, None).await
-    }
-
-    pub async fn post(&self, path: &str, body: &Value, key: Option<&str>) -> anyhow::Result<Value> {
-        self.send(reqwest::Method::POST, path, Some(body), key)
-            .await
-    }
+    Ok(reply.body)
 }
 
 /// What a robot run did.
@@ -156,9 +86,9 @@ pub async fn run_robot(
     args: &RobotArgs,
     stop: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<RobotSummary> {
-    let client = Client::new(&args.server, args.token.clone())?;
-    let scene_path = format!("/v1/scenes/{}", args.scene);
-    let scene = client.get(&scene_path).await?;
+    let client = ApiClient::new(&args.server, args.token.clone())?;
+    let scene_path = format!("/v1/scenes/{}", path_segment(&args.scene));
+    let scene = success("GET scene", client.get(&scene_path).await?)?;
     let kind: ObjectKind = scene["object_kind"]
         .as_str()
         .unwrap_or_default()
@@ -186,13 +116,14 @@ pub async fn run_robot(
     if let Some(e) = args.epsilon {
         body["epsilon"] = json!(e);
     }
+    let body = serde_json::to_vec(&body)?;
     let mut summary = RobotSummary::default();
     tokio::pin!(stop);
     let mut i: u64 = 0;
     while args.trials == 0 || i < args.trials {
         // Back-pressure first, so the choice below sees the freshest model.
         loop {
-            let scene = client.get(&scene_path).await?;
+            let scene = success("GET scene", client.get(&scene_path).await?)?;
             if scene["queue_pending"].as_i64().unwrap_or(0) <= args.max_pending {
                 break;
             }
@@ -201,12 +132,14 @@ pub async fn run_robot(
                 _ = tokio::time::sleep(Duration::from_millis(100)) => {}
             }
         }
-        let next: NextAction = serde_json::from_value(
-            client
-                .post(&format!("{scene_path}/actions/next"), &body, None)
-                .await?,
-        )
-        .context("actions/next: unexpected reply")?;
+        // actions/next stores nothing, so its retries need no key of their own; the one sent
+        // is the trial's, which the route ignores.
+        let key = format!("{run_id}-{i}");
+        let reply = client
+            .post_idempotent(&format!("{scene_path}/actions/next"), &body, &key, ATTEMPTS)
+            .await?;
+        let next: NextAction = serde_json::from_value(success("actions/next", reply)?)
+            .context("actions/next: unexpected reply")?;
         let seed = rand::Rng::random::<u64>(&mut rng);
         let sim_ref = sim.clone();
         let action = next.action;
@@ -217,14 +150,15 @@ pub async fn run_robot(
         if let Some(n) = &noise {
             n.apply(&mut trial, &mut rng);
         }
-        let key = format!("{run_id}-{i}");
-        let created = client
-            .post(
+        let reply = client
+            .post_idempotent(
                 &format!("{scene_path}/trials"),
-                &serde_json::to_value(&trial)?,
-                Some(&key),
+                &serde_json::to_vec(&trial)?,
+                &key,
+                ATTEMPTS,
             )
             .await?;
+        let created = success("POST trial", reply)?;
         i += 1;
         summary.trials = i;
         summary.last_model_version = next.model_version;
