@@ -648,3 +648,215 @@ fn sequences_reader_never_panics_and_names_the_corrupted_line() {
     cases += 300;
     eprintln!("fuzz sequences: {cases} cases");
 }
+
+/// Every number of a reply is a JSON number: serde_json writes NaN and ±inf as `null`, so a
+/// prediction that overflowed would show up here.
+fn no_nulls(v: &Value, path: &str) -> Result<(), String> {
+    match v {
+        Value::Null => Err(format!("null at {path}")),
+        Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .try_for_each(|(k, x)| no_nulls(x, &format!("{path}[{k}]"))),
+        Value::Object(o) => o
+            .iter()
+            .try_for_each(|(k, x)| no_nulls(x, &format!("{path}.{k}"))),
+        _ => Ok(()),
+    }
+}
+
+#[derive(Clone, Debug)]
+enum PredictMutation {
+    None,
+    /// A number of a pose replaced by a huge or tiny finite value, or raw non-finite text.
+    Number(usize, usize, &'static str),
+    PoseLength(usize, bool),
+    Truncate(usize),
+    Prefix(usize),
+    Extra,
+    Missing(&'static str),
+}
+
+/// Sends `body` and returns the reply's JSON, checking the answer is 200 (with finite
+/// numbers), 503 `no_model` or a well-formed 4xx.
+async fn send_json(svc: &TestService, path: &str, body: Vec<u8>) -> (Outcome, Value) {
+    let app = pushlearn::api::router(svc.running.state.clone());
+    let request = Request::post(path)
+        .header("content-type", "application/json")
+        .body(Body::from(body))
+        .unwrap();
+    let response = app.oneshot(request).await.unwrap();
+    let status = response.status();
+    let bytes = axum::body::to_bytes(response.into_body(), 1 << 22)
+        .await
+        .unwrap();
+    let v: Value = serde_json::from_slice(&bytes).unwrap_or(Value::Null);
+    let code = v["error"]["code"].as_str().map(str::to_owned);
+    if status.is_client_error() || status.is_server_error() {
+        assert!(
+            v["error"]["code"].is_string() && v["error"]["message"].is_string(),
+            "{status}: {v}"
+        );
+    }
+    assert!(
+        !status.is_server_error()
+            || (status == StatusCode::SERVICE_UNAVAILABLE && code.as_deref() == Some("no_model")),
+        "{status} {v}"
+    );
+    (Outcome { status, code }, v)
+}
+
+/// Pose `i` of a prediction body (modulo their number): the motor command, then the
+/// observed objects (`predict/step`) or the finger path (trajectory, concept).
+fn predict_pose(body: &mut Value, route: usize, i: usize) -> &mut Vec<Value> {
+    let list = if route == 0 { "steps" } else { "finger" };
+    let n = body[list].as_array().map_or(0, Vec::len);
+    let i = i % (n + 1);
+    let v = if i == 0 {
+        &mut body["motor_command"]
+    } else if route == 0 {
+        &mut body["steps"][i - 1]["object"]
+    } else {
+        &mut body["finger"][i - 1]
+    };
+    v.as_array_mut().expect("a pose")
+}
+
+#[test]
+fn mutated_prediction_bodies_against_a_trained_model() {
+    use pushlearn::experiments::push::random_trials;
+    use pushlearn::learning::learner::LearnerParams;
+    use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
+    use pushlearn::training::LearnerJob;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = test_config(dir.path());
+    config.server.body_limit_bytes = 1 << 20;
+    config.trials.max_steps = 2000;
+    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::default());
+    let train = random_trials(&sim, 16, 5, None);
+    let probes = random_trials(&sim, 8, 77, None);
+    let svc = rt.block_on(async {
+        let job = LearnerJob::new(LearnerParams::default());
+        let svc = TestService::start_with(config, std::sync::Arc::new(job)).await;
+        for t in &train {
+            let r = svc
+                .post(
+                    "/v1/scenes/default/trials",
+                    &serde_json::to_value(t).unwrap(),
+                )
+                .await;
+            assert_eq!(r.status(), 201);
+        }
+        let started = std::time::Instant::now();
+        while svc.get_json("/v1/scenes/default").await["trials_learnt"]
+            .as_u64()
+            .unwrap_or(0)
+            < train.len() as u64
+        {
+            assert!(started.elapsed().as_secs() < 120, "no model after 120 s");
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+        svc
+    });
+    let tally = Mutex::new(Tally::default());
+    let strategy = (
+        0..probes.len(),
+        0usize..3,
+        prop_oneof![
+            2 => Just(PredictMutation::None),
+            3 => (any::<usize>(), 0usize..6, prop_oneof![
+                Just("1e300"), Just("-1e308"), Just("1.7976931348623157e308"), Just("5e-324"),
+                Just("1e999"), Just("NaN"), Just("-0.0"), Just("123456789.123456789"),
+            ]).prop_map(|(i, k, t)| PredictMutation::Number(i, k, t)),
+            1 => (any::<usize>(), any::<bool>()).prop_map(|(i, a)| PredictMutation::PoseLength(i, a)),
+            1 => any::<usize>().prop_map(PredictMutation::Truncate),
+            1 => (0usize..4).prop_map(PredictMutation::Prefix),
+            1 => Just(PredictMutation::Extra),
+            1 => prop_oneof![Just("motor_command"), Just("steps"), Just("finger"),
+                Just("initial_object")].prop_map(PredictMutation::Missing),
+        ],
+    );
+    let started = std::time::Instant::now();
+    runner(300)
+        .run(&strategy, |(p, route, m)| {
+            let t = &probes[p];
+            let (path, mut body) = match route {
+                0 => (
+                    "/v1/scenes/default/predict/step",
+                    json!({"motor_command": t.motor_command, "steps": &t.steps[..t.steps.len() / 2]}),
+                ),
+                r => (
+                    if r == 1 {
+                        "/v1/scenes/default/predict/trajectory"
+                    } else {
+                        "/v1/scenes/default/predict/concept"
+                    },
+                    json!({
+                        "motor_command": t.motor_command,
+                        "initial_object": t.steps[0].object,
+                        "finger": t.steps.iter().map(|s| s.finger).collect::<Vec<_>>(),
+                    }),
+                ),
+            };
+            let mut raw = None;
+            match &m {
+                PredictMutation::None | PredictMutation::Truncate(_) => {}
+                PredictMutation::Number(i, k, text) => {
+                    predict_pose(&mut body, route, *i)[*k] = json!("__RAW__");
+                    raw = Some(*text);
+                }
+                PredictMutation::PoseLength(i, add) => {
+                    let v = predict_pose(&mut body, route, *i);
+                    if *add {
+                        v.push(json!(1.0));
+                    } else {
+                        v.pop();
+                    }
+                }
+                PredictMutation::Prefix(n) => {
+                    let list = if route == 0 { "steps" } else { "finger" };
+                    let a = body[list].as_array_mut().unwrap();
+                    a.truncate(*n);
+                }
+                PredictMutation::Extra => body["next_action"] = json!(1),
+                PredictMutation::Missing(f) => {
+                    body.as_object_mut().unwrap().remove(*f);
+                }
+            }
+            let mut text = serde_json::to_string(&body).unwrap();
+            if let Some(raw) = raw {
+                text = text.replacen("\"__RAW__\"", raw, 1);
+            }
+            if let PredictMutation::Truncate(at) = m {
+                text.truncate(at % text.len());
+            }
+            rt.block_on(async {
+                let (o, reply) = send_json(&svc, path, text.into_bytes()).await;
+                if o.status.is_success()
+                    && let Err(e) = no_nulls(&reply, "")
+                {
+                    return Err(TestCaseError::fail(format!("{e} in {reply} ({m:?})")));
+                }
+                tally.lock().unwrap().record(&o);
+                Ok::<(), TestCaseError>(())
+            })
+        })
+        .unwrap();
+    let tally = tally.into_inner().unwrap();
+    eprintln!(
+        "fuzz predictions: {} cases in {:.1} s against a model of {} trials, {} answered 200, \
+         others by code: {:?}",
+        tally.cases,
+        started.elapsed().as_secs_f64(),
+        train.len(),
+        tally.accepted,
+        tally.refused
+    );
+    assert!(tally.accepted > 50, "{} answered", tally.accepted);
+    rt.block_on(svc.stop());
+}

@@ -3,11 +3,13 @@
 pub mod backup;
 pub mod bench_learning;
 pub mod client;
+pub mod demo;
 pub mod experiment_push;
 pub mod extract;
 pub mod load;
 pub mod parse;
 pub mod quantize;
+pub mod robot;
 pub mod serve;
 pub mod sim;
 pub mod transfer;

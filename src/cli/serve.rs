@@ -15,7 +15,8 @@ use clap::Args;
 
 use crate::api::server::Service;
 use crate::config::{Config, LogFormat};
-use crate::training::{NoLearner, TrainingJob};
+use crate::learning::learner::LearnerParams;
+use crate::training::{LearnerJob, TrainingJob};
 
 #[derive(Args, Debug, Clone)]
 pub struct ServeArgs {
@@ -43,7 +44,7 @@ pub fn resolve_config(args: &ServeArgs) -> anyhow::Result<Config> {
     Ok(config)
 }
 
-fn init_logging(config: &Config) {
+pub(crate) fn init_logging(config: &Config) {
     let filter = tracing_subscriber::EnvFilter::try_new(&config.log.level)
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt()
@@ -59,7 +60,7 @@ fn init_logging(config: &Config) {
 /// SIGTERM and SIGINT, listened to from before the service starts: a signal that arrives
 /// right after `listening on …` was printed must stop the service gracefully, not kill the
 /// process with the default action (a race the binary tests once lost).
-struct ShutdownSignals {
+pub(crate) struct ShutdownSignals {
     #[cfg(unix)]
     term: tokio::signal::unix::Signal,
     #[cfg(unix)]
@@ -67,7 +68,7 @@ struct ShutdownSignals {
 }
 
 impl ShutdownSignals {
-    fn install() -> anyhow::Result<ShutdownSignals> {
+    pub(crate) fn install() -> anyhow::Result<ShutdownSignals> {
         #[cfg(unix)]
         {
             use tokio::signal::unix::{SignalKind, signal};
@@ -82,7 +83,7 @@ impl ShutdownSignals {
         }
     }
 
-    async fn recv(&mut self) {
+    pub(crate) async fn recv(&mut self) {
         #[cfg(unix)]
         {
             tokio::select! {
@@ -92,6 +93,17 @@ impl ShutdownSignals {
         }
         #[cfg(not(unix))]
         {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+/// Waits for SIGTERM or Ctrl-C (handlers installed at the call; prefer installing
+/// `ShutdownSignals` before announcing readiness).
+pub(crate) async fn shutdown_signal() {
+    match ShutdownSignals::install() {
+        Ok(mut signals) => signals.recv().await,
+        Err(_) => {
             let _ = tokio::signal::ctrl_c().await;
         }
     }
@@ -126,7 +138,7 @@ pub fn run_with_job(args: &ServeArgs, job: Arc<dyn TrainingJob>) -> anyhow::Resu
     })
 }
 
-/// `pushlearn serve`. Until the learner exists the worker runs `NoLearner`.
+/// `pushlearn serve`: the service with the learner.
 pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
-    run_with_job(args, Arc::new(NoLearner))
+    run_with_job(args, Arc::new(LearnerJob::new(LearnerParams::default())))
 }
