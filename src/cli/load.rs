@@ -62,6 +62,10 @@ pub struct LoadArgs {
     /// Request a retrain a third of the way in; report predictions during it separately.
     #[arg(long)]
     pub retrain: bool,
+    /// With --retrain: relearn every stored trial from scratch (`{"from_scratch": true}`)
+    /// instead of re-extracting the machines.
+    #[arg(long, requires = "retrain")]
+    pub from_scratch: bool,
     /// Pid of a local server process: report its peak resident memory.
     #[arg(long)]
     pub pid: Option<u32>,
@@ -258,7 +262,7 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                 let t0 = Instant::now();
                 let reply = client.post_body(&path, body).await;
                 stats.record("POST trials", t0.elapsed(), &reply);
-                k += args_stride(w);
+                k += stride(w);
             }
             stats
         }));
@@ -303,15 +307,18 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         let (client, retraining) = (client.clone(), retraining.clone());
         let seconds = args.seconds;
         let scene_path = scene_path.clone();
+        let body =
+            serde_json::to_vec(&json!({"from_scratch": args.from_scratch})).expect("static JSON");
         tokio::spawn(async move {
             tokio::time::sleep(Duration::from_secs_f64(seconds as f64 / 3.0)).await;
             let mut stats = Stats::default();
             let t0 = Instant::now();
             let reply = client
-                .post_body(&format!("{scene_path}/retrain"), b"{}".to_vec())
+                .post_body(&format!("{scene_path}/retrain"), body)
                 .await;
             stats.record("POST retrain", t0.elapsed(), &reply);
             retraining.store(true, Ordering::Relaxed);
+            let window_start = Instant::now();
             let mut took = None;
             while Instant::now() < deadline + Duration::from_secs(60) {
                 tokio::time::sleep(Duration::from_millis(100)).await;
@@ -323,7 +330,12 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                 }
             }
             retraining.store(false, Ordering::Relaxed);
-            (stats, took)
+            // The part of the load's time that predictions were counted as "during retrain".
+            let window = deadline
+                .min(Instant::now())
+                .saturating_duration_since(window_start)
+                .as_secs_f64();
+            (stats, took, window)
         })
     });
 
@@ -333,10 +345,12 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     }
     let elapsed = started.elapsed().as_secs_f64();
     let mut retrain_seconds = None;
+    let mut retrain_window = 0.0;
     if let Some(t) = retrain_task {
-        let (s, took) = t.await?;
+        let (s, took, window) = t.await?;
         stats.merge(s);
         retrain_seconds = took;
+        retrain_window = window;
     }
     if let Some(s) = sampler {
         s.await?;
@@ -346,9 +360,17 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         .into_iter()
         .map(|(route, s)| {
             let ms = |q: f64| s.histogram.value_at_quantile(q) as f64 / 1000.0;
+            // Rates over the time each row covers: predictions are split by the retrain.
+            let seconds = if route.ends_with("(during retrain)") {
+                retrain_window
+            } else if route == "POST predict/step" {
+                elapsed - retrain_window
+            } else {
+                elapsed
+            };
             RouteReport {
                 requests: s.histogram.len(),
-                requests_per_second: s.histogram.len() as f64 / elapsed,
+                requests_per_second: s.histogram.len() as f64 / seconds.max(1e-9),
                 p50_ms: ms(0.50),
                 p90_ms: ms(0.90),
                 p99_ms: ms(0.99),
@@ -372,7 +394,7 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
 }
 
 /// Writers walk the pool with different strides so they do not post in lockstep.
-fn args_stride(w: usize) -> usize {
+fn stride(w: usize) -> usize {
     1 + w % 3
 }
 
