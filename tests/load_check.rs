@@ -52,8 +52,14 @@ async fn load_report_matches_what_the_service_stored() {
     config.trials.max_steps = 2000;
     config.server.body_limit_bytes = 4 * 1024 * 1024;
     let svc = TestService::start(config).await;
-    // No learner in this service: every prediction is the documented 503 no_model.
-    let (code, report, stderr) = load(&svc.url, &["--writers", "2", "--readers", "1"]).await;
+    // No learner in this service: every prediction is the documented 503 no_model. The
+    // service runs in this process, so its memory is ours.
+    let pid = std::process::id().to_string();
+    let (code, report, stderr) = load(
+        &svc.url,
+        &["--writers", "2", "--readers", "1", "--pid", &pid],
+    )
+    .await;
     assert_eq!(code, Some(0), "{stderr}");
     let trials = route(&report, "POST trials");
     let n = trials["requests"].as_u64().unwrap();
@@ -80,6 +86,11 @@ async fn load_report_matches_what_the_service_stored() {
         "{report}"
     );
     assert_eq!(report["errors"], 0);
+    let (rss, hwm) = (
+        report["server_peak_rss_kb"].as_u64().unwrap(),
+        report["server_lifetime_peak_rss_kb"].as_u64().unwrap(),
+    );
+    assert!(rss > 1000 && hwm >= rss, "{report}");
     svc.stop().await;
 }
 

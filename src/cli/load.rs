@@ -13,7 +13,8 @@
 //! `--retrain`, `POST …/retrain` is sent a third of the way in and predictions answered while
 //! the retrain runs (until the scene's `queue_pending` is 0 again) get their own row, so a
 //! retrain that stalls predictions shows. With `--pid` (a local server), its resident memory
-//! is sampled from `/proc/PID/status` every 100 ms; the peak is reported.
+//! is sampled from `/proc/PID/status` every 100 ms: the peak during the run (`VmRSS`) and the
+//! process's high-water mark since it started (`VmHWM`) are reported.
 //!
 //! The exit status is 1 if any request failed other than with a documented answer (201/200,
 //! 503 `no_model`, 429 when rate limits are configured): transport errors, 5xx, other 4xx.
@@ -97,8 +98,10 @@ pub struct LoadReport {
     pub readers: usize,
     pub routes: Vec<RouteReport>,
     pub errors: u64,
-    /// Peak resident set of the server (kB), when `--pid` was given.
+    /// Largest resident set of the server sampled during the run (kB), with `--pid`.
     pub server_peak_rss_kb: Option<u64>,
+    /// The server's resident high-water mark since it started (`VmHWM`, kB), with `--pid`.
+    pub server_lifetime_peak_rss_kb: Option<u64>,
     /// Seconds the retrain took to drain the queue, when `--retrain` was given.
     pub retrain_seconds: Option<f64>,
 }
@@ -291,12 +294,14 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     }
     // Memory sampler.
     let peak = Arc::new(AtomicU64::new(0));
+    let lifetime = Arc::new(AtomicU64::new(0));
     let sampler = args.pid.map(|pid| {
-        let peak = peak.clone();
+        let (peak, lifetime) = (peak.clone(), lifetime.clone());
         tokio::spawn(async move {
             while Instant::now() < deadline {
                 if let Some((rss, hwm)) = rss_kb(pid) {
-                    peak.fetch_max(rss.max(hwm), Ordering::Relaxed);
+                    peak.fetch_max(rss, Ordering::Relaxed);
+                    lifetime.fetch_max(hwm, Ordering::Relaxed);
                 }
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
@@ -389,6 +394,7 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         routes,
         errors,
         server_peak_rss_kb: args.pid.map(|_| peak.load(Ordering::Relaxed)),
+        server_lifetime_peak_rss_kb: args.pid.map(|_| lifetime.load(Ordering::Relaxed)),
         retrain_seconds,
     })
 }
@@ -431,8 +437,12 @@ pub fn format_report(r: &LoadReport) -> String {
             answers.join(", ")
         ));
     }
-    if let Some(kb) = r.server_peak_rss_kb {
-        out.push_str(&format!("server peak RSS: {:.1} MiB\n", kb as f64 / 1024.0));
+    if let (Some(kb), Some(hwm)) = (r.server_peak_rss_kb, r.server_lifetime_peak_rss_kb) {
+        out.push_str(&format!(
+            "server RSS: peak {:.1} MiB during the run, {:.1} MiB since it started\n",
+            kb as f64 / 1024.0,
+            hwm as f64 / 1024.0
+        ));
     }
     if let Some(s) = r.retrain_seconds {
         out.push_str(&format!("retrain drained the queue in {s:.2} s\n"));
