@@ -13,7 +13,8 @@
 //! `--retrain`, `POST …/retrain` is sent a third of the way in and predictions answered while
 //! the retrain runs (until the scene's `queue_pending` is 0 again) get their own row, so a
 //! retrain that stalls predictions shows. With `--pid` (a local server), its resident memory
-//! is sampled from `/proc/PID/status` every 100 ms; the peak is reported.
+//! is sampled from `/proc/PID/status` every 100 ms: the peak during the run (`VmRSS`) and the
+//! process's high-water mark since it started (`VmHWM`) are reported.
 //!
 //! The exit status is 1 if any request failed other than with a documented answer (201/200,
 //! 503 `no_model`, 429 when rate limits are configured): transport errors, 5xx, other 4xx.
@@ -62,6 +63,10 @@ pub struct LoadArgs {
     /// Request a retrain a third of the way in; report predictions during it separately.
     #[arg(long)]
     pub retrain: bool,
+    /// With --retrain: relearn every stored trial from scratch (`{"from_scratch": true}`)
+    /// instead of re-extracting the machines.
+    #[arg(long, requires = "retrain")]
+    pub from_scratch: bool,
     /// Pid of a local server process: report its peak resident memory.
     #[arg(long)]
     pub pid: Option<u32>,
@@ -93,8 +98,10 @@ pub struct LoadReport {
     pub readers: usize,
     pub routes: Vec<RouteReport>,
     pub errors: u64,
-    /// Peak resident set of the server (kB), when `--pid` was given.
+    /// Largest resident set of the server sampled during the run (kB), with `--pid`.
     pub server_peak_rss_kb: Option<u64>,
+    /// The server's resident high-water mark since it started (`VmHWM`, kB), with `--pid`.
+    pub server_lifetime_peak_rss_kb: Option<u64>,
     /// Seconds the retrain took to drain the queue, when `--retrain` was given.
     pub retrain_seconds: Option<f64>,
 }
@@ -258,7 +265,7 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                 let t0 = Instant::now();
                 let reply = client.post_body(&path, body).await;
                 stats.record("POST trials", t0.elapsed(), &reply);
-                k += args_stride(w);
+                k += stride(w);
             }
             stats
         }));
@@ -287,12 +294,14 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     }
     // Memory sampler.
     let peak = Arc::new(AtomicU64::new(0));
+    let lifetime = Arc::new(AtomicU64::new(0));
     let sampler = args.pid.map(|pid| {
-        let peak = peak.clone();
+        let (peak, lifetime) = (peak.clone(), lifetime.clone());
         tokio::spawn(async move {
             while Instant::now() < deadline {
                 if let Some((rss, hwm)) = rss_kb(pid) {
-                    peak.fetch_max(rss.max(hwm), Ordering::Relaxed);
+                    peak.fetch_max(rss, Ordering::Relaxed);
+                    lifetime.fetch_max(hwm, Ordering::Relaxed);
                 }
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
@@ -303,15 +312,18 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         let (client, retraining) = (client.clone(), retraining.clone());
         let seconds = args.seconds;
         let scene_path = scene_path.clone();
+        let body =
+            serde_json::to_vec(&json!({"from_scratch": args.from_scratch})).expect("static JSON");
         tokio::spawn(async move {
             tokio::time::sleep(Duration::from_secs_f64(seconds as f64 / 3.0)).await;
             let mut stats = Stats::default();
             let t0 = Instant::now();
             let reply = client
-                .post_body(&format!("{scene_path}/retrain"), b"{}".to_vec())
+                .post_body(&format!("{scene_path}/retrain"), body)
                 .await;
             stats.record("POST retrain", t0.elapsed(), &reply);
             retraining.store(true, Ordering::Relaxed);
+            let window_start = Instant::now();
             let mut took = None;
             while Instant::now() < deadline + Duration::from_secs(60) {
                 tokio::time::sleep(Duration::from_millis(100)).await;
@@ -323,7 +335,12 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                 }
             }
             retraining.store(false, Ordering::Relaxed);
-            (stats, took)
+            // The part of the load's time that predictions were counted as "during retrain".
+            let window = deadline
+                .min(Instant::now())
+                .saturating_duration_since(window_start)
+                .as_secs_f64();
+            (stats, took, window)
         })
     });
 
@@ -333,10 +350,12 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     }
     let elapsed = started.elapsed().as_secs_f64();
     let mut retrain_seconds = None;
+    let mut retrain_window = 0.0;
     if let Some(t) = retrain_task {
-        let (s, took) = t.await?;
+        let (s, took, window) = t.await?;
         stats.merge(s);
         retrain_seconds = took;
+        retrain_window = window;
     }
     if let Some(s) = sampler {
         s.await?;
@@ -346,9 +365,17 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         .into_iter()
         .map(|(route, s)| {
             let ms = |q: f64| s.histogram.value_at_quantile(q) as f64 / 1000.0;
+            // Rates over the time each row covers: predictions are split by the retrain.
+            let seconds = if route.ends_with("(during retrain)") {
+                retrain_window
+            } else if route == "POST predict/step" {
+                elapsed - retrain_window
+            } else {
+                elapsed
+            };
             RouteReport {
                 requests: s.histogram.len(),
-                requests_per_second: s.histogram.len() as f64 / elapsed,
+                requests_per_second: s.histogram.len() as f64 / seconds.max(1e-9),
                 p50_ms: ms(0.50),
                 p90_ms: ms(0.90),
                 p99_ms: ms(0.99),
@@ -367,12 +394,13 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         routes,
         errors,
         server_peak_rss_kb: args.pid.map(|_| peak.load(Ordering::Relaxed)),
+        server_lifetime_peak_rss_kb: args.pid.map(|_| lifetime.load(Ordering::Relaxed)),
         retrain_seconds,
     })
 }
 
 /// Writers walk the pool with different strides so they do not post in lockstep.
-fn args_stride(w: usize) -> usize {
+fn stride(w: usize) -> usize {
     1 + w % 3
 }
 
@@ -409,8 +437,12 @@ pub fn format_report(r: &LoadReport) -> String {
             answers.join(", ")
         ));
     }
-    if let Some(kb) = r.server_peak_rss_kb {
-        out.push_str(&format!("server peak RSS: {:.1} MiB\n", kb as f64 / 1024.0));
+    if let (Some(kb), Some(hwm)) = (r.server_peak_rss_kb, r.server_lifetime_peak_rss_kb) {
+        out.push_str(&format!(
+            "server RSS: peak {:.1} MiB during the run, {:.1} MiB since it started\n",
+            kb as f64 / 1024.0,
+            hwm as f64 / 1024.0
+        ));
     }
     if let Some(s) = r.retrain_seconds {
         out.push_str(&format!("retrain drained the queue in {s:.2} s\n"));
