@@ -118,6 +118,7 @@ async fn trials_in_and_read_back() {
         ("/readyz", "get"),
         ("/metrics", "get"),
         ("/openapi.json", "get"),
+        ("/", "get"),
         ("/v1/scenes", "get"),
         ("/v1/scenes", "post"),
         ("/v1/scenes/{scene}", "get"),
@@ -130,7 +131,7 @@ async fn trials_in_and_read_back() {
             "{method} {path}"
         );
     }
-    assert_eq!(paths.len(), 8);
+    assert_eq!(paths.len(), 9);
     svc.stop().await;
 }
 

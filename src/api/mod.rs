@@ -8,7 +8,9 @@
 //! protected routes) → handler.
 //!
 //! Auth reading: with `[[auth.tokens]]` configured, every route except `/healthz` and
-//! `/readyz` (probes) needs a bearer token; GET/HEAD need `read` or `write`, every other
+//! `/readyz` (probes) and the dashboard's static page and assets (`/`, `/dashboard/*`: they
+//! hold no data; the page sends the token given as `/?token=…` with its API calls) needs a
+//! bearer token; GET/HEAD need `read` or `write`, every other
 //! method `write`. Without tokens the service refuses at start-up to listen on anything but
 //! a loopback address (see `server`).
 use std::sync::Arc;
@@ -28,6 +30,7 @@ use crate::metrics::Metrics;
 use crate::store::Store;
 use crate::training::{Models, QueueNotifier, Snapshot};
 
+pub mod dashboard;
 pub mod error;
 pub mod extract;
 pub mod openapi;
@@ -71,6 +74,7 @@ pub fn router(state: AppState) -> Router {
     Router::new()
         .route("/healthz", get(ops::healthz))
         .route("/readyz", get(ops::readyz))
+        .merge(dashboard::routes())
         .merge(protected)
         .fallback(not_found)
         .layer(DefaultBodyLimit::max(state.config.server.body_limit_bytes))

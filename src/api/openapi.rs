@@ -31,6 +31,7 @@ use crate::trial::Trial;
         super::ops::readyz,
         super::ops::metrics,
         super::ops::openapi,
+        super::dashboard::index,
         super::scenes::create_scene,
         super::scenes::list_scenes,
         super::scenes::get_scene,
