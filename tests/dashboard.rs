@@ -256,6 +256,7 @@ fn fixture_history() -> Value {
             "seconds": 0.5 + 0.1 * v as f64, "items": 10, "outcome": "ok", "model_version": v}))
             .chain([json!({"finished_ms": 1_765_550_500_000_i64, "seconds": 0.2, "items": 1,
                            "outcome": "failed", "model_version": null})])
+            .rev() // newest first, as the service lists them
             .collect::<Vec<_>>(),
     })
 }
@@ -390,6 +391,11 @@ async fn page_draws_fixture_data_in_headless_chromium() {
         "running means of both series"
     );
     assert_eq!(chart(&marks, "training-runs").points, 8);
+    let runs = &dom[dom.find("id=\"runs-table\"").unwrap()..];
+    assert!(
+        runs.find("class=\"bad\"").unwrap() < runs.find("class=\"ok\"").unwrap(),
+        "the newest run (the failed one) heads the table"
+    );
     assert!(chart(&marks, "queue").points >= 1);
     assert_eq!(chart(&marks, "region-tree").points, 3);
     // The default region is the leaf with the largest machine: region 1.
@@ -503,6 +509,9 @@ async fn assets_are_public_with_their_content_types_while_the_api_needs_a_token(
 const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
 const READ_TOKEN: &str = "dashboard-e2e-read";
 const WRITE_TOKEN: &str = "dashboard-e2e-write";
+/// Enough for a first split of the root (φ = 10) and machines in the children.
+const TRIALS: usize = 30;
+const LEARN_LIMIT_S: u64 = 40;
 
 struct Served {
     child: Child,
@@ -526,7 +535,15 @@ fn serve(dir: &Path) -> Served {
         ),
     )
     .unwrap();
-    let mut child = Command::new(BIN)
+    let mut cmd = Command::new(BIN);
+    // The service reads every `PUSHLEARN_*` variable as configuration: keep this test's own
+    // (PUSHLEARN_SCREENSHOT, PUSHLEARN_CHROMIUM) and any stray ones away from it.
+    for (name, _) in std::env::vars_os() {
+        if name.to_string_lossy().starts_with("PUSHLEARN_") {
+            cmd.env_remove(name);
+        }
+    }
+    let mut child = cmd
         .args(["serve", "--listen", "127.0.0.1:0", "--config"])
         .arg(&config)
         .arg("--data-dir")
@@ -541,16 +558,14 @@ fn serve(dir: &Path) -> Served {
     BufReader::new(child.stdout.take().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let url = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_owned();
+    let Some(url) = line.trim().strip_prefix("listening on ").map(str::to_owned) else {
+        let status = child.wait();
+        panic!("`pushlearn serve` did not start (first line {line:?}, exit {status:?})");
+    };
     Served { child, url }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs the learner endpoints (regions, machine, metrics/history) from main"]
 async fn dashboard_of_a_learning_service_in_headless_chromium() {
     use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
     use rand::SeedableRng;
@@ -558,12 +573,12 @@ async fn dashboard_of_a_learning_service_in_headless_chromium() {
     let dir = tempfile::tempdir().unwrap();
     let served = serve(dir.path());
     let client = reqwest::Client::new();
-    let sim = Simulator::new(ObjectKind::Box, SceneConfig::default());
+    // The default scene's object is the polyflap.
+    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::default());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
-    const TRIALS: u64 = 40;
     for k in 0..TRIALS {
         let action = sim.action_space().sample(&mut rng);
-        let trial = sim.run(&action, k);
+        let trial = sim.run(&action, k as u64);
         let r = client
             .post(format!("{}/v1/scenes/default/trials", served.url))
             .bearer_auth(WRITE_TOKEN)
@@ -573,8 +588,8 @@ async fn dashboard_of_a_learning_service_in_headless_chromium() {
             .unwrap();
         assert_eq!(r.status(), 201, "{}", r.text().await.unwrap());
     }
-    // Wait for a model, and for the queue to drain so the page sees every trial learnt.
-    let deadline = Instant::now() + Duration::from_secs(40);
+    // Wait until every trial is learnt, so the page has a model and its whole history.
+    let deadline = Instant::now() + Duration::from_secs(LEARN_LIMIT_S);
     loop {
         let scene: Value = client
             .get(format!("{}/v1/scenes/default", served.url))
@@ -585,12 +600,14 @@ async fn dashboard_of_a_learning_service_in_headless_chromium() {
             .json()
             .await
             .unwrap();
-        if scene["model_version"].as_i64().unwrap_or(0) >= 1 && scene["queue_pending"] == 0 {
+        if scene["model_version"].as_i64().unwrap_or(0) >= 1
+            && scene["trials_learnt"].as_u64() == Some(TRIALS as u64)
+        {
             break;
         }
         assert!(
             Instant::now() < deadline,
-            "no model within 40 s of {TRIALS} trials: {scene}"
+            "{TRIALS} trials not learnt within {LEARN_LIMIT_S} s: {scene}"
         );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }

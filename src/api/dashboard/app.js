@@ -192,7 +192,9 @@
   }
 
   function renderTraining(history, view) {
-    const runs = (history && history.training_runs) || [];
+    // Oldest first, whatever order the service lists them in (it sends the newest first).
+    const runs = ((history && history.training_runs) || []).slice()
+      .sort((a, b) => (a.finished_ms || 0) - (b.finished_ms || 0));
     const ok = [];
     const failed = [];
     runs.forEach((r, i) => (r.outcome === "ok" ? ok : failed).push([i + 1, r.seconds]));

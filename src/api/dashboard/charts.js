@@ -206,9 +206,16 @@ const Charts = (() => {
     defs.appendChild(marker);
     svg.appendChild(defs);
 
-    const cx = width / 2, cy = height / 2 + 6;
-    const R = Math.min(width, height) / 2 - 70;
-    const nodeR = Math.max(9, Math.min(22, (Math.PI * R) / n / 1.6));
+    // The graph on the left, the likeliest transitions listed on the right.
+    const listW = 220;
+    const gw = width - listW;
+    const cx = gw / 2, cy = height / 2 + 10;
+    // Leave room outside the circle for self-loops (about 3.5 node radii) and their labels.
+    const outer = Math.min(gw, height - 30) / 2;
+    let nodeR = 22;
+    let R = outer - 3.6 * nodeR - 14;
+    nodeR = Math.max(8, Math.min(22, (Math.PI * R) / Math.max(1, n) / 1.6));
+    R = n === 1 ? 0 : outer - 3.6 * nodeR - 14;
     const pos = [];
     for (let i = 0; i < n; i++) {
       const a = -Math.PI / 2 + (2 * Math.PI * i) / n;
@@ -275,6 +282,9 @@ const Charts = (() => {
         ly = 0.25 * sy + 0.5 * my + 0.25 * ey;
       }
       edges.appendChild(g);
+      // Keep labels of loops at the edge inside the picture.
+      lx = Math.max(45, Math.min(gw - 45, lx));
+      ly = Math.max(30, Math.min(height - 6, ly));
       if (labelAll || pmax >= 0.5) {
         const lab = el("text", { x: lx.toFixed(1), y: ly.toFixed(1), class: "edge-label", "text-anchor": "middle" }, text);
         lab.appendChild(el("title", {}, full));
@@ -293,6 +303,15 @@ const Charts = (() => {
     }
     svg.appendChild(nodes);
     svg.appendChild(labels);
+
+    const top = transitions.slice().sort((a, b) => b.p - a.p).slice(0, Math.min(20, Math.floor((height - 60) / 17)));
+    const list = el("g", { class: "transition-list" });
+    list.appendChild(el("text", { x: gw + 8, y: 40, class: "legend" }, "likeliest transitions"));
+    top.forEach((t, i) => {
+      list.appendChild(el("text", { x: gw + 8, y: 60 + 17 * i, class: "tick" },
+        `${t.from} → ${t.to}   in ${t.input} / out ${t.output}   p ${fmtP(t.p)}`));
+    });
+    svg.appendChild(list);
     svg.appendChild(el("text", { x: 10, y: 18, class: "legend" },
       `${n} states, ${machine.inputs ?? "?"} input and ${machine.outputs ?? "?"} output symbols, ` +
       `${transitions.length} transitions` + (labelAll ? "" : " (labels on p ≥ 0.5 only; hover for all)")));
