@@ -627,10 +627,59 @@ async fn dashboard_of_a_learning_service_in_headless_chromium() {
     let machine = chart(&marks, "machine");
     assert!(machine.states.unwrap_or(0) >= 1, "{machine:?}");
     assert!(dom.matches("class=\"state\"").count() >= 1);
-    assert!(
-        text_of(&dom, "status").starts_with("updated"),
-        "no API error"
+    let status = text_of(&dom, "status");
+    assert!(status.starts_with("updated"), "an API error: {status}");
+
+    // The page draws what the API says, point for point.
+    let api = |path: String| {
+        let client = client.clone();
+        let url = format!("{}{path}", served.url);
+        async move {
+            let r = client
+                .get(url)
+                .bearer_auth(READ_TOKEN)
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 200, "GET {path}");
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    let history = api("/v1/scenes/default/metrics/history".into()).await;
+    let regions = api("/v1/scenes/default/regions".into()).await;
+    let len = |v: &Value| v.as_array().map_or(0, Vec::len);
+    let norm_points: usize = history["norm_error_l"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| len(&s["points"]))
+        .sum();
+    assert_eq!(chart(&marks, "norm-error-l").points, norm_points);
+    let finite = |field: &str| {
+        history["validation"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|v| v[field].is_f64())
+            .count()
+    };
+    assert_eq!(
+        chart(&marks, "validation").points,
+        finite("nrmse_step") + finite("persistence_step"),
+        "running means of the model and of persistence"
     );
+    assert_eq!(
+        chart(&marks, "training-runs").points,
+        len(&history["training_runs"])
+    );
+    assert_eq!(
+        chart(&marks, "region-tree").points,
+        len(&regions["regions"])
+    );
+    let shown: i64 = text_of(&dom, "machine-region").parse().unwrap();
+    let drawn = api(format!("/v1/scenes/default/regions/{shown}/machine")).await;
+    assert_eq!(machine.states, drawn["states"].as_u64().map(|n| n as usize));
+    assert_eq!(machine.points, len(&drawn["transitions"]));
     assert_eq!(
         text_of(&dom, "tile-trials"),
         TRIALS.to_string(),

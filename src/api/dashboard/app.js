@@ -101,12 +101,26 @@
 
   // ---- charts from metrics/history ----------------------------------------------------
 
-  function renderNormError(history) {
-    const series = ((history && history.norm_error_l) || []).map((s) => ({
+  // With many regions a legend of all of them is unreadable: colour the `k` with the highest
+  // score (ties: lower id) and draw the others as grey context.
+  function highlight(series, score, k) {
+    const ranked = series.map((s, i) => [score(s), i]).sort((a, b) => b[0] - a[0] || a[1] - b[1]);
+    const keep = new Set(ranked.slice(0, k).map(([, i]) => i));
+    return series.map((s, i) => (keep.has(i) ? s : { ...s, muted: true, legend: false }));
+  }
+  const MAX_HIGHLIGHTED = 8;
+  const lastY = (s) => (s.points.length ? s.points[s.points.length - 1][1] : -Infinity);
+
+  function renderNormError(history, regions) {
+    const leaves = new Set(((regions && regions.regions) || []).filter((r) => r.leaf).map((r) => r.id));
+    let series = ((history && history.norm_error_l) || []).map((s) => ({
       label: `region ${s.region}`,
       color: Charts.regionColor(s.region),
       points: s.points,
+      region: s.region,
     }));
+    // Active learning picks the leaf with the highest normErrorL: those are the ones to see.
+    series = highlight(series, (s) => (leaves.size === 0 || leaves.has(s.region) ? lastY(s) : -Infinity), MAX_HIGHLIGHTED);
     Charts.lineChart($("chart-norm-error-l"), {
       name: "norm-error-l", series, xLabel: "trials learnt", yLabel: "normErrorL", yMin: 0,
     });
@@ -148,9 +162,10 @@
   function renderActionFrequencies(history) {
     const actions = (history && history.actions) || [];
     const { byRegion, greedy } = actionFrequencies(actions, WINDOW_K);
-    const series = [...byRegion.entries()]
+    const series = highlight([...byRegion.entries()]
       .sort((a, b) => a[0] - b[0])
-      .map(([region, points]) => ({ label: `region ${region}`, color: Charts.regionColor(region), points }));
+      .map(([region, points]) => ({ label: `region ${region}`, color: Charts.regionColor(region), points })),
+    (s) => (s.points[s.points.length - 1][0] === actions.length ? lastY(s) : -Infinity), MAX_HIGHLIGHTED);
     if (greedy.length) series.push({ label: "greedy", color: BASELINE_COLOR, points: greedy, dashed: true });
     Charts.lineChart($("chart-action-frequencies"), {
       name: "action-frequencies", series, xLabel: "trials learnt",
@@ -410,7 +425,7 @@
     const rg = value(regions);
     const h = value(history);
     renderTiles(v, rg, h);
-    renderNormError(h);
+    renderNormError(h, rg);
     renderActionFrequencies(h);
     renderValidation(h);
     renderTraining(h, v);

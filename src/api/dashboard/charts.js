@@ -7,6 +7,7 @@
 
 const Charts = (() => {
   const NS = "http://www.w3.org/2000/svg";
+  const MUTED = "#8a8f98";
 
   function el(tag, attrs, text) {
     const e = document.createElementNS(NS, tag);
@@ -90,7 +91,9 @@ const Charts = (() => {
     return y - y0 + rowH;
   }
 
-  // A line chart. opts: {name, series: [{label, color, points: [[x, y]…], dashed?, faint?,
+  // A line chart. opts: {name, series: [{label, color, points: [[x, y]…], dashed?, faint?
+  // (raw dots behind a summary: drawn light, not counted), muted? (context: drawn thin and
+  // grey, counted, summed up in one legend entry),
   // legend? (false hides it)}], xLabel, yLabel, yMin?, yMax?, xMin?, width?, height?, empty?}.
   function lineChart(container, opts) {
     const width = opts.width || 560;
@@ -121,7 +124,9 @@ const Charts = (() => {
       "data-chart": opts.name, "data-points": total, "data-series": series.filter((s) => !s.faint).length,
       "aria-label": opts.name,
     });
-    const legendEntries = series.filter((s) => s.legend !== false && !s.faint);
+    const legendEntries = series.filter((s) => s.legend !== false && !s.faint && !s.muted);
+    const muted = series.filter((s) => s.muted).length;
+    if (muted) legendEntries.push({ label: `${muted} other${muted > 1 ? "s" : ""}`, color: MUTED });
     // The legend goes on top (it wraps); the plot area starts below it.
     const left = 52, right = 14;
     const legendH = legendEntries.length ? legend(svg, legendEntries, left, 16, width - left - right) : 0;
@@ -156,16 +161,18 @@ const Charts = (() => {
     }
     svg.appendChild(axes);
 
-    for (const s of series) {
+    // Context first, so that the highlighted series are drawn over it.
+    const ordered = series.filter((s) => s.muted).concat(series.filter((s) => !s.muted));
+    for (const s of ordered) {
       const pts = s.points.filter(([x, y]) => Number.isFinite(x) && Number.isFinite(y));
-      const g = el("g", { class: s.faint ? "series faint" : "series", "data-series": s.label });
+      const g = el("g", { class: s.faint ? "series faint" : s.muted ? "series muted" : "series", "data-series": s.label });
       g.appendChild(el("title", {}, s.label));
       if (pts.length === 1 || s.dotsOnly) {
         for (const [x, y] of pts) g.appendChild(el("circle", { cx: sx(x), cy: sy(y), r: s.faint ? 1.6 : 3, fill: s.color }));
       } else {
         const d = pts.map(([x, y], i) => `${i ? "L" : "M"}${sx(x).toFixed(1)},${sy(y).toFixed(1)}`).join("");
         g.appendChild(el("path", {
-          d, fill: "none", stroke: s.color, "stroke-width": s.faint ? 1 : 2,
+          d, fill: "none", stroke: s.muted ? MUTED : s.color, "stroke-width": s.faint || s.muted ? 1 : 2,
           "stroke-dasharray": s.dashed ? "5 4" : null, "stroke-linejoin": "round",
         }));
       }
@@ -229,7 +236,9 @@ const Charts = (() => {
       if (!groups.has(key)) groups.set(key, []);
       groups.get(key).push(t);
     }
-    const labelAll = groups.size <= 60;
+    // Beyond a dozen arrows the labels hide the graph: then hovering an arrow and the list
+    // on the right tell the transitions.
+    const labelAll = groups.size <= 12;
     const fmtP = (p) => (Number.isFinite(p) ? p.toFixed(2) : "?");
     const edges = el("g", { class: "edges" });
     const labels = el("g", { class: "edge-labels" });
@@ -285,7 +294,7 @@ const Charts = (() => {
       // Keep labels of loops at the edge inside the picture.
       lx = Math.max(45, Math.min(gw - 45, lx));
       ly = Math.max(30, Math.min(height - 6, ly));
-      if (labelAll || pmax >= 0.5) {
+      if (labelAll) {
         const lab = el("text", { x: lx.toFixed(1), y: ly.toFixed(1), class: "edge-label", "text-anchor": "middle" }, text);
         lab.appendChild(el("title", {}, full));
         labels.appendChild(lab);
@@ -314,7 +323,7 @@ const Charts = (() => {
     svg.appendChild(list);
     svg.appendChild(el("text", { x: 10, y: 18, class: "legend" },
       `${n} states, ${machine.inputs ?? "?"} input and ${machine.outputs ?? "?"} output symbols, ` +
-      `${transitions.length} transitions` + (labelAll ? "" : " (labels on p ≥ 0.5 only; hover for all)")));
+      `${transitions.length} transitions` + (labelAll ? "" : " (hover an arrow for its labels)")));
     container.appendChild(svg);
     return svg;
   }
