@@ -9,10 +9,21 @@
 //! prequential one-step NRMSE against persistence, the region tree, the training queue and
 //! runs, and one region's trajectory machine as a graph.
 //!
+//! Readings where the issue is silent: the action-frequency window is k = 20 trials (the
+//! thesis's window for Fig. 35) over the learner's `actions` list, which routes every learnt
+//! trial to the leaf its motor command falls in *now* (so split parents drop out); with more
+//! than eight regions, the eight that matter (the leaves with the highest normErrorL, the
+//! regions with the largest current share) get colours and a legend and the others are drawn
+//! as grey context; validation is drawn as running means of 10 over the raw points; the
+//! machine shown by default is the leaf with the most states; edges are labelled only while
+//! there are at most a dozen arrows (hover titles and a list of the likeliest transitions
+//! carry the rest).
+//!
 //! Auth reading: the page and its assets are public — they are static and hold no data —
 //! so a browser can open `/` without a header. With `[[auth.tokens]]` configured, the page is
 //! opened as `/?token=TOKEN` and its script sends that token as `Authorization: Bearer` on
-//! every API request; the API itself keeps requiring it. A `Content-Security-Policy` limits
+//! every API request (it moves the token into the tab's `sessionStorage` and out of the
+//! address bar, so it does not linger in the history); the API itself keeps requiring it. A `Content-Security-Policy` limits
 //! the page to its own origin, which also makes any accidental external reference fail
 //! loudly in tests instead of silently working online only.
 use axum::Router;

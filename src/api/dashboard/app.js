@@ -239,6 +239,7 @@
         const td = document.createElement("td");
         td.textContent = value;
         if (cls) td.className = cls;
+        if (cls === "bad" && r.message) td.title = r.message;
         tr.appendChild(td);
       }
       tbody.appendChild(tr);
