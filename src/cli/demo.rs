@@ -14,7 +14,7 @@ use clap::Args;
 use tokio::sync::watch;
 
 use super::robot::{RobotArgs, run_robot};
-use super::serve::{init_logging, shutdown_signal};
+use super::serve::{ShutdownSignals, init_logging};
 use crate::api::server::{Service, StartError};
 use crate::config::Config;
 
@@ -54,6 +54,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         .build()
         .context("cannot start the async runtime")?;
     runtime.block_on(async move {
+        let mut signals = ShutdownSignals::install()?;
         let running = match Service::new(config.clone()).start().await {
             Err(StartError::Bind { addr, reason })
                 if reason.kind() == std::io::ErrorKind::AddrInUse =>
@@ -79,7 +80,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         }
         let (stop_tx, stop_rx) = watch::channel(false);
         tokio::spawn(async move {
-            shutdown_signal().await;
+            signals.recv().await;
             let _ = stop_tx.send(true);
         });
         let stopped = |mut rx: watch::Receiver<bool>| async move {
