@@ -53,6 +53,23 @@ fn predictions_before_models_are_clear_errors() {
         learner.predict_step(&t.motor_command, &t.steps[..1]),
         Err(PredictError::Invalid { .. })
     ));
+    // A trial learnt after the machines were extracted leaves them stale: their symbols may no
+    // longer match the refitted quantizers, so the region refuses to predict until rebuilt
+    // (before this guard, a shrunken output quantizer made the decoding index out of range).
+    learner.learn(trials[3].clone()).unwrap();
+    assert!(
+        matches!(
+            learner.predict_step(&t.motor_command, &t.steps[..3]),
+            Err(PredictError::NoModel { region: 0 })
+        ),
+        "a stale region must not predict"
+    );
+    learner.rebuild_stale().unwrap();
+    assert!(
+        learner
+            .predict_step(&t.motor_command, &t.steps[..3])
+            .is_ok()
+    );
 }
 
 #[test]

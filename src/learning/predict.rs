@@ -124,6 +124,11 @@ fn model<'a>(
     let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
     let region = l.tree().route(motor);
     let m: &RegionModel = l.region(region).ok_or(PredictError::NoModel { region })?;
+    // Stale machines were extracted with the quantizers as they were: their input and output
+    // symbols need not mean the same (or even exist) in the refitted quantizers.
+    if m.stale {
+        return Err(PredictError::NoModel { region });
+    }
     match (
         &m.input_quantizer,
         &m.output_quantizer,

@@ -12,9 +12,10 @@
 //! one is swapped in), so a crash between two jobs loses nothing: the model row and the
 //! closing of its queue rows are one transaction, and unclosed rows are learnt again.
 //!
-//! Prequential validation: every arriving trial is predicted by the model *before* it is
-//! learnt (one-step and long-term, against persistence), which gives the validation error over
-//! time that the dashboard draws without holding out trials the robot paid for.
+//! Prequential validation: every arriving trial is predicted by the published model *before*
+//! it is learnt (one-step and long-term, against persistence), which gives the validation error
+//! over time that the dashboard draws without holding out trials the robot paid for. The model
+//! is the one serving when the batch started: mid-batch, the learner's machines are stale.
 //!
 //! Persistence: MessagePack (`rmp-serde`, named fields) rather than JSON — a learner holds
 //! its trials' features, about 2,000 numbers per trial, and MessagePack keeps an f64 in 9
@@ -84,22 +85,20 @@ impl SceneModel {
             .and_then(|s| s.model.downcast_ref::<SceneModel>())
     }
 
-    /// Predicts `trial` with the current model (if it can) and records the errors.
-    fn validate(&mut self, trial: &Trial) {
-        let Ok(ev) = evaluate(&self.learner, std::slice::from_ref(trial)) else {
-            return;
-        };
+    /// The errors of this model's predictions of `trial`, if it can predict it.
+    fn validation_point(&self, trial: &Trial) -> Option<ValidationPoint> {
+        let ev = evaluate(&self.learner, std::slice::from_ref(trial)).ok()?;
         if ev.skipped > 0 || ev.step.steps() == 0 || ev.long_steps == 0 {
-            return;
+            return None;
         }
-        self.validation.push(ValidationPoint {
+        Some(ValidationPoint {
             trial: self.learner.trials_learnt(),
             nrmse_step: ev.step.nrmse(),
             persistence_step: ev.persistence_step.nrmse(),
             nrmse_long: ev.long.nrmse(),
             persistence_long: ev.persistence_long.nrmse(),
             reanchor_rate: ev.reanchored as f64 / ev.long_steps as f64,
-        });
+        })
     }
 
     /// Mean re-anchoring rate over the latest validation points.
@@ -149,14 +148,19 @@ impl TrainingJob for LearnerJob {
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
         let rebuild = input.items.iter().any(|i| i.reason == "rebuild");
         let retrain = input.items.iter().any(|i| i.reason == "retrain");
-        let mut model = match SceneModel::of(&input.current, input.scene.id) {
+        let published = SceneModel::of(&input.current, input.scene.id);
+        let mut model = match published {
             Some(m) if !rebuild => m.clone(),
             _ => SceneModel::new(self.params_for(&input.scene)?),
         };
         let mut refused = Vec::new();
         let count = input.trials.len();
         for stored in input.trials {
-            model.validate(&stored.trial);
+            // Validated against the model the service was serving when the trial arrived,
+            // not the one half-way through this batch (whose machines are stale).
+            if let Some(p) = published.filter(|_| !rebuild) {
+                model.validation.extend(p.validation_point(&stored.trial));
+            }
             // Trials were validated on arrival; one the learner still refuses (its limits
             // are configurable separately) is reported, not retried forever.
             if let Err(e) = model.learner.learn(stored.trial) {
