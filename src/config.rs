@@ -166,7 +166,13 @@ impl ConfigError {
 impl Config {
     /// Defaults, then `file`, then the process environment.
     pub fn load(file: Option<&Path>) -> Result<Config, ConfigError> {
-        Self::from_figment(Self::figment(file)?.merge(Env::prefixed(ENV_PREFIX).split("__")))
+        // Only `PUSHLEARN_<SECTION>__<KEY>` is configuration: other `PUSHLEARN_*` variables
+        // (the robot's `PUSHLEARN_TOKEN`, a test's `PUSHLEARN_SCREENSHOT`) belong to other
+        // tools and must not make the service refuse to start.
+        let env = Env::prefixed(ENV_PREFIX)
+            .filter(|key| key.as_str().contains("__"))
+            .split("__");
+        Self::from_figment(Self::figment(file)?.merge(env))
     }
 
     /// The compiled-in defaults alone (tests and library users start from these).
@@ -343,6 +349,8 @@ mod tests {
             )?;
             jail.set_env("PUSHLEARN_SERVER__LISTEN", "127.0.0.1:0");
             jail.set_env("PUSHLEARN_LOG__FORMAT", "json");
+            // Other tools' variables are not configuration.
+            jail.set_env("PUSHLEARN_TOKEN", "robot-secret");
             let c = Config::load(Some(Path::new("over.toml"))).map_err(|e| e.to_string())?;
             assert_eq!(c.server.request_timeout_ms, 1234);
             assert_eq!(c.server.listen.port(), 0);
