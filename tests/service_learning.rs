@@ -246,7 +246,13 @@ async fn learns_from_posted_trials_and_serves_predictions() {
     let r = svc.post(&format!("{SCENE}/retrain"), &json!({})).await;
     assert_eq!(r.status(), 202);
     svc.wait_queue_empty(Duration::from_secs(60)).await;
-    let after = svc.get_json(SCENE).await["model_version"].as_i64().unwrap();
+    // The model is published just after its queue row is closed: wait for the swap.
+    let started = Instant::now();
+    let mut after = before;
+    while after == before && started.elapsed() < Duration::from_secs(10) {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        after = svc.get_json(SCENE).await["model_version"].as_i64().unwrap();
+    }
     assert_eq!(after, before + 1);
 
     // Restart on the same data: the model is loaded, not relearnt, and predicts identically.

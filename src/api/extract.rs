@@ -136,6 +136,15 @@ pub fn body_bytes(body: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError
     body.map_err(body_error)
 }
 
+/// Parses an optional JSON body: an empty (or all-blank) body means `T::default()`.
+pub fn parse_optional_json<T: DeserializeOwned + Default>(bytes: &[u8]) -> Result<T, ApiError> {
+    if bytes.iter().all(u8::is_ascii_whitespace) {
+        Ok(T::default())
+    } else {
+        parse_json(bytes)
+    }
+}
+
 /// `axum::extract::Path` with an `ApiError` rejection.
 pub struct ApiPath<T>(pub T);
 

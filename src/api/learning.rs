@@ -25,7 +25,7 @@ use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use super::extract::{ApiPath, ApiQuery, body_bytes, parse_json};
+use super::extract::{ApiPath, ApiQuery, body_bytes, parse_optional_json};
 use super::predict::{no_model, published};
 use super::scenes::find_scene;
 use crate::learning::policy::{self, Mode};
@@ -92,12 +92,7 @@ pub async fn next_action(
     ApiPath(scene): ApiPath<String>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<NextAction>, ApiError> {
-    let bytes = body_bytes(body)?;
-    let body: NextActionRequest = if bytes.iter().all(u8::is_ascii_whitespace) {
-        NextActionRequest::default()
-    } else {
-        parse_json(&bytes)?
-    };
+    let body: NextActionRequest = parse_optional_json(&body_bytes(body)?)?;
     let scene = find_scene(&state, &scene).await?;
     let space = action_space(&scene)?;
     let models = state.models.load();
@@ -524,12 +519,7 @@ pub async fn retrain(
     ApiPath(scene): ApiPath<String>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<RetrainQueued>), ApiError> {
-    let bytes = body_bytes(body)?;
-    let body: RetrainRequest = if bytes.iter().all(u8::is_ascii_whitespace) {
-        RetrainRequest::default()
-    } else {
-        parse_json(&bytes)?
-    };
+    let body: RetrainRequest = parse_optional_json(&body_bytes(body)?)?;
     let scene = find_scene(&state, &scene).await?;
     let reason = if body.from_scratch.unwrap_or(false) {
         "rebuild"
