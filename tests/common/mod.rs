@@ -1,8 +1,11 @@
-//! Shared helpers of the service integration tests: a service on an ephemeral loopback port
-//! with a temporary SQLite file, and trial bodies.
+//! Shared helpers of the integration tests: the binary (run to completion, or `serve` as a child
+//! that printed its address), a service in-process on an ephemeral loopback port with a temporary
+//! SQLite file, and trial bodies.
 #![allow(dead_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -135,4 +138,75 @@ pub async fn error_of(r: reqwest::Response, status: u16) -> Value {
     let e = body["error"].clone();
     assert!(e["code"].is_string() && e["message"].is_string(), "{body}");
     e
+}
+
+/// The `pushlearn` binary that Cargo built for these tests.
+pub const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
+
+/// The binary with `PUSHLEARN_*` variables of the test's own environment removed: the binary
+/// reads every `PUSHLEARN_<SECTION>__<KEY>` as configuration, and a developer's shell may set some.
+pub fn pushlearn_command() -> Command {
+    let mut cmd = Command::new(BIN);
+    for (name, _) in std::env::vars_os() {
+        if name.to_string_lossy().starts_with("PUSHLEARN_") {
+            cmd.env_remove(name);
+        }
+    }
+    cmd
+}
+
+/// Runs `pushlearn ARGS…` to completion.
+pub fn pushlearn(args: &[&str]) -> Output {
+    pushlearn_command()
+        .args(args)
+        .output()
+        .expect("run pushlearn")
+}
+
+/// `pushlearn serve` on an ephemeral loopback port over `data_dir`, logging warnings only; add
+/// arguments or environment before handing it to [`spawn_served`].
+pub fn serve_command(data_dir: &Path) -> Command {
+    let mut cmd = pushlearn_command();
+    cmd.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .env("PUSHLEARN_LOG__LEVEL", "warn");
+    cmd
+}
+
+/// A `pushlearn serve` child process; killed (SIGKILL) and reaped when dropped.
+pub struct Served {
+    pub child: Child,
+    pub url: String,
+}
+
+impl Served {
+    /// SIGKILL, as a power cut would, and reap the process.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Starts `cmd` (a [`serve_command`]) and reads its first stdout line, `listening on URL`.
+pub fn spawn_served(mut cmd: Command) -> Served {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let Some(url) = line.trim().strip_prefix("listening on ").map(str::to_owned) else {
+        let status = child.wait();
+        panic!("`pushlearn serve` did not start (first line {line:?}, exit {status:?})");
+    };
+    assert!(url.starts_with("http://127.0.0.1:"), "{url}");
+    Served { child, url }
 }

@@ -2,24 +2,21 @@
 //! opens as a data directory and holds every trial acknowledged before the backup started),
 //! `pushlearn export` from one service and `pushlearn import` into another (the trials compare
 //! equal; a second import stores nothing; a bad line is reported by number and the rest go in).
-mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use common::{TestService, test_config, trial};
+use crate::common::{TestService, pushlearn_command, test_config, trial};
 use pushlearn::store::Store;
 use pushlearn::trial::Trial;
 use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
-const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
-
 async fn run(args: Vec<String>) -> Output {
-    tokio::task::spawn_blocking(move || Command::new(BIN).args(&args).output().unwrap())
+    tokio::task::spawn_blocking(move || pushlearn_command().args(&args).output().unwrap())
         .await
         .unwrap()
 }

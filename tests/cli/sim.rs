@@ -1,11 +1,10 @@
 //! `pushlearn sim` end to end: the file format other programs read, byte-identical output for a
 //! seed, the summary, the drawings, noise, and clear errors.
-use std::process::Command;
-
+use crate::common::pushlearn_command;
 use pushlearn::trial::{Trial, TrialLimits};
 
 fn sim(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_pushlearn"))
+    pushlearn_command()
         .arg("sim")
         .args(args)
         .output()

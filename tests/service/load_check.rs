@@ -1,13 +1,8 @@
 //! `pushlearn check load` against a service on an ephemeral port: its JSON report counts what
 //! the service stored, and an undocumented error makes its exit status 1.
-mod common;
 
-use std::process::Command;
-
-use common::{TestService, test_config};
+use crate::common::{TestService, pushlearn_command, test_config};
 use serde_json::Value;
-
-const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
 
 async fn load(url: &str, extra: &[&str]) -> (Option<i32>, Value, String) {
     let mut args: Vec<String> = [
@@ -25,9 +20,10 @@ async fn load(url: &str, extra: &[&str]) -> (Option<i32>, Value, String) {
     .map(|s| s.to_string())
     .collect();
     args.extend(extra.iter().map(|s| s.to_string()));
-    let out = tokio::task::spawn_blocking(move || Command::new(BIN).args(&args).output().unwrap())
-        .await
-        .unwrap();
+    let out =
+        tokio::task::spawn_blocking(move || pushlearn_command().args(&args).output().unwrap())
+            .await
+            .unwrap();
     let report = serde_json::from_slice(&out.stdout).unwrap_or(Value::Null);
     (
         out.status.code(),

@@ -6,8 +6,6 @@
 //! the end, every key is acknowledged, the store holds exactly one trial per key, and the
 //! training queue drains.
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -16,31 +14,17 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
-const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
+use crate::common::{Served, serve_command, spawn_served};
+
 const ROUNDS: usize = 8;
 const WRITERS: usize = 3;
 
-fn serve(dir: &std::path::Path) -> (Child, String) {
-    let mut child = Command::new(BIN)
-        .args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-        .arg(dir)
-        .env("PUSHLEARN_LOG__LEVEL", "error")
+fn serve(dir: &std::path::Path) -> Served {
+    let mut cmd = serve_command(dir);
+    cmd.env("PUSHLEARN_LOG__LEVEL", "error")
         .env("PUSHLEARN_TRAINING__DEBOUNCE_MS", "20")
-        .env("PUSHLEARN_TRAINING__MAX_DELAY_MS", "100")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let url = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("no start: {line:?}"))
-        .to_owned();
-    (child, url)
+        .env("PUSHLEARN_TRAINING__MAX_DELAY_MS", "100");
+    spawn_served(cmd)
 }
 
 fn body(key: usize) -> Value {
@@ -109,7 +93,8 @@ async fn sigkill_rounds_lose_nothing_acknowledged_and_store_each_trial_once() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut last_version = 0;
     for round in 0..ROUNDS {
-        let (mut child, url) = serve(dir.path());
+        let mut served = serve(dir.path());
+        let url = served.url.clone();
         // Everything acknowledged in earlier lives is there, once.
         let ids = stored_ids(&client, &url).await;
         let unique: BTreeSet<i64> = ids.iter().copied().collect();
@@ -180,15 +165,15 @@ async fn sigkill_rounds_lose_nothing_acknowledged_and_store_each_trial_once() {
         }
         let life = Duration::from_millis(rng.random_range(100..600));
         tokio::time::sleep(life).await;
-        child.kill().unwrap(); // SIGKILL, mid-request for some writers
-        child.wait().unwrap();
+        served.kill(); // SIGKILL, mid-request for some writers
         for w in writers {
             w.await.unwrap();
         }
     }
 
     // Last life: finish every unanswered key, then check exactly-once and that training catches up.
-    let (mut child, url) = serve(dir.path());
+    let served = serve(dir.path());
+    let url = served.url.clone();
     let pending: Vec<usize> = ledger.lock().await.unanswered.iter().copied().collect();
     ledger.lock().await.retried += pending.len();
     for key in pending {
@@ -249,6 +234,5 @@ async fn sigkill_rounds_lose_nothing_acknowledged_and_store_each_trial_once() {
         l.retried,
         started.elapsed().as_secs_f64()
     );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    drop(served);
 }

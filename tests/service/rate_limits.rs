@@ -1,11 +1,10 @@
 //! `[limits]` over real HTTP: a client over its burst is answered 429 `rate_limited` with
 //! `Retry-After`, nothing is stored for a limited POST, budgets are per token (or per IP
 //! without one), the probes are never limited, and the budget refills.
-mod common;
 
 use std::time::Duration;
 
-use common::{TestService, error_of, test_config, trial};
+use crate::common::{TestService, error_of, test_config, trial};
 use pushlearn::config::{Role, TokenConfig};
 
 #[tokio::test]

@@ -2,12 +2,11 @@
 //! file: 503 before a model, model versions rising as simulated trials arrive, predictions
 //! that beat persistence, the region tree, machines, history, retraining, reload after a
 //! restart, and a corrupt model row relearnt instead of crashing the service.
-mod common;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use common::{TestService, error_of, test_config};
+use crate::common::{TestService, error_of, test_config};
 use pushlearn::config::Config;
 use pushlearn::experiments::push::random_trials;
 use pushlearn::learning::learner::LearnerParams;

@@ -5,18 +5,17 @@
 //!
 //! `PUSHLEARN_CHROMIUM` overrides the browser binary; `PUSHLEARN_SCREENSHOT=PATH` keeps the
 //! end-to-end test's screenshot (it is always written into the test's temporary directory).
-mod common;
 
-use std::io::{BufRead, BufReader};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::common::{Served, TestService, serve_command, spawn_served, test_config};
 use axum::Router;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
-use common::{TestService, test_config};
 use pushlearn::config::{Role, TokenConfig};
 use serde_json::{Value, json};
 
@@ -33,7 +32,7 @@ fn chromium_binary() -> PathBuf {
     }
     panic!(
         "headless Chromium is needed for the dashboard tests but /usr/bin/chromium is missing: \
-         install Debian's package (`apt-get install -y chromium`; .ci/run does this) or set \
+         run `.ci/test`, which installs Debian's `chromium`, or set \
          PUSHLEARN_CHROMIUM to a Chromium binary"
     );
 }
@@ -488,10 +487,10 @@ async fn assets_are_public_with_their_content_types_while_the_api_needs_a_token(
         assert!(page.contains(&format!("id=\"{id}\"")), "the page has #{id}");
     }
     // Unknown assets are JSON 404s like any other unknown route.
-    let e = common::error_of(svc.get("/dashboard/nope.js").await, 404).await;
+    let e = crate::common::error_of(svc.get("/dashboard/nope.js").await, 404).await;
     assert_eq!(e["code"], "not_found");
     // The API behind the page still needs the token.
-    let e = common::error_of(svc.get("/v1/scenes").await, 401).await;
+    let e = crate::common::error_of(svc.get("/v1/scenes").await, 401).await;
     assert_eq!(e["code"], "unauthorized");
     let r = svc
         .client
@@ -506,24 +505,11 @@ async fn assets_are_public_with_their_content_types_while_the_api_needs_a_token(
 
 // ---- end to end: `pushlearn serve` with learnt data -----------------------------------------
 
-const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
 const READ_TOKEN: &str = "dashboard-e2e-read";
 const WRITE_TOKEN: &str = "dashboard-e2e-write";
 /// Enough for a first split of the root (φ = 10) and machines in the children.
 const TRIALS: usize = 30;
 const LEARN_LIMIT_S: u64 = 40;
-
-struct Served {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Served {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn serve(dir: &Path) -> Served {
     let config = dir.join("pushlearn.toml");
@@ -535,34 +521,12 @@ fn serve(dir: &Path) -> Served {
         ),
     )
     .unwrap();
-    let mut cmd = Command::new(BIN);
-    // The service reads every `PUSHLEARN_*` variable as configuration: keep this test's own
-    // (PUSHLEARN_SCREENSHOT, PUSHLEARN_CHROMIUM) and any stray ones away from it.
-    for (name, _) in std::env::vars_os() {
-        if name.to_string_lossy().starts_with("PUSHLEARN_") {
-            cmd.env_remove(name);
-        }
-    }
-    let mut child = cmd
-        .args(["serve", "--listen", "127.0.0.1:0", "--config"])
+    let mut cmd = serve_command(&dir.join("data"));
+    cmd.arg("--config")
         .arg(&config)
-        .arg("--data-dir")
-        .arg(dir.join("data"))
-        .env("PUSHLEARN_LOG__LEVEL", "warn")
         .env("PUSHLEARN_TRAINING__DEBOUNCE_MS", "100")
-        .env("PUSHLEARN_TRAINING__MAX_DELAY_MS", "1000")
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("the binary starts");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let Some(url) = line.trim().strip_prefix("listening on ").map(str::to_owned) else {
-        let status = child.wait();
-        panic!("`pushlearn serve` did not start (first line {line:?}, exit {status:?})");
-    };
-    Served { child, url }
+        .env("PUSHLEARN_TRAINING__MAX_DELAY_MS", "1000");
+    spawn_served(cmd)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

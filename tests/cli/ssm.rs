@@ -1,15 +1,8 @@
 //! `pushlearn extract` and `pushlearn parse` end to end on files: a parity machine written as
 //! string symbols, and the bad files every user eventually writes.
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_pushlearn"))
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("run pushlearn")
-}
+use crate::common::pushlearn as run;
 
 /// Parity sequences: input "0"/"1", output the parity after the input, state vector near the
 /// parity before it. Deterministic noise so the test is reproducible.

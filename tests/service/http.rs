@@ -1,12 +1,11 @@
 //! The service over real HTTP on an ephemeral loopback port with a temporary SQLite file:
 //! trials in and back, refusals that store nothing, idempotent retries, auth roles, the
 //! training worker's debounced batches, and restarts that keep everything and resume work.
-mod common;
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use common::{TestService, error_of, test_config, trial};
+use crate::common::{TestService, error_of, test_config, trial};
 use pushlearn::api::server::{Service, StartError};
 use pushlearn::config::{Role, TokenConfig};
 use pushlearn::training::{JobError, JobInput, JobOutput, TrainedModel, TrainingJob};

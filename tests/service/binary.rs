@@ -1,21 +1,12 @@
 //! The real `pushlearn serve` binary: `--listen 127.0.0.1:0` prints the bound address, an
 //! environment override takes effect, SIGTERM stops it with exit status 0 and the data is
 //! there at the next start; start-up errors are clear messages, not panics.
-mod common;
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::trial;
+use crate::common::{Served, pushlearn_command, serve_command, spawn_served, trial};
 use serde_json::Value;
-
-const BIN: &str = env!("CARGO_BIN_EXE_pushlearn");
-
-struct Served {
-    child: Child,
-    url: String,
-}
 
 fn serve(data_dir: &std::path::Path, extra_env: &[(&str, &str)]) -> Served {
     serve_with(data_dir, extra_env, Stdio::inherit())
@@ -26,26 +17,9 @@ fn serve_capturing_stderr(data_dir: &std::path::Path, extra_env: &[(&str, &str)]
 }
 
 fn serve_with(data_dir: &std::path::Path, extra_env: &[(&str, &str)], stderr: Stdio) -> Served {
-    let mut cmd = Command::new(BIN);
-    cmd.args(["serve", "--listen", "127.0.0.1:0", "--data-dir"])
-        .arg(data_dir)
-        .env("PUSHLEARN_LOG__LEVEL", "warn")
-        .stdout(Stdio::piped())
-        .stderr(stderr);
-    for (k, v) in extra_env {
-        cmd.env(k, v);
-    }
-    let mut child = cmd.spawn().expect("binary starts");
-    let stdout = child.stdout.take().unwrap();
-    let mut line = String::new();
-    BufReader::new(stdout).read_line(&mut line).unwrap();
-    let url = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_owned();
-    assert!(url.starts_with("http://127.0.0.1:"), "{url}");
-    Served { child, url }
+    let mut cmd = serve_command(data_dir);
+    cmd.stderr(stderr).envs(extra_env.iter().copied());
+    spawn_served(cmd)
 }
 
 fn sigterm_and_wait(mut served: Served) -> std::process::ExitStatus {
@@ -137,7 +111,7 @@ async fn binary_serves_honours_env_and_stops_on_sigterm() {
 }
 
 fn start_error(args: &[&str], env: &[(&str, &str)]) -> String {
-    let mut cmd = Command::new(BIN);
+    let mut cmd = pushlearn_command();
     cmd.arg("serve")
         .args(args)
         .env("PUSHLEARN_LOG__LEVEL", "warn");
@@ -227,8 +201,7 @@ async fn sigkill_loses_no_acknowledged_trial_and_pending_work_resumes() {
         assert_eq!(r.status(), 201);
         ids.push(r.json::<Value>().await.unwrap()["id"].as_i64().unwrap());
     }
-    served.child.kill().unwrap(); // SIGKILL
-    served.child.wait().unwrap();
+    served.kill(); // SIGKILL
 
     // Second life with the default debounce: everything acknowledged is there, and the
     // pending training work is picked up and finished.

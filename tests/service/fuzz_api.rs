@@ -14,7 +14,6 @@
 //!
 //! The runs are seeded (proptest's ChaCha RNG from a fixed seed), so a failure reproduces.
 //! Case counts and refusals by code are printed (`cargo test --test fuzz_api -- --nocapture`).
-mod common;
 
 use std::collections::BTreeMap;
 use std::sync::Mutex;
@@ -27,7 +26,7 @@ use pushlearn::trial::Trial;
 use serde_json::{Value, json};
 use tower::ServiceExt;
 
-use common::{TestService, test_config};
+use crate::common::{TestService, test_config};
 
 /// What one request did.
 struct Outcome {
@@ -444,7 +443,7 @@ async fn deep_nesting_and_huge_arrays_are_refused_cheaply() {
     cases.push(("nested motor_command", s.into_bytes(), 400));
     // 10^6-element arrays (2 MB, within the 4 MB limit).
     let million = format!("[{}0]", "0,".repeat(999_999));
-    let valid = serde_json::to_value(common::trial(5, 0.1)).unwrap();
+    let valid = serde_json::to_value(crate::common::trial(5, 0.1)).unwrap();
     let mut t = valid.clone();
     t["symbols"] = serde_json::from_str(&million).unwrap();
     cases.push(("10^6 symbols", serde_json::to_vec(&t).unwrap(), 422));

@@ -3,14 +3,8 @@
 //! and column and writes nothing.
 use pushlearn::quantize::RobustGng;
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn pushlearn(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pushlearn"))
-        .args(args)
-        .output()
-        .expect("run pushlearn")
-}
+use crate::common::pushlearn;
 
 /// Three Gaussian clusters (σ = 0.05), 100 points each, as CSV with a header.
 fn three_clusters_csv() -> String {
