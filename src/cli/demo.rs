@@ -17,6 +17,7 @@ use super::robot::{RobotArgs, run_robot};
 use super::serve::{ShutdownSignals, init_logging};
 use crate::api::server::{Service, StartError};
 use crate::config::Config;
+use crate::sim::Physics;
 
 #[derive(Args, Debug, Clone)]
 pub struct DemoArgs {
@@ -36,6 +37,9 @@ pub struct DemoArgs {
     /// Tracker noise on the object poses.
     #[arg(long)]
     pub noise: bool,
+    /// The simulated physics: `varied` per trial or `fixed` (the thesis's scene).
+    #[arg(long, default_value = "varied")]
+    pub physics: Physics,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
@@ -92,6 +96,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
             trials: args.trials,
             token: None,
             noise: args.noise,
+            physics: args.physics,
             epsilon: args.epsilon,
             max_pending: 10,
             seed: args.seed,

@@ -5,7 +5,7 @@ use anyhow::Context;
 
 use crate::experiments::push::{LearningMode, PushExperiment, format_table};
 use crate::learning::learner::LearnerParams;
-use crate::sim::ObjectKind;
+use crate::sim::{ObjectKind, Physics};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -41,6 +41,10 @@ pub struct Args {
     /// Add tracker noise (Gaussian jitter and rare outliers) to the object poses.
     #[arg(long)]
     pub noise: bool,
+    /// The physics: `varied` per trial (friction, mass, payload, finger speed, start pose) or
+    /// `fixed` (the thesis's scene).
+    #[arg(long, default_value = "varied")]
+    pub physics: Physics,
     /// The pushed object.
     #[arg(long, value_enum, default_value = "polyflap")]
     pub object: ObjectArg,
@@ -97,6 +101,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         epsilon: args.epsilon,
         seed: args.seed,
         noise: args.noise,
+        physics: args.physics,
         object: match args.object {
             ObjectArg::Polyflap => ObjectKind::Polyflap,
             ObjectArg::Box => ObjectKind::Box,

@@ -21,7 +21,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::client::{ApiClient, Reply, path_segment};
-use crate::sim::{ObjectKind, SceneConfig, Simulator, TrackerNoise};
+use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::{Action, Pose};
 
 #[derive(Args, Debug, Clone)]
@@ -40,6 +40,10 @@ pub struct RobotArgs {
     /// Add tracker noise (jitter and rare outliers) to the object poses.
     #[arg(long)]
     pub noise: bool,
+    /// The simulated physics: `varied` per trial (friction, mass, payload, finger speed, start
+    /// pose) or `fixed` (the thesis's scene).
+    #[arg(long, default_value = "varied")]
+    pub physics: Physics,
     /// Probability of a random push (default: the service's, 0.3); 1 is online learning.
     #[arg(long)]
     pub epsilon: Option<f64>,
@@ -94,7 +98,7 @@ pub async fn run_robot(
         .unwrap_or_default()
         .parse()
         .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.scene))?;
-    let sim = Simulator::new(kind, SceneConfig::default());
+    let sim = Simulator::new(kind, args.physics.config());
     let noise = args.noise.then(TrackerNoise::default);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     // Keys unique to this run, so that two runs never collide but retries within one do.

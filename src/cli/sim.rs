@@ -3,8 +3,8 @@
 //! SVG drawings.
 //!
 //! Randomness: one ChaCha8 stream seeded with `--seed` draws, per trial, the action and a trial
-//! seed; the trial seed drives the simulator's start jitter (off by default) and, offset, the
-//! tracker noise. Same seed and options, same bytes.
+//! seed; the trial seed drives the simulator's start jitter and physics (in the varied scene)
+//! and, offset, the tracker noise. Same seed and options, same bytes.
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::sim::render::render_svg;
-use crate::sim::{ObjectKind, SceneConfig, Simulator, TrackerNoise};
+use crate::sim::{ObjectKind, Physics, SceneConfig, Simulator, TrackerNoise};
 use crate::trial::{Behavior, Trial};
 
 #[derive(Args, Debug, Clone)]
@@ -43,7 +43,13 @@ pub struct SimArgs {
     /// Print the summary as JSON on stdout (it always goes to stderr as text).
     #[arg(long)]
     pub summary: bool,
-    /// Scene configuration (JSON, any subset of the fields of SceneConfig; defaults otherwise).
+    /// The physics: `varied` draws friction, mass, payload, finger speed and start pose per
+    /// trial (outcomes near the behaviour boundaries become uncertain); `fixed` is the thesis's
+    /// scene, where the start pose alone decides the behaviour.
+    #[arg(long, default_value = "varied")]
+    pub physics: Physics,
+    /// Scene configuration (JSON, any subset of the fields of SceneConfig, laid over
+    /// `--physics`'s scene).
     #[arg(long)]
     pub scene_config: Option<PathBuf>,
     /// Tracker noise parameters (JSON, any subset of TrackerNoise's fields); implies --noise.
@@ -202,8 +208,19 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &PathBuf, what: &str) -> anyh
 
 pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let cfg: SceneConfig = match &args.scene_config {
-        Some(p) => read_json(p, "scene configuration")?,
-        None => SceneConfig::default(),
+        Some(p) => {
+            let overrides: serde_json::Value = read_json(p, "scene configuration")?;
+            args.physics
+                .config()
+                .with_overrides(overrides)
+                .with_context(|| {
+                    format!(
+                        "scene configuration {} is not valid (check field names and types)",
+                        p.display()
+                    )
+                })?
+        }
+        None => args.physics.config(),
     };
     cfg.validate()?;
     let noise: Option<TrackerNoise> = match (&args.noise_config, args.noise) {

@@ -17,7 +17,7 @@ use crate::learning::evaluate::{Evaluation, LONG_VARIANTS, STEP_VARIANTS, evalua
 use crate::learning::learner::{Learner, LearnerParams};
 use crate::learning::policy::{self};
 use crate::learning::stats::mean_ci;
-use crate::sim::{ObjectKind, SceneConfig, Simulator, TrackerNoise};
+use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::{Pose, Trial};
 
 /// How the next action is chosen.
@@ -51,6 +51,8 @@ pub struct PushExperiment {
     pub seed: u64,
     pub noise: bool,
     pub object: ObjectKind,
+    /// Varied physics per trial (the default) or the thesis's fixed scene.
+    pub physics: Physics,
     pub params: LearnerParams,
 }
 
@@ -150,7 +152,7 @@ struct Checkpoint {
 
 impl PushExperiment {
     pub fn run(&self, mut progress: impl FnMut(&str)) -> PushReport {
-        let sim = Simulator::new(self.object, SceneConfig::default());
+        let sim = Simulator::new(self.object, self.physics.config());
         let noise = self.noise.then(TrackerNoise::default);
         let validation: Vec<Vec<Trial>> = (0..self.validation_sets)
             .map(|v| {

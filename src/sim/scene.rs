@@ -45,8 +45,14 @@
 //! the physics rate) while the finger moves 10 cm at 6.5 cm/s (1.54 s, 37 steps), then until the object rests (0.1 s below
 //! 5 mm/s and 0.1 rad/s) or at most 1.5 s more: trials have 40–52 steps,
 //! about the ~40 a learner is sized for.
+//!
+//! **Variation**: [`SceneConfig::default`] is that fixed scene; [`SceneConfig::varied`] (the
+//! commands' default, [`Physics`]) draws friction, mass, payload, finger speed and the start
+//! pose per trial, so that pushes near the slide/flip/tilt boundaries have uncertain outcomes
+//! ([`super::variation`]).
 use serde::{Deserialize, Serialize};
 
+use super::variation::Variation;
 use crate::features::LabelThresholds;
 
 /// The object on the table.
@@ -144,6 +150,9 @@ pub struct SceneConfig {
     pub start_jitter: f64,
     /// Behaviour-label thresholds applied to the recorded trial.
     pub labels: LabelThresholds,
+    /// Physical variation drawn per trial (see [`super::variation`]); absent (the default of
+    /// this type, the thesis's scene) keeps every trial's physics at the values above.
+    pub variation: Option<Variation>,
 }
 
 impl Default for SceneConfig {
@@ -178,6 +187,59 @@ impl Default for SceneConfig {
             max_settle_time: 1.5,
             start_jitter: 0.0,
             labels: LabelThresholds::default(),
+            variation: None,
+        }
+    }
+}
+
+/// Which scene the commands simulate: `varied` (the default of `sim`, `robot`, `demo` and the
+/// experiments) draws friction, mass, payload, finger speed and start pose per trial; `fixed` is
+/// the thesis's scene, where the start pose alone decides the behaviour.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Physics {
+    #[default]
+    Varied,
+    Fixed,
+}
+
+impl std::str::FromStr for Physics {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "varied" => Ok(Physics::Varied),
+            "fixed" => Ok(Physics::Fixed),
+            other => Err(format!(
+                "unknown scene {other:?}: expected \"varied\" or \"fixed\""
+            )),
+        }
+    }
+}
+
+impl Physics {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Physics::Varied => "varied",
+            Physics::Fixed => "fixed",
+        }
+    }
+
+    pub fn config(self) -> SceneConfig {
+        match self {
+            Physics::Varied => SceneConfig::varied(),
+            Physics::Fixed => SceneConfig::default(),
+        }
+    }
+}
+
+impl SceneConfig {
+    /// The scene with physical variation per trial: [`Variation`]'s default ranges and a start
+    /// pose jittered by 2 mm (and ~1° of yaw).
+    pub fn varied() -> Self {
+        SceneConfig {
+            start_jitter: 0.002,
+            variation: Some(Variation::default()),
+            ..SceneConfig::default()
         }
     }
 }
@@ -261,6 +323,9 @@ impl SceneConfig {
                 message: "angle_min_deg must be finite and at most angle_max_deg".into(),
             });
         }
+        if let Some(v) = &self.variation {
+            v.validate()?;
+        }
         let ratio = 1.0 / (self.record_hz * self.dt);
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 {
             return Err(ConfigError {
@@ -271,6 +336,30 @@ impl SceneConfig {
             });
         }
         Ok(())
+    }
+
+    /// This configuration with the fields of `overrides` (a JSON object, any subset of the
+    /// fields; nested objects merge field by field, `"variation": null` fixes the physics), so
+    /// that a file that sets one field keeps the rest of the chosen [`Physics`].
+    pub fn with_overrides(&self, overrides: serde_json::Value) -> serde_json::Result<Self> {
+        fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+            match (base, over) {
+                (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+                    for (k, v) in o {
+                        match b.get_mut(&k) {
+                            Some(slot) if !v.is_null() => merge(slot, v),
+                            _ => {
+                                b.insert(k, v);
+                            }
+                        }
+                    }
+                }
+                (slot, v) => *slot = v,
+            }
+        }
+        let mut value = serde_json::to_value(self)?;
+        merge(&mut value, overrides);
+        serde_json::from_value(value)
     }
 
     /// Physics steps per recorded step.
@@ -373,6 +462,31 @@ mod tests {
         assert_eq!(partial.friction, 0.3);
         assert_eq!(partial.dt, cfg.dt);
         assert!(serde_json::from_str::<SceneConfig>(r#"{"frction": 0.3}"#).is_err());
+    }
+
+    #[test]
+    fn overrides_keep_the_rest_of_the_preset() {
+        let varied = SceneConfig::varied();
+        let c = varied
+            .with_overrides(serde_json::json!({"friction": 0.3, "variation": {"mass": [1.0, 1.0]}}))
+            .unwrap();
+        assert_eq!(c.friction, 0.3);
+        let v = c.variation.unwrap();
+        assert_eq!(v.mass, [1.0, 1.0]);
+        assert_eq!(v.friction, Variation::default().friction);
+        assert_eq!(c.start_jitter, varied.start_jitter);
+        let fixed = varied
+            .with_overrides(serde_json::json!({"variation": null}))
+            .unwrap();
+        assert_eq!(fixed.variation, None);
+        assert!(
+            varied
+                .with_overrides(serde_json::json!({"frction": 1}))
+                .is_err()
+        );
+        assert_eq!(Physics::Fixed.config(), SceneConfig::default());
+        assert_eq!("varied".parse::<Physics>(), Ok(Physics::Varied));
+        assert!("wobbly".parse::<Physics>().is_err());
     }
 
     #[test]

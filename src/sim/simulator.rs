@@ -2,8 +2,8 @@
 //! at constant speed along a straight line to the motor command, and the object (thesis ch. 3,
 //! §6.2.1; DESIGN §7).
 //!
-//! Each trial builds a fresh rapier world, so a trial depends only on its action, its seed and
-//! the configuration: with rapier's `enhanced-determinism` the same inputs give the same bits.
+//! Each trial builds a fresh rapier world, so a trial depends only on its action, its seed (its
+//! start jitter and, in a varied scene, its physics) and the configuration: with rapier's `enhanced-determinism` the same inputs give the same bits.
 //! rapier3d works in f32 glam types; poses are converted to f64 nalgebra at this edge and
 //! recorded in our 6-D form. Poses are recorded every `steps_per_record` physics steps from
 //! t = 0, while the finger moves and then until the object rests (or `max_settle_time`).
@@ -12,12 +12,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rapier3d::prelude::{
-    CoefficientCombineRule, ColliderBuilder, PhysicsWorld, Pose as RPose, RigidBodyBuilder,
-    RigidBodyHandle, SharedShape, Vector,
+    CoefficientCombineRule, ColliderBuilder, MassProperties, PhysicsWorld, Pose as RPose,
+    RigidBodyBuilder, RigidBodyHandle, SharedShape, Vector,
 };
 
 use super::action::ActionSpace;
 use super::scene::{Cuboid, ObjectKind, SceneConfig, object_cuboids, object_mass};
+use super::variation::TrialPhysics;
 use crate::features::{behavior, motion_symbols};
 use crate::geometry::{isometry_to_pose, pose_to_isometry};
 use crate::trial::{Action, Pose, Step, Trial};
@@ -92,6 +93,24 @@ impl Simulator {
         pose
     }
 
+    /// The physics of the trial with this seed: the configured values, or a draw around them
+    /// in a varied scene.
+    pub fn physics(&self, seed: u64) -> TrialPhysics {
+        let cfg = &self.cfg;
+        let nominal = TrialPhysics {
+            friction: cfg.friction,
+            finger_friction: cfg.finger_friction,
+            mass: object_mass(self.kind, cfg),
+            payload_mass: 0.0,
+            payload_at: [0.0; 3],
+            finger_speed: cfg.finger_speed,
+        };
+        match &cfg.variation {
+            Some(v) => v.draw(nominal, &self.cuboids, seed),
+            None => nominal,
+        }
+    }
+
     /// [`Simulator::run`] for an action from outside (a server, a file): refuses a start pose
     /// or angle outside the action space instead of clamping it.
     pub fn try_run(&self, action: &Action, seed: u64) -> Result<Trial, crate::trial::TrialError> {
@@ -104,6 +123,7 @@ impl Simulator {
     /// pose is clamped to the last one (see [`Simulator::try_run`]).
     pub fn run(&self, action: &Action, seed: u64) -> Trial {
         let cfg = &self.cfg;
+        let physics = self.physics(seed);
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         let ip = &mut world.integration_parameters;
@@ -119,7 +139,7 @@ impl Simulator {
         // The table: a thick slab whose top is z = 0.
         world.insert(
             RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)),
-            ColliderBuilder::cuboid(1.0, 1.0, 0.05).friction(cfg.friction as f32),
+            ColliderBuilder::cuboid(1.0, 1.0, 0.05).friction(physics.friction as f32),
         );
 
         let start_obj = self.start_object_pose(seed);
@@ -133,15 +153,25 @@ impl Simulator {
                 )
             })
             .collect();
+        let mut body = RigidBodyBuilder::dynamic()
+            .pose(to_rapier(&start_obj))
+            // No CCD: the speculative contacts below suffice at these speeds; with CCD on,
+            // 500 random trials came out bit for bit the same, only slower.
+            .ccd_enabled(false);
+        if physics.payload_mass > 0.0 {
+            // A point mass fixed to the object: rapier adds it to the collider's mass
+            // properties (parallel-axis theorem), which moves the centre of mass.
+            body = body.additional_mass_properties(MassProperties::new(
+                vec3(physics.payload_at),
+                physics.payload_mass as f32,
+                Vector::ZERO,
+            ));
+        }
         let (object, _) = world.insert(
-            RigidBodyBuilder::dynamic()
-                .pose(to_rapier(&start_obj))
-                // No CCD: the speculative contacts below suffice at these speeds; with CCD on,
-                // 500 random trials came out bit for bit the same, only slower.
-                .ccd_enabled(false),
+            body,
             ColliderBuilder::compound(shapes)
-                .mass(object_mass(self.kind, cfg) as f32)
-                .friction(cfg.friction as f32),
+                .mass(physics.mass as f32)
+                .friction(physics.friction as f32),
         );
 
         let start = self.space.start_pose(action);
@@ -149,7 +179,7 @@ impl Simulator {
         let (finger, _) = world.insert(
             RigidBodyBuilder::kinematic_position_based().pose(to_rapier(&start)),
             ColliderBuilder::ball(cfg.finger_radius as f32)
-                .friction(cfg.finger_friction as f32)
+                .friction(physics.finger_friction as f32)
                 .friction_combine_rule(CoefficientCombineRule::Min),
         );
 
@@ -159,7 +189,7 @@ impl Simulator {
             target[2] - start[2],
         ];
         let path = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
-        let push_steps = (path / (cfg.finger_speed * cfg.dt)).ceil().max(1.0) as usize;
+        let push_steps = (path / (physics.finger_speed * cfg.dt)).ceil().max(1.0) as usize;
         let per_record = cfg.steps_per_record();
         let rest_records = (cfg.rest_time * cfg.record_hz).ceil().max(1.0) as usize;
         let max_steps = push_steps + (cfg.max_settle_time / cfg.dt).ceil() as usize;

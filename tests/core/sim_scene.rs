@@ -202,3 +202,49 @@ fn each_behaviour_owns_two_height_rows() {
         "{wrong:?}"
     );
 }
+
+/// The varied scene (the commands' default): every behaviour stays common, the lowest pushes
+/// still always slide, and near the boundaries (0.55 of the height: slide or flip; the top
+/// rows: flip or fall back) the same start pose gives different behaviours, which is what
+/// active learning has to find. The same seed gives the same trial; another seed other physics.
+#[test]
+fn the_varied_scene_makes_boundary_poses_uncertain() {
+    use rand::SeedableRng;
+    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::varied());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let mut by_pose = [[0usize; 3]; 18];
+    let n = 360;
+    for k in 0..n {
+        let a = sim.action_space().sample(&mut rng);
+        let b = sim.run(&a, k).behavior.unwrap();
+        by_pose[a.start_pose][b as usize] += 1;
+    }
+    let total: Vec<usize> = (0..3).map(|b| by_pose.iter().map(|p| p[b]).sum()).collect();
+    for (b, &c) in total.iter().enumerate() {
+        assert!(c * 10 >= n as usize,"behaviour {b}: {c} of {n} ({by_pose:?})");
+    }
+    // The two lowest rows (poses 0–5) slide nearly always: easy regions stay easy.
+    let low: usize = by_pose[..6].iter().map(|p| p[0]).sum();
+    let low_all: usize = by_pose[..6].iter().flatten().sum();
+    assert!(low * 10 >= low_all * 9, "{by_pose:?}");
+    // A start pose is uncertain when its second most common behaviour has ≥ 15% of its trials.
+    let uncertain = by_pose
+        .iter()
+        .filter(|p| {
+            let mut c = **p;
+            c.sort_unstable();
+            let all: usize = c.iter().sum();
+            all > 0 && c[1] * 100 >= 15 * all
+        })
+        .count();
+    assert!(uncertain >= 6, "{uncertain} uncertain start poses: {by_pose:?}");
+
+    let a = Action {
+        start_pose: 13,
+        angle_deg: 84.0,
+    };
+    assert_eq!(sim.run(&a, 5), sim.run(&a, 5));
+    assert_ne!(sim.physics(5), sim.physics(6));
+    // The fixed scene's physics do not depend on the seed.
+    assert_eq!(polyflap().physics(5), polyflap().physics(6));
+}
