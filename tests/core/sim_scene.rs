@@ -221,7 +221,10 @@ fn the_varied_scene_makes_boundary_poses_uncertain() {
     }
     let total: Vec<usize> = (0..3).map(|b| by_pose.iter().map(|p| p[b]).sum()).collect();
     for (b, &c) in total.iter().enumerate() {
-        assert!(c * 10 >= n as usize,"behaviour {b}: {c} of {n} ({by_pose:?})");
+        assert!(
+            c * 10 >= n as usize,
+            "behaviour {b}: {c} of {n} ({by_pose:?})"
+        );
     }
     // The two lowest rows (poses 0–5) slide nearly always: easy regions stay easy.
     let low: usize = by_pose[..6].iter().map(|p| p[0]).sum();
@@ -237,7 +240,10 @@ fn the_varied_scene_makes_boundary_poses_uncertain() {
             all > 0 && c[1] * 100 >= 15 * all
         })
         .count();
-    assert!(uncertain >= 6, "{uncertain} uncertain start poses: {by_pose:?}");
+    assert!(
+        uncertain >= 6,
+        "{uncertain} uncertain start poses: {by_pose:?}"
+    );
 
     let a = Action {
         start_pose: 13,
