@@ -56,7 +56,7 @@ pub struct NextAction {
     /// `random` (exploration, probability ε) or `greedy` (the most rewarding region).
     #[schema(value_type = String)]
     pub mode: Mode,
-    /// The chosen region's normErrorL, if it has one.
+    /// The chosen region's reward (learning progress, or normErrorL), if it has one.
     pub reward: Option<f64>,
     pub model_version: i64,
 }

@@ -5,7 +5,14 @@ use anyhow::Context;
 
 use crate::experiments::push::{LearningMode, PushExperiment, format_table};
 use crate::learning::learner::LearnerParams;
+use crate::learning::progress::RewardKind;
 use crate::sim::{ObjectKind, Physics};
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum RewardArg {
+    LearningProgress,
+    NormErrorL,
+}
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -13,7 +20,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_value = "100,200,500")]
     pub trials: Vec<usize>,
     /// Learning modes, comma-separated: `online` (ε = 1, random actions) and/or `active`
-    /// (ε-greedy on the regions' normErrorL).
+    /// (ε-greedy on the regions' reward, see `--reward`).
     #[arg(long, value_delimiter = ',', default_value = "online,active")]
     pub mode: Vec<LearningMode>,
     /// Independent learners per mode (the thesis: 3).
@@ -28,6 +35,11 @@ pub struct Args {
     /// Probability of a random action in active mode.
     #[arg(long, default_value_t = 0.3)]
     pub epsilon: f64,
+    /// The reward active mode maximises: `learning-progress` (the decrease of a region's
+    /// prequential error, with an exploration term) or the thesis's `norm-error-l`. Overrides
+    /// the `--params` file.
+    #[arg(long, value_enum)]
+    pub reward: Option<RewardArg>,
     /// Split a region when it holds this many trials (φ, the thesis: 10).
     #[arg(long, default_value_t = 10)]
     pub phi: usize,
@@ -92,6 +104,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         None => LearnerParams::default(),
     };
     params.phi = args.phi;
+    if let Some(r) = args.reward {
+        params.policy.reward = match r {
+            RewardArg::LearningProgress => RewardKind::LearningProgress,
+            RewardArg::NormErrorL => RewardKind::NormErrorL,
+        };
+    }
     let experiment = PushExperiment {
         sizes: args.trials.clone(),
         modes: args.mode.clone(),

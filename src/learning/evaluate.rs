@@ -83,7 +83,12 @@ fn normalised_error(scaling: &FeatureScaling, predicted: &Pose, truth: &Pose) ->
     d
 }
 
-fn add(errors: &mut PoseErrors, scaling: &FeatureScaling, predicted: &Pose, truth: &Pose) {
+pub(crate) fn add(
+    errors: &mut PoseErrors,
+    scaling: &FeatureScaling,
+    predicted: &Pose,
+    truth: &Pose,
+) {
     errors.add(
         &normalised_error(scaling, predicted, truth),
         &[0.0; 6],

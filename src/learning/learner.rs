@@ -23,6 +23,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::policy::{Choice, Mode, PolicyParams};
+use super::progress::{self, RewardKind};
 use super::regions::{RegionId, RegionTree, STEP_VECTOR_DIM, TrialSummary, best_split};
 use crate::features::{
     self, FeatureScaling, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM, TrialFeatures,
@@ -189,6 +190,11 @@ pub struct RegionModel {
     /// Bumped each time the machines are rebuilt.
     pub version: u64,
     pub rewards: Vec<RewardPoint>,
+    /// The last prequential one-step errors (NRMSE of each trial predicted before it was
+    /// learnt; at most 2w of them, [`super::progress`]), oldest first. Children start from
+    /// their parent's.
+    #[serde(default)]
+    pub errors: Vec<f64>,
 }
 
 impl RegionModel {
@@ -315,13 +321,21 @@ impl Learner {
     }
 
     fn learn_scaled(&mut self, trial: Trial) -> Result<Learnt, LearnError> {
+        let region = self.tree.route(&trial.motor_command);
+        // Predicted before it is learnt: the error this region's current model makes on it.
+        if let Some(e) = progress::prequential_error(self, &trial) {
+            let keep = 2 * self.params.policy.progress.window.max(1);
+            let errors = &mut self.regions[region].errors;
+            errors.push(e);
+            let excess = errors.len().saturating_sub(keep);
+            errors.drain(..excess);
+        }
         let scaling = self
             .scaling
             .as_ref()
             .expect("scaling fitted before learning");
         let prepared = Prepared::new(trial, scaling, &self.params.labels);
         let index = self.trials.len();
-        let region = self.tree.route(&prepared.trial.motor_command);
         self.trials.push(prepared);
         self.regions[region].trials.push(index);
         self.train_quantizers(region)?;
@@ -425,6 +439,7 @@ impl Learner {
             let (inputs, outputs) = self.region_points(child)?;
             let model = &mut self.regions[child];
             model.rewards = parent.rewards.clone();
+            model.errors = parent.errors.clone();
             let mut q_in = parent.input_quantizer.clone();
             let mut q_out = parent.output_quantizer.clone();
             if let Some(q) = &mut q_in {
@@ -529,9 +544,20 @@ impl Learner {
         });
     }
 
-    /// The current reward of a leaf, for the policy.
+    /// The current reward of a leaf, for the policy: its learning progress (the default) or
+    /// the normErrorL of its input quantizer (thesis), as `params.policy.reward` says.
     pub fn reward(&self, region: RegionId) -> Option<f64> {
-        self.regions.get(region).and_then(|m| m.reward())
+        let model = self.regions.get(region)?;
+        let policy = &self.params.policy;
+        match policy.reward {
+            RewardKind::NormErrorL => model.reward(),
+            RewardKind::LearningProgress => progress::reward(
+                &model.errors,
+                model.trials.len(),
+                self.trials.len(),
+                &policy.progress,
+            ),
+        }
     }
 
     /// Routes candidate motor commands, for the policy.

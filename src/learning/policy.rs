@@ -3,8 +3,9 @@
 //!
 //! A set of candidate actions (1000 by default) is drawn from the scene's action space. With
 //! probability ε one of them is returned at random; otherwise the candidates are routed to
-//! their regions and one from the region with the highest intrinsic reward, the normErrorL of
-//! its input quantizer (Def. 15), is returned. ε = 1 is plain online learning with random
+//! their regions and one from the region with the highest intrinsic reward is returned: its
+//! learning progress by default ([`super::progress`]), or as in the thesis the normErrorL of its
+//! input quantizer (Def. 15). ε = 1 is plain online learning with random
 //! actions; the thesis used ε = 0.3.
 //!
 //! Readings where the thesis is silent:
@@ -16,6 +17,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use super::progress::{ProgressParams, RewardKind};
 use super::regions::RegionId;
 
 /// Whether a choice was the exploratory random one or the greedy one.
@@ -33,17 +35,21 @@ pub struct Choice {
     pub candidate: usize,
     pub region: RegionId,
     pub mode: Mode,
-    /// The chosen region's reward (normErrorL) at the time of the choice, if it had one.
+    /// The chosen region's reward at the time of the choice, if it had one.
     pub reward: Option<f64>,
 }
 
 /// Parameters of the rule.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct PolicyParams {
     /// Probability of a random action (thesis: 0.3; 1 = online random learning).
     pub epsilon: f64,
     /// Number of candidate actions drawn per choice (thesis: 1000).
     pub candidates: usize,
+    /// The reward the greedy choice maximises: learning progress (default) or normErrorL.
+    pub reward: RewardKind,
+    pub progress: ProgressParams,
 }
 
 impl Default for PolicyParams {
@@ -51,12 +57,14 @@ impl Default for PolicyParams {
         PolicyParams {
             epsilon: 0.3,
             candidates: 1000,
+            reward: RewardKind::default(),
+            progress: ProgressParams::default(),
         }
     }
 }
 
 /// Chooses among candidates already routed to their regions (`candidate_regions[k]` is the
-/// region of candidate k). `reward(region)` is the region's normErrorL, `None` if untrained.
+/// region of candidate k). `reward(region)` is the region's reward, `None` if it has none yet.
 /// Returns `None` only for an empty candidate list.
 pub fn choose(
     candidate_regions: &[RegionId],

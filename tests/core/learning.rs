@@ -121,3 +121,59 @@ fn a_small_experiment_beats_persistence() {
         "one-step NRMSE {model} against persistence {persistence}"
     );
 }
+
+/// Each trial is predicted by its region's current model before it is learnt, and the errors
+/// become the region's learning progress: recorded only once a model exists, bounded to 2w,
+/// inherited by the children of a split, and the reward the policy reads (normErrorL when
+/// asked for, as in the thesis).
+#[test]
+fn prequential_errors_drive_the_learning_progress_reward() {
+    use pushlearn::learning::progress::{self, RewardKind};
+    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::varied());
+    let trials = random_trials(&sim, 40, 5, None);
+    let mut learner = Learner::new(LearnerParams::default());
+    let window = learner.params().policy.progress.window;
+    let mut recorded = 0;
+    for (k, trial) in trials.iter().enumerate() {
+        let region = learner.tree().route(&trial.motor_command);
+        let before = learner.region(region).map_or(0, |m| m.errors.len());
+        let expected = progress::prequential_error(&learner, trial);
+        learner.learn(trial.clone()).unwrap();
+        learner.rebuild_stale().unwrap();
+        if k < 10 {
+            // No scaling, then no machines: nothing to predict with.
+            assert_eq!(expected, None, "trial {k}");
+        }
+        if let Some(e) = expected {
+            recorded += 1;
+            assert!(e.is_finite() && e >= 0.0);
+            let after = &learner.region(region).unwrap().errors;
+            // The new error is the region's last, or the region split and its child has it.
+            let child = learner.tree().route(&trial.motor_command);
+            let got = learner.region(child).unwrap().errors.last().copied();
+            assert_eq!(got, Some(e), "trial {k}");
+            assert!(
+                after.len() <= 2 * window
+                    && (after.len() > before || before == 2 * window || child != region)
+            );
+        }
+    }
+    assert!(recorded >= 25, "{recorded} errors recorded");
+    let leaves = learner.leaves();
+    let rewarded: Vec<f64> = leaves.iter().filter_map(|&r| learner.reward(r)).collect();
+    assert!(!rewarded.is_empty());
+    assert!(rewarded.iter().all(|r| r.is_finite() && *r >= 0.0));
+
+    let mut thesis = learner.params().clone();
+    thesis.policy.reward = RewardKind::NormErrorL;
+    let mut reloaded: Learner =
+        serde_json::from_value(serde_json::to_value(&learner).unwrap()).unwrap();
+    assert_eq!(reloaded, learner);
+    reloaded = Learner::new(thesis);
+    for trial in &trials[..12] {
+        reloaded.learn(trial.clone()).unwrap();
+    }
+    for r in reloaded.leaves() {
+        assert_eq!(reloaded.reward(r), reloaded.region(r).unwrap().reward());
+    }
+}

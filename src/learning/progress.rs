@@ -1,0 +1,151 @@
+//! Learning progress as the intrinsic reward of a region (issue 11): the decrease of the
+//! region's prequential prediction error over a sliding window, as in Intelligent Adaptive
+//! Curiosity (Oudeyer, Kaplan & Hafner 2007) and R-IAC (Baranes & Oudeyer 2009), plus an
+//! exploration term so that no region starves.
+//!
+//! The thesis (§4.1.2, Def. 15) rewards a region with the normErrorL of its input quantizer,
+//! an absolute error: a region whose pushes are intrinsically hard to quantize stays the most
+//! rewarding forever, whether or not anything is being learnt there, and an easy region already
+//! learnt looks as attractive as an uncertain one. Progress rewards what is being learnt now.
+//!
+//! For a region whose last 2w prequential errors (each trial's error predicted *before* the
+//! trial is learnt) are e_1 … e_2w, oldest first:
+//!
+//!   LP = mean(e_1 … e_w) − mean(e_(w+1) … e_2w)            (the decrease, IAC's Eq. for LP)
+//!   reward = max(LP, 0) / ē + c · sqrt(ln(N) / n)
+//!
+//! with ē the mean of the window (so that the progress is relative: regions with large and
+//! small errors compare), N the learner's trials and n the region's. With fewer than 2w errors
+//! the window halves are whatever is there (at least one error each); a region with fewer than
+//! 2 errors has no reward yet and ranks first ([`super::policy`]). The exploration term is
+//! UCB1's; c = 0.1 by default, small beside a progress of tens of percent, but enough that a
+//! region unvisited for long comes back into play.
+use serde::{Deserialize, Serialize};
+
+use super::evaluate::add;
+use super::learner::Learner;
+use super::stats::PoseErrors;
+use crate::trial::Trial;
+
+/// Which intrinsic reward the greedy choice maximises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardKind {
+    /// Relative decrease of the prequential error, with an exploration term (this module).
+    #[default]
+    LearningProgress,
+    /// normErrorL of the region's input quantizer (thesis Def. 15), for the thesis comparison.
+    NormErrorL,
+}
+
+/// Parameters of the learning-progress reward.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProgressParams {
+    /// Errors per window half (w).
+    pub window: usize,
+    /// Weight of the exploration term (c).
+    pub exploration: f64,
+}
+
+impl Default for ProgressParams {
+    fn default() -> Self {
+        ProgressParams {
+            window: 10,
+            exploration: 0.1,
+        }
+    }
+}
+
+/// The relative decrease of the error over the last `2·window` values of `errors` (oldest
+/// first), clamped at 0; `None` with fewer than two errors.
+pub fn progress(errors: &[f64], window: usize) -> Option<f64> {
+    let window = window.max(1);
+    let recent = &errors[errors.len().saturating_sub(2 * window)..];
+    if recent.len() < 2 {
+        return None;
+    }
+    let (older, newer) = recent.split_at(recent.len() / 2);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let all = mean(recent);
+    if !(all.is_finite() && all > 0.0) {
+        // All errors zero: nothing left to learn here.
+        return Some(0.0);
+    }
+    Some(((mean(older) - mean(newer)) / all).max(0.0))
+}
+
+/// The reward of a region with these prequential errors, `region_trials` of the learner's
+/// `total_trials`.
+pub fn reward(
+    errors: &[f64],
+    region_trials: usize,
+    total_trials: usize,
+    params: &ProgressParams,
+) -> Option<f64> {
+    let lp = progress(errors, params.window)?;
+    let n = region_trials.max(1) as f64;
+    let total = (total_trials.max(1) as f64).max(n);
+    Some(lp + params.exploration * (total.ln() / n).sqrt())
+}
+
+/// The one-step NRMSE (normalised state space, all 6 dimensions) of `trial` under the learner's
+/// current model of the region it falls in, as [`crate::learning::evaluate`] scores it; `None`
+/// when that region cannot predict yet (no scaling, no machines, machines being rebuilt).
+pub fn prequential_error(learner: &Learner, trial: &Trial) -> Option<f64> {
+    let scaling = learner.scaling()?;
+    let steps = &trial.steps;
+    let mut errors = PoseErrors::default();
+    for t in 1..steps.len().saturating_sub(1) {
+        let f = learner
+            .predict_step(&trial.motor_command, &steps[..=t])
+            .ok()?;
+        add(&mut errors, scaling, &f.object, &steps[t + 1].object);
+    }
+    let e = errors.nrmse();
+    (errors.steps() > 0 && e.is_finite()).then_some(e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_falling_error_is_progress_and_a_flat_one_is_not() {
+        let falling: Vec<f64> = (0..20).map(|k| 1.0 - 0.04 * k as f64).collect();
+        let lp = progress(&falling, 10).unwrap();
+        // Halves' means 0.82 and 0.42, window mean 0.62: (0.82 − 0.42) / 0.62.
+        assert!((lp - 0.4 / 0.62).abs() < 1e-12, "{lp}");
+        assert_eq!(progress(&[0.5; 20], 10), Some(0.0));
+        // A rising error is no progress (IAC rewards the decrease only).
+        let rising: Vec<f64> = falling.iter().rev().copied().collect();
+        assert_eq!(progress(&rising, 10), Some(0.0));
+        // Only the last 2w errors count: an old fall is forgotten.
+        let mut old_fall = falling.clone();
+        old_fall.extend([0.2; 20]);
+        assert_eq!(progress(&old_fall, 10), Some(0.0));
+    }
+
+    #[test]
+    fn progress_is_relative_to_the_error_level() {
+        let big: Vec<f64> = (0..20).map(|k| 10.0 - 0.4 * k as f64).collect();
+        let small: Vec<f64> = big.iter().map(|e| e / 100.0).collect();
+        let (a, b) = (progress(&big, 10).unwrap(), progress(&small, 10).unwrap());
+        assert!((a - b).abs() < 1e-12);
+    }
+
+    #[test]
+    fn short_histories_and_exploration() {
+        assert_eq!(progress(&[], 10), None);
+        assert_eq!(progress(&[1.0], 10), None);
+        assert_eq!(progress(&[1.0, 0.5], 10), Some(0.5 / 0.75));
+        let p = ProgressParams::default();
+        // Same progress: the region visited less gets the larger reward.
+        let e = [1.0, 1.0, 1.0, 1.0];
+        let rare = reward(&e, 5, 1000, &p).unwrap();
+        let common = reward(&e, 500, 1000, &p).unwrap();
+        assert!(rare > common, "{rare} {common}");
+        assert!((rare - 0.1 * (1000f64.ln() / 5.0).sqrt()).abs() < 1e-12);
+        assert_eq!(reward(&[1.0], 5, 10, &p), None);
+    }
+}
