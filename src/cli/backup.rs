@@ -3,7 +3,6 @@
 //! serve` runs on D. Restore by stopping the service and copying F to `D/pushlearn.sqlite3`.
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
 
 use crate::store::backup::backup;
@@ -22,11 +21,8 @@ pub struct BackupArgs {
 }
 
 pub fn run(args: &BackupArgs) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    let report = runtime.block_on(backup(&args.data_dir, &args.output, args.force))?;
+    let report =
+        super::block_on(async { Ok(backup(&args.data_dir, &args.output, args.force).await?) })?;
     println!(
         "backup written to {}: {} bytes, {} scenes, {} trials",
         report.output.display(),

@@ -53,11 +53,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     }
     config.validate()?;
     init_logging(&config);
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async move {
+    super::block_on(async move {
         let mut signals = ShutdownSignals::install()?;
         let running = match Service::new(config.clone()).start().await {
             Err(StartError::Bind { addr, reason })

@@ -455,11 +455,7 @@ pub fn format_report(r: &LoadReport) -> String {
 }
 
 pub fn run(args: &LoadArgs) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    let report = runtime.block_on(run_load(args))?;
+    let report = super::block_on(run_load(args))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

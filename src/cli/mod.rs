@@ -13,3 +13,17 @@ pub mod robot;
 pub mod serve;
 pub mod sim;
 pub mod transfer;
+
+/// Runs `future` to completion on a multi-threaded tokio runtime: the one place where the
+/// commands that talk HTTP or SQLite (serve, demo, robot, backup, export, import, check) leave
+/// synchronous code. The numeric commands never start a runtime.
+pub fn block_on<T>(
+    future: impl std::future::Future<Output = anyhow::Result<T>>,
+) -> anyhow::Result<T> {
+    use anyhow::Context;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    runtime.block_on(future)
+}

@@ -203,11 +203,7 @@ fn finish(bar: &ProgressBar, summary: RobotSummary) -> RobotSummary {
 
 /// `pushlearn robot`.
 pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    let summary = runtime.block_on(run_robot(args, async {
+    let summary = super::block_on(run_robot(args, async {
         let _ = tokio::signal::ctrl_c().await;
     }))?;
     println!(

@@ -102,11 +102,7 @@ impl ShutdownSignals {
 pub fn run_with_job(args: &ServeArgs, job: Arc<dyn TrainingJob>) -> anyhow::Result<()> {
     let config = resolve_config(args)?;
     init_logging(&config);
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async move {
+    super::block_on(async move {
         let mut signals = ShutdownSignals::install()?;
         let running = Service::new(config)
             .job(job)

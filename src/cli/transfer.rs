@@ -161,16 +161,9 @@ pub async fn import_trials(
     Ok(report)
 }
 
-fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")
-}
-
 pub fn run_export(args: &ExportArgs) -> anyhow::Result<()> {
     let client = ApiClient::new(&args.server, args.token.clone())?;
-    let n = runtime()?.block_on(async {
+    let n = super::block_on(async {
         match &args.output {
             Some(path) => {
                 let file = std::fs::File::create(path)
@@ -189,7 +182,7 @@ pub fn run_export(args: &ExportArgs) -> anyhow::Result<()> {
 
 pub fn run_import(args: &ImportArgs) -> anyhow::Result<()> {
     let client = ApiClient::new(&args.server, args.token.clone())?;
-    let report = runtime()?.block_on(async {
+    let report = super::block_on(async {
         if args.file.as_os_str() == "-" {
             let stdin = std::io::stdin();
             import_trials(&client, &args.scene, &mut stdin.lock()).await

@@ -26,7 +26,7 @@ use crate::trial::{Pose, Trial};
 pub enum LearningMode {
     /// ε = 1: random actions (the thesis's online incremental learning).
     Online,
-    /// ε-greedy on the regions' normErrorL (the thesis's active learning).
+    /// ε-greedy on the regions' reward (learning progress by default; the thesis used normErrorL).
     Active,
 }
 
