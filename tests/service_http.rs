@@ -9,7 +9,9 @@ use std::time::Duration;
 use common::{TestService, error_of, test_config, trial};
 use pushlearn::api::server::{Service, StartError};
 use pushlearn::config::{Role, TokenConfig};
-use pushlearn::training::{JobError, JobInput, JobOutput, TrainedModel, TrainingJob};
+use pushlearn::learning::learner::LearnerParams;
+use pushlearn::store::ModelArtifact;
+use pushlearn::training::{JobError, JobInput, JobOutput, SceneModel, TrainedModel, TrainingJob};
 use serde_json::{Value, json};
 
 #[tokio::test]
@@ -612,11 +614,18 @@ impl TrainingJob for Recorder {
             .lock()
             .unwrap()
             .push((input.region, ids.clone(), input.next_version));
+        let mut live = SceneModel::new(LearnerParams::default());
+        live.region_versions.insert(0, input.next_version);
         Ok(JobOutput {
             model: Some(TrainedModel {
-                format: "test-trial-ids+json".into(),
-                blob: serde_json::to_vec(&ids)?,
-                live: Arc::new(ids.len()),
+                rows: vec![ModelArtifact {
+                    region: 0,
+                    version: input.next_version,
+                    format: "test-trial-ids+json".into(),
+                    blob: serde_json::to_vec(&ids)?,
+                }],
+                replace_all: false,
+                live: Arc::new(live),
             }),
             message: None,
         })
@@ -654,8 +663,11 @@ async fn worker_debounces_trains_off_runtime_and_publishes() {
     );
     assert_eq!(scene["queue_pending"], 0);
     let models = svc.running.state.models.load();
-    let region = models.region(1, 0).expect("published");
-    assert_eq!(region.model.downcast_ref::<usize>(), Some(&6));
+    let scene = models.scene(1).expect("published");
+    assert_eq!(scene.version, 1);
+    let stored = svc.running.state.store.scene_model_rows(1).await.unwrap();
+    assert_eq!(stored.len(), 1);
+    assert_eq!(stored[0].blob, serde_json::to_vec(&batches[0].1).unwrap());
     let runs = svc.running.state.store.training_runs(1, 10).await.unwrap();
     let outcomes: Vec<&str> = runs.iter().map(|r| r.outcome.as_str()).collect();
     assert_eq!(outcomes, ["ok", "failed"]);

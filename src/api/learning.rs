@@ -12,8 +12,12 @@
 //! - The history's `actions` are the learnt trials, in learning order, each with the *current*
 //!   leaf its motor command falls in: the action-frequency plots of the thesis are drawn per
 //!   final region the same way.
-//! - Histories are capped to their last [`HISTORY_CAP`] entries so the response stays small
-//!   for a learner that has run for weeks.
+//! - The learner keeps its histories compacted (newest entries dense, older ones thinned), and
+//!   `metrics/history` downsamples each series to at most `?points=` entries (default
+//!   [`HISTORY_POINTS`], at most [`HISTORY_CAP`]), evenly over the series and always keeping its
+//!   newest entry; the normErrorL series are drawn for the leaves only (an inner region's series
+//!   is the first part of its children's) and share a budget of four times `points`. A poll
+//!   stays small at any age.
 use axum::Json;
 use axum::body::Bytes;
 use axum::extract::State;
@@ -35,8 +39,17 @@ use crate::store::SceneRow;
 use crate::training::ROOT_REGION;
 use crate::trial::{Action, Pose};
 
-/// Entries kept per history list.
+/// Largest `points` a history request may ask for.
 pub const HISTORY_CAP: usize = 5000;
+/// Entries per history series by default.
+pub const HISTORY_POINTS: usize = 500;
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct HistoryQuery {
+    /// Entries per series at most (default 500, at most 5000).
+    pub points: Option<usize>,
+}
 
 #[derive(Clone, Debug, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -209,7 +222,7 @@ pub async fn regions(
                     .unwrap_or_default(),
                 leaf: r.is_leaf(),
                 depth: r.depth,
-                trials: m.map_or(0, |m| m.trials.len()),
+                trials: m.map_or(0, |m| m.trial_count),
                 split: r.split.map(|(s, _)| SplitView {
                     dim: s.component,
                     threshold: s.value,
@@ -403,13 +416,20 @@ pub struct History {
     pub training_runs: Vec<RunView>,
 }
 
-fn last<T>(v: Vec<T>) -> Vec<T> {
-    let skip = v.len().saturating_sub(HISTORY_CAP);
-    v.into_iter().skip(skip).collect()
+/// At most `n` entries of `v`, evenly spread, the first and the last kept.
+fn downsample<T: Clone>(v: &[T], n: usize) -> Vec<T> {
+    if v.len() <= n {
+        return v.to_vec();
+    }
+    if n <= 1 {
+        return v.last().cloned().into_iter().collect();
+    }
+    let last = v.len() - 1;
+    (0..n).map(|i| v[i * last / (n - 1)].clone()).collect()
 }
 
 #[utoipa::path(get, path = "/v1/scenes/{scene}/metrics/history", tag = "learning",
-    params(("scene" = String, Path, description = "Scene name")),
+    params(("scene" = String, Path, description = "Scene name"), HistoryQuery),
     responses(
         (status = 200, description = "normErrorL, action and validation histories, training runs", body = History),
         (status = 404, description = "Unknown scene", body = ErrorBody),
@@ -418,7 +438,9 @@ fn last<T>(v: Vec<T>) -> Vec<T> {
 pub async fn history(
     State(state): State<AppState>,
     ApiPath(scene): ApiPath<String>,
+    ApiQuery(query): ApiQuery<HistoryQuery>,
 ) -> Result<Json<History>, ApiError> {
+    let points = query.points.unwrap_or(HISTORY_POINTS).clamp(2, HISTORY_CAP);
     let scene = find_scene(&state, &scene).await?;
     let queue_pending = state.store.scene_queue_depth(scene.id).await?;
     let training_runs = state
@@ -449,44 +471,37 @@ pub async fn history(
         let learner = &model.learner;
         out.model_version = version;
         out.trials_learnt = learner.trials_learnt();
-        out.norm_error_l = learner
-            .regions()
+        let leaves = learner.leaves();
+        let per_region = (4 * points / leaves.len().max(1)).clamp(8, points);
+        out.norm_error_l = leaves
             .iter()
-            .enumerate()
+            .filter_map(|&id| learner.region(id).map(|r| (id, r)))
             .filter(|(_, r)| !r.rewards.is_empty())
             .map(|(id, r)| RewardSeries {
                 region: id as i64,
-                points: last(
-                    r.rewards
-                        .iter()
-                        .map(|p| [p.iteration as f64, p.norm_error_l])
-                        .collect(),
-                ),
+                points: downsample(&r.rewards, per_region)
+                    .iter()
+                    .map(|p| [p.iteration as f64, p.norm_error_l])
+                    .collect(),
             })
             .collect();
-        out.actions = last(
-            (0..learner.trials_learnt())
-                .filter_map(|i| learner.trial(i))
-                .enumerate()
-                .map(|(i, t)| ActionPoint {
-                    trial: i + 1,
-                    region: learner.tree().route(&t.motor_command) as i64,
-                })
-                .collect(),
-        );
-        out.validation = last(
-            model
-                .validation
-                .iter()
-                .map(|v| ValidationView {
-                    trial: v.trial,
-                    nrmse_step: v.nrmse_step,
-                    persistence_step: v.persistence_step,
-                    nrmse_long: v.nrmse_long,
-                    persistence_long: v.persistence_long,
-                })
-                .collect(),
-        );
+        out.actions = downsample(learner.motor_log(), points)
+            .iter()
+            .map(|(trial, m)| ActionPoint {
+                trial: *trial,
+                region: learner.tree().route(m) as i64,
+            })
+            .collect();
+        out.validation = downsample(&model.validation, points)
+            .iter()
+            .map(|v| ValidationView {
+                trial: v.trial,
+                nrmse_step: v.nrmse_step,
+                persistence_step: v.persistence_step,
+                nrmse_long: v.nrmse_long,
+                persistence_long: v.persistence_long,
+            })
+            .collect();
     }
     Ok(Json(out))
 }

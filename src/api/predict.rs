@@ -24,6 +24,7 @@ use super::extract::{ApiPath, body_bytes, parse_json};
 use super::scenes::find_scene;
 use crate::learning::predict::PredictError;
 use crate::training::{Models, SceneModel};
+
 use crate::trial::{Behavior, Pose, Step};
 
 #[derive(Clone, Debug, Deserialize, ToSchema)]
@@ -112,12 +113,9 @@ pub(super) fn published(
     models: &Arc<Models>,
     scene_id: i64,
 ) -> Result<(&SceneModel, i64), ApiError> {
-    let snapshot = models
-        .regions
-        .get(&(scene_id, crate::training::ROOT_REGION));
-    match (snapshot, SceneModel::of(models, scene_id)) {
-        (Some(s), Some(m)) => Ok((m, s.version)),
-        _ => Err(no_model(
+    match models.scene(scene_id) {
+        Some(s) => Ok((s.model.as_ref(), s.version)),
+        None => Err(no_model(
             "the scene has no model yet: post trials and wait for training",
         )),
     }

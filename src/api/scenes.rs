@@ -95,7 +95,7 @@ pub(super) async fn scene_view(state: &AppState, row: SceneRow) -> Result<SceneV
         created_ms: row.created_ms,
         trials,
         queue_pending,
-        model_version: versions.iter().map(|v| v.version).max().unwrap_or(0),
+        model_version: models.scene(row.id).map_or(0, |s| s.version),
         model_versions: versions,
         trials_learnt: learner.map_or(0, |l| l.trials_learnt()),
         regions: learner.map_or(0, |l| l.leaves().len()),
@@ -103,13 +103,19 @@ pub(super) async fn scene_view(state: &AppState, row: SceneRow) -> Result<SceneV
     })
 }
 
-/// The scene of a path, or 404.
+/// The scene of a path, or 404. Scene rows do not change once created, so they are cached in
+/// the published snapshot: a request reads the database only for a scene it has not seen.
 pub(super) async fn find_scene(state: &AppState, name: &str) -> Result<SceneRow, ApiError> {
-    state
+    if let Some(row) = state.models.load().scene_row(name) {
+        return Ok(SceneRow::clone(row));
+    }
+    let row = state
         .store
         .scene_by_name(name)
         .await?
-        .ok_or_else(|| ApiError::unknown_scene(name))
+        .ok_or_else(|| ApiError::unknown_scene(name))?;
+    state.models.update(|m| m.with_scene_row(row.clone()));
+    Ok(row)
 }
 
 #[utoipa::path(post, path = "/v1/scenes", tag = "scenes", request_body = NewSceneBody,

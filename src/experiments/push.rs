@@ -181,6 +181,7 @@ impl PushExperiment {
                     LearningMode::Active => self.epsilon,
                 };
                 let mut learner = Learner::new(params);
+                learner.set_reference_motors(sim.action_space().reference_motors(4096));
                 let mut rng = ChaCha8Rng::seed_from_u64(mix(run_seed, 3, 0));
                 let mut trace = PushTrace {
                     mode: Some(mode),

@@ -20,10 +20,31 @@
 //!   its quantizers and machines: only leaves predict.
 //! - Every RobustGNG fit gets its own seed derived from the learner's seed, the region and the
 //!   space, so the whole learner is a function of (seed, trials in order).
+//!
+//! Bounded state (a service runs for weeks, DESIGN §9):
+//! - A region learns from at most `max_region_trials` trials: all of them until then, a uniform
+//!   reservoir sample (Algorithm R, seeded) after. It names them by [`TrialKey`]; their features
+//!   are *resident* (held in memory) only while needed: [`Learner::learn`] keeps them (library
+//!   and experiment use), the service drops them after each batch
+//!   ([`Learner::drop_resident`]) and reloads a region's trials from its store before touching
+//!   the region ([`Learner::missing_trials`], [`Learner::add_resident`]).
+//! - A region splits only if both children keep at least `min_region_share` of the action
+//!   space, measured on reference motor commands sampled from it
+//!   ([`Learner::set_reference_motors`]); without references, only `max_leaves` bounds the
+//!   tree. A region that may not split keeps learning (on its reservoir).
+//! - Reward histories and the action log are compacted ([`compact`]) past `history_cap`.
+//! - Regions are behind `Arc`s: cloning a learner shares every region, and changing one copies
+//!   only that one; [`Learner::take_changed`] names the regions changed since the last call, so
+//!   a store writes only those.
+use std::collections::{BTreeSet, HashMap};
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use super::policy::{Choice, Mode, PolicyParams};
-use super::regions::{RegionId, RegionTree, STEP_VECTOR_DIM, TrialSummary, best_split};
+use super::regions::{
+    RegionId, RegionTree, STEP_VECTOR_DIM, Split, TrialSummary, best_split_where,
+};
 use crate::features::{
     self, FeatureScaling, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM, TrialFeatures,
 };
@@ -48,6 +69,15 @@ pub struct LearnerParams {
     /// How predicted poses are decoded from the machines.
     pub decoding: Decoding,
     pub seed: u64,
+    /// Trials a region learns from at most (a reservoir sample beyond that).
+    pub max_region_trials: usize,
+    /// Smallest share of the action space (of the reference motor commands) a split may leave
+    /// to either child.
+    pub min_region_share: f64,
+    /// Leaves at most, whatever the references.
+    pub max_leaves: usize,
+    /// Entries kept per history (reward series of a region, action log) before compaction.
+    pub history_cap: usize,
 }
 
 impl Default for LearnerParams {
@@ -70,6 +100,10 @@ impl Default for LearnerParams {
             limits: TrialLimits::default(),
             decoding: Decoding::default(),
             seed: 0,
+            max_region_trials: 30,
+            min_region_share: 1.0 / 512.0,
+            max_leaves: 1024,
+            history_cap: 1000,
         }
     }
 }
@@ -95,12 +129,16 @@ pub enum LearnError {
     Quantizer(#[from] quantize::Error),
     #[error("machine extraction: {0}")]
     Machine(#[from] ssm::Error),
+    #[error(transparent)]
+    NotResident(#[from] NotResident),
 }
 
 /// A trial as the learner keeps it: the raw trial and its normalised features and labels.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Prepared {
-    pub trial: Trial,
+    pub motor: Pose,
+    /// What criterion Γ needs of the trial.
+    pub summary: TrialSummary,
     /// Normalised i(t) rows, one per event.
     pub inputs: Vec<f64>,
     /// Normalised s rows b(1..n).
@@ -135,7 +173,8 @@ impl Prepared {
             .map(|e| features::concept_symbol(behavior, symbols[e + 1]))
             .collect();
         Prepared {
-            trial,
+            motor: trial.motor_command,
+            summary: summary(&trial, scaling),
             inputs,
             states,
             outputs,
@@ -148,23 +187,43 @@ impl Prepared {
         self.inputs.len() / INPUT_DIM
     }
 
-    /// The [a(t) b(t)] vectors Γ measures, normalised like the inputs (finger) and states.
-    fn summary(&self, scaling: &FeatureScaling) -> TrialSummary {
-        let finger = |v: &[f64]| {
-            (0..6)
-                .map(|k| (v[k] - scaling.input.mean[6 + k]) * scaling.input.scale[6 + k])
-                .collect::<Vec<_>>()
-        };
-        TrialSummary::new(
-            self.trial.motor_command,
-            self.trial.steps.iter().map(|s| {
-                let mut v = [0.0; STEP_VECTOR_DIM];
-                v[..6].copy_from_slice(&finger(&s.finger));
-                v[6..].copy_from_slice(&scaling.state.apply(&s.object));
-                v
-            }),
-        )
+}
+
+/// The [a(t) b(t)] vectors Γ measures, normalised like the inputs (finger) and states.
+fn summary(trial: &Trial, scaling: &FeatureScaling) -> TrialSummary {
+    let finger = |v: &[f64]| {
+        (0..6)
+            .map(|k| (v[k] - scaling.input.mean[6 + k]) * scaling.input.scale[6 + k])
+            .collect::<Vec<_>>()
+    };
+    TrialSummary::new(
+        trial.motor_command,
+        trial.steps.iter().map(|s| {
+            let mut v = [0.0; STEP_VECTOR_DIM];
+            v[..6].copy_from_slice(&finger(&s.finger));
+            v[6..].copy_from_slice(&scaling.state.apply(&s.object));
+            v
+        }),
+    )
+}
+
+/// How a trial is named: the service's trial id, or the arrival index in library use.
+pub type TrialKey = u64;
+
+/// Thins a history in place once it holds more than `cap` entries: the newest `cap / 2` stay,
+/// every other older one goes. Repeated, this keeps the whole time span at a resolution that
+/// halves with age, in at most `cap` entries.
+pub fn compact<T>(v: &mut Vec<T>, cap: usize) {
+    if cap < 2 || v.len() <= cap {
+        return;
     }
+    let old = v.len() - cap / 2;
+    let mut k = 0;
+    v.retain(|_| {
+        let keep = k >= old || k % 2 == 0;
+        k += 1;
+        keep
+    });
 }
 
 /// One point of a region's reward history.
@@ -178,8 +237,11 @@ pub struct RewardPoint {
 /// What a region owns.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RegionModel {
-    /// Indices into the learner's trials.
-    pub trials: Vec<usize>,
+    /// The trials the region learns from (at most `max_region_trials`; see the module docs).
+    pub trials: Vec<TrialKey>,
+    /// Trials ever routed to the region (a split region keeps its count).
+    #[serde(default)]
+    pub trial_count: usize,
     pub input_quantizer: Option<RobustGng>,
     pub output_quantizer: Option<RobustGng>,
     pub trajectory: Option<Machine>,
@@ -218,17 +280,55 @@ pub struct Learnt {
     pub deferred: bool,
 }
 
-/// The whole learner state; serialises and reloads into an identical learner.
+/// The part of a learner that is not per region: what a store keeps in one row beside the
+/// region rows (see [`Learner::head`] and [`Learner::from_parts`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnerHead {
+    pub params: LearnerParams,
+    pub scaling: Option<FeatureScaling>,
+    pub tree: RegionTree,
+    pub learnt: usize,
+    pub next_key: TrialKey,
+    /// Raw trials waiting for the normalisation (fewer than `scaling_trials`).
+    pub backlog: Vec<(TrialKey, Trial)>,
+    pub actions: Vec<ActionRecord>,
+    /// (position in learning order, 1-based; motor command) of the latest learnt trials,
+    /// compacted like every history.
+    pub motors: Vec<(usize, Pose)>,
+}
+
+/// The whole learner state. Serialises and reloads into an identical learner, except for the
+/// resident trial features and the reference motor commands, which the owner supplies again.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Learner {
     pub(crate) params: LearnerParams,
     pub(crate) scaling: Option<FeatureScaling>,
     pub(crate) tree: RegionTree,
-    pub(crate) regions: Vec<RegionModel>,
-    pub(crate) trials: Vec<Prepared>,
+    pub(crate) regions: Vec<Arc<RegionModel>>,
+    /// Trials learnt (not counting the backlog).
+    pub(crate) learnt: usize,
+    pub(crate) next_key: TrialKey,
     /// Raw trials waiting for the normalisation.
-    pub(crate) backlog: Vec<Trial>,
+    pub(crate) backlog: Vec<(TrialKey, Trial)>,
     pub(crate) actions: Vec<ActionRecord>,
+    pub(crate) motors: Vec<(usize, Pose)>,
+    /// Features of the trials the reservoirs name, while they are in memory.
+    #[serde(skip)]
+    pub(crate) resident: HashMap<TrialKey, Arc<Prepared>>,
+    /// Motor commands sampled from the action space, for the minimum region share.
+    #[serde(skip)]
+    pub(crate) references: Arc<Vec<Pose>>,
+    /// Regions changed since the last [`Learner::take_changed`].
+    #[serde(skip)]
+    pub(crate) changed: BTreeSet<RegionId>,
+}
+
+/// A region's trials are not resident: the caller must supply them first.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("region {region}: {} of its trials are not in memory", missing.len())]
+pub struct NotResident {
+    pub region: RegionId,
+    pub missing: Vec<TrialKey>,
 }
 
 impl Learner {
@@ -237,10 +337,15 @@ impl Learner {
             params,
             scaling: None,
             tree: RegionTree::new(),
-            regions: vec![RegionModel::default()],
-            trials: Vec::new(),
+            regions: vec![Arc::new(RegionModel::default())],
+            learnt: 0,
+            next_key: 0,
             backlog: Vec::new(),
             actions: Vec::new(),
+            motors: Vec::new(),
+            resident: HashMap::new(),
+            references: Arc::new(Vec::new()),
+            changed: BTreeSet::from([0]),
         }
     }
 
@@ -249,6 +354,70 @@ impl Learner {
         let mut l = Learner::new(params);
         l.scaling = Some(scaling);
         l
+    }
+
+    /// Everything but the regions, for a store.
+    pub fn head(&self) -> LearnerHead {
+        LearnerHead {
+            params: self.params.clone(),
+            scaling: self.scaling.clone(),
+            tree: self.tree.clone(),
+            learnt: self.learnt,
+            next_key: self.next_key,
+            backlog: self.backlog.clone(),
+            actions: self.actions.clone(),
+            motors: self.motors.clone(),
+        }
+    }
+
+    /// Reassembles a learner from its head and one model per region of the head's tree
+    /// (regions missing from `regions` start empty).
+    pub fn from_parts(
+        head: LearnerHead,
+        regions: impl IntoIterator<Item = (RegionId, Arc<RegionModel>)>,
+    ) -> Learner {
+        let mut models: Vec<Arc<RegionModel>> = (0..head.tree.len())
+            .map(|_| Arc::new(RegionModel::default()))
+            .collect();
+        for (id, m) in regions {
+            if let Some(slot) = models.get_mut(id) {
+                *slot = m;
+            }
+        }
+        Learner {
+            params: head.params,
+            scaling: head.scaling,
+            tree: head.tree,
+            regions: models,
+            learnt: head.learnt,
+            next_key: head.next_key,
+            backlog: head.backlog,
+            actions: head.actions,
+            motors: head.motors,
+            resident: HashMap::new(),
+            references: Arc::new(Vec::new()),
+            changed: BTreeSet::new(),
+        }
+    }
+
+    /// The region models as shared handles (a store encodes them one by one).
+    pub fn region_handles(&self) -> &[Arc<RegionModel>] {
+        &self.regions
+    }
+
+    /// Regions changed (learnt, split, re-extracted) since the last call.
+    pub fn take_changed(&mut self) -> BTreeSet<RegionId> {
+        std::mem::take(&mut self.changed)
+    }
+
+    /// Motor commands sampled uniformly from the action space: a region's share of the action
+    /// space is the share of these it holds.
+    pub fn set_reference_motors(&mut self, motors: Vec<Pose>) {
+        self.references = Arc::new(motors);
+    }
+
+    pub fn has_reference_motors(&self) -> bool {
+        !self.references.is_empty()
     }
 
     pub fn params(&self) -> &LearnerParams {
@@ -261,20 +430,25 @@ impl Learner {
         &self.tree
     }
     pub fn region(&self, id: RegionId) -> Option<&RegionModel> {
-        self.regions.get(id)
+        self.regions.get(id).map(|r| r.as_ref())
     }
-    pub fn regions(&self) -> &[RegionModel] {
+    pub fn regions(&self) -> &[Arc<RegionModel>] {
         &self.regions
     }
     /// Trials learnt (not counting the backlog).
     pub fn trials_learnt(&self) -> usize {
-        self.trials.len()
+        self.learnt
     }
-    pub fn trial(&self, index: usize) -> Option<&Trial> {
-        self.trials.get(index).map(|p| &p.trial)
+    /// Trials waiting for the normalisation.
+    pub fn backlog_len(&self) -> usize {
+        self.backlog.len()
     }
     pub fn actions(&self) -> &[ActionRecord] {
         &self.actions
+    }
+    /// (position in learning order, motor command) of the latest learnt trials (compacted).
+    pub fn motor_log(&self) -> &[(usize, Pose)] {
+        &self.motors
     }
     /// Total states of the leaves' trajectory machines.
     pub fn machine_states(&self) -> usize {
@@ -288,64 +462,146 @@ impl Learner {
         self.tree.leaves().collect()
     }
 
+    /// Keys of the trials the leaf of motor command `m` learns from that are not resident:
+    /// what a caller that dropped them must [`Learner::add_resident`] before learning a trial
+    /// with that motor command.
+    pub fn missing_trials(&self, m: &Pose) -> Vec<TrialKey> {
+        if self.scaling.is_none() {
+            return Vec::new();
+        }
+        self.missing_of(self.tree.route(m))
+    }
+
+    /// Keys of a region's trials that are not resident.
+    pub fn missing_of(&self, region: RegionId) -> Vec<TrialKey> {
+        self.regions.get(region).map_or_else(Vec::new, |r| {
+            r.trials
+                .iter()
+                .copied()
+                .filter(|k| !self.resident.contains_key(k))
+                .collect()
+        })
+    }
+
+    /// Makes a trial's features resident again (it must be the trial learnt under `key`).
+    pub fn add_resident(&mut self, key: TrialKey, trial: &Trial) {
+        if let Some(scaling) = &self.scaling {
+            let p = Prepared::new(trial.clone(), scaling, &self.params.labels);
+            self.resident.insert(key, Arc::new(p));
+        }
+    }
+
+    /// Drops every resident trial's features (the learner stays valid; regions touched later
+    /// need their trials again).
+    pub fn drop_resident(&mut self) {
+        self.resident = HashMap::new();
+    }
+
+    /// Trials whose features are in memory.
+    pub fn resident_len(&self) -> usize {
+        self.resident.len()
+    }
+
     /// Learns one trial: routing, quantizer warm start, reward, split. Machines are left stale;
     /// call [`Learner::rebuild_machines`] (the service does so in its background worker).
     pub fn learn(&mut self, trial: Trial) -> Result<Learnt, LearnError> {
+        let key = self.next_key;
+        self.learn_keyed(key, trial)
+    }
+
+    /// [`Learner::learn`] under a caller's key (the service's trial id); keys must grow.
+    pub fn learn_keyed(&mut self, key: TrialKey, trial: Trial) -> Result<Learnt, LearnError> {
         trial.validate(&self.params.limits)?;
+        self.next_key = self.next_key.max(key + 1);
         let region = self.tree.route(&trial.motor_command);
         if self.scaling.is_none() {
-            self.backlog.push(trial);
+            self.backlog.push((key, trial));
             if self.backlog.len() < self.params.scaling_trials.max(1) {
                 return Ok(Learnt {
-                    index: self.trials.len() + self.backlog.len() - 1,
+                    index: self.learnt + self.backlog.len() - 1,
                     region,
                     split: None,
                     deferred: true,
                 });
             }
-            self.scaling = Some(FeatureScaling::fit(&self.backlog));
+            let trials: Vec<Trial> = self.backlog.iter().map(|(_, t)| t.clone()).collect();
+            self.scaling = Some(FeatureScaling::fit(&trials));
             let backlog = std::mem::take(&mut self.backlog);
             let mut last = None;
-            for t in backlog {
-                last = Some(self.learn_scaled(t)?);
+            for (k, t) in backlog {
+                last = Some(self.learn_scaled(k, t)?);
             }
             return Ok(last.expect("backlog holds at least this trial"));
         }
-        self.learn_scaled(trial)
+        self.learn_scaled(key, trial)
     }
 
-    fn learn_scaled(&mut self, trial: Trial) -> Result<Learnt, LearnError> {
+    fn learn_scaled(&mut self, key: TrialKey, trial: Trial) -> Result<Learnt, LearnError> {
         let scaling = self
             .scaling
             .as_ref()
             .expect("scaling fitted before learning");
+        let region = self.tree.route(&trial.motor_command);
+        let missing = self.missing_of(region);
+        if !missing.is_empty() {
+            return Err(NotResident { region, missing }.into());
+        }
         let prepared = Prepared::new(trial, scaling, &self.params.labels);
-        let index = self.trials.len();
-        let region = self.tree.route(&prepared.trial.motor_command);
-        self.trials.push(prepared);
-        self.regions[region].trials.push(index);
+        let motor = prepared.motor;
+        let index = self.learnt;
+        self.learnt += 1;
+        self.motors.push((self.learnt, motor));
+        compact(&mut self.motors, self.params.history_cap);
+        self.resident.insert(key, Arc::new(prepared));
+        self.admit(region, key);
         self.train_quantizers(region)?;
         let mut split = None;
-        if self.regions[region].trials.len() >= self.params.phi
+        let model = &self.regions[region];
+        if model.trials.len() >= self.params.phi
+            && model.trial_count >= self.params.phi
             && let Some(children) = self.split_region(region)?
         {
             split = Some((region, children));
         }
         Ok(Learnt {
             index,
-            region: self.tree.route(&self.trials[index].trial.motor_command),
+            region: self.tree.route(&motor),
             split,
             deferred: false,
         })
+    }
+
+    /// Adds a trial to a region's trials: all of them up to `max_region_trials`, then a seeded
+    /// reservoir sample (Algorithm R): the n-th trial replaces a random kept one with
+    /// probability max/n.
+    fn admit(&mut self, region: RegionId, key: TrialKey) {
+        let cap = self.params.max_region_trials.max(self.params.phi).max(1);
+        let seed = self.seed(region, 3);
+        let model = Arc::make_mut(&mut self.regions[region]);
+        model.trial_count += 1;
+        self.changed.insert(region);
+        if model.trials.len() < cap {
+            model.trials.push(key);
+            return;
+        }
+        let n = model.trial_count as u64;
+        let j = (mix64(seed ^ n.wrapping_mul(0x9E37_79B9_7F4A_7C15)) % n) as usize;
+        if j < cap {
+            let evicted = std::mem::replace(&mut model.trials[j], key);
+            self.resident.remove(&evicted);
+        } else {
+            self.resident.remove(&key);
+        }
     }
 
     fn region_points(&self, region: RegionId) -> Result<(Points, Points), LearnError> {
         let trials = &self.regions[region].trials;
         let mut inputs = Vec::new();
         let mut outputs = Vec::new();
-        for &i in trials {
-            inputs.extend_from_slice(&self.trials[i].inputs);
-            outputs.extend_from_slice(&self.trials[i].outputs);
+        for k in trials {
+            let p = self.prepared(region, *k)?;
+            inputs.extend_from_slice(&p.inputs);
+            outputs.extend_from_slice(&p.outputs);
         }
         Ok((
             Points::new(INPUT_DIM, inputs)?,
@@ -353,16 +609,24 @@ impl Learner {
         ))
     }
 
+    fn prepared(&self, region: RegionId, key: TrialKey) -> Result<&Prepared, LearnError> {
+        self.resident.get(&key).map(|p| p.as_ref()).ok_or_else(|| {
+            NotResident {
+                region,
+                missing: self.missing_of(region),
+            }
+            .into()
+        })
+    }
+
     fn seed(&self, region: RegionId, space: u64) -> u64 {
         // SplitMix64-style mixing so that neighbouring regions get unrelated streams.
-        let mut z = self
+        let z = self
             .params
             .seed
             .wrapping_add((region as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
             .wrapping_add(space.wrapping_mul(0xBF58_476D_1CE4_E5B9));
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        mix64(z)
     }
 
     fn train_quantizers(&mut self, region: RegionId) -> Result<(), LearnError> {
@@ -371,7 +635,10 @@ impl Learner {
         let seed_out = self.seed(region, 2);
         let p_in = self.params.input_quantizer.clone();
         let p_out = self.params.output_quantizer.clone();
-        let model = &mut self.regions[region];
+        let cap = self.params.history_cap;
+        let iteration = self.learnt;
+        self.changed.insert(region);
+        let model = Arc::make_mut(&mut self.regions[region]);
         match &mut model.input_quantizer {
             Some(q) => {
                 q.refit(&inputs)?;
@@ -390,40 +657,65 @@ impl Learner {
             .map(|q| q.norm_error_l(&inputs))
             .unwrap_or(f64::NAN);
         model.rewards.push(RewardPoint {
-            iteration: self.trials.len(),
+            iteration,
             norm_error_l: reward,
         });
+        compact(&mut model.rewards, cap);
         model.stale = true;
         Ok(())
     }
 
-    /// Criterion Γ on a full leaf; `None` when its trials cannot be cut.
+    /// The cuts of `region` that leave both children their minimum share of the references
+    /// (every cut without references).
+    fn cut_filter(&self, region: RegionId) -> impl Fn(&Split) -> bool + '_ {
+        let min = (self.params.min_region_share * self.references.len() as f64).ceil() as usize;
+        let inside: Vec<&Pose> = if self.params.min_region_share > 0.0 {
+            self.references
+                .iter()
+                .filter(|m| self.tree.route(m) == region)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        move |split: &Split| {
+            if self.references.is_empty() || self.params.min_region_share <= 0.0 {
+                return true;
+            }
+            let upper = inside.iter().filter(|m| split.side(m) == 1).count();
+            upper >= min.max(1) && inside.len() - upper >= min.max(1)
+        }
+    }
+
+    /// Criterion Γ on a full leaf; `None` when its trials cannot be cut (or the tree may not
+    /// grow: see the module docs).
     fn split_region(&mut self, region: RegionId) -> Result<Option<[RegionId; 2]>, LearnError> {
-        let scaling = self
-            .scaling
-            .as_ref()
-            .expect("scaling fitted before learning");
+        if self.tree.leaves().count() >= self.params.max_leaves.max(1) {
+            return Ok(None);
+        }
         let summaries: Vec<TrialSummary> = self.regions[region]
             .trials
             .iter()
-            .map(|&i| self.trials[i].summary(scaling))
-            .collect();
-        let Some(choice) = best_split(&summaries) else {
+            .map(|&k| self.prepared(region, k).map(|p| p.summary.clone()))
+            .collect::<Result<_, _>>()?;
+        let Some(choice) = best_split_where(&summaries, self.cut_filter(region)) else {
             return Ok(None);
         };
         let Some(children) = self.tree.split(region, choice.split) else {
             return Ok(None);
         };
-        let parent = std::mem::take(&mut self.regions[region]);
+        let parent = std::mem::take(Arc::make_mut(&mut self.regions[region]));
         self.regions
-            .resize_with(self.tree.len(), RegionModel::default);
-        for &i in &parent.trials {
-            let side = choice.split.side(&self.trials[i].trial.motor_command);
-            self.regions[children[side]].trials.push(i);
+            .resize_with(self.tree.len(), || Arc::new(RegionModel::default()));
+        for &k in &parent.trials {
+            let side = choice.split.side(&self.prepared(region, k)?.motor);
+            let child = Arc::make_mut(&mut self.regions[children[side]]);
+            child.trials.push(k);
+            child.trial_count += 1;
         }
         for &child in &children {
+            self.changed.insert(child);
             let (inputs, outputs) = self.region_points(child)?;
-            let model = &mut self.regions[child];
+            let model = Arc::make_mut(&mut self.regions[child]);
             model.rewards = parent.rewards.clone();
             let mut q_in = parent.input_quantizer.clone();
             let mut q_out = parent.output_quantizer.clone();
@@ -437,13 +729,14 @@ impl Learner {
             model.output_quantizer = q_out;
             self.train_quantizers(child)?;
         }
-        // The inner region keeps only its history (see the module docs).
-        self.regions[region] = RegionModel {
-            trials: parent.trials,
+        // The inner region keeps only its history and its count (see the module docs).
+        self.regions[region] = Arc::new(RegionModel {
+            trial_count: parent.trial_count,
             rewards: parent.rewards,
             version: parent.version,
             ..RegionModel::default()
-        };
+        });
+        self.changed.insert(region);
         Ok(Some(children))
     }
 
@@ -455,16 +748,21 @@ impl Learner {
             .collect()
     }
 
-    /// Re-extracts the trajectory and concept machines of `region` from its trials.
-    pub fn rebuild_machines(&mut self, region: RegionId) -> Result<(), LearnError> {
+    /// Extracts the trajectory and concept machines of `region` from its trials, without
+    /// changing the learner (so that regions can be extracted in parallel); `None` when the
+    /// region has no quantizers yet.
+    pub fn extract_machines(
+        &self,
+        region: RegionId,
+    ) -> Result<Option<(Machine, Machine)>, LearnError> {
         let model = &self.regions[region];
         let (Some(q_in), Some(q_out)) = (&model.input_quantizer, &model.output_quantizer) else {
-            return Ok(());
+            return Ok(None);
         };
         let mut trajectory = Vec::with_capacity(model.trials.len());
         let mut concept = Vec::with_capacity(model.trials.len());
-        for &i in &model.trials {
-            let p = &self.trials[i];
+        for &k in &model.trials {
+            let p = self.prepared(region, k)?;
             let events = p.events();
             if events == 0 {
                 continue;
@@ -493,11 +791,26 @@ impl Learner {
         let extract = &self.params.extract;
         let traj = ssm::extract(&trajectory, STATE_DIM, n_in, n_out, extract)?;
         let conc = ssm::extract(&concept, STATE_DIM, n_in, CONCEPT_SYMBOLS, extract)?;
-        let model = &mut self.regions[region];
-        model.trajectory = Some(traj.machine);
-        model.concept = Some(conc.machine);
+        Ok(Some((traj.machine, conc.machine)))
+    }
+
+    /// Installs machines made by [`Learner::extract_machines`].
+    pub fn set_machines(&mut self, region: RegionId, machines: Option<(Machine, Machine)>) {
+        let Some((traj, conc)) = machines else {
+            return;
+        };
+        self.changed.insert(region);
+        let model = Arc::make_mut(&mut self.regions[region]);
+        model.trajectory = Some(traj);
+        model.concept = Some(conc);
         model.stale = false;
         model.version += 1;
+    }
+
+    /// Re-extracts the trajectory and concept machines of `region` from its trials.
+    pub fn rebuild_machines(&mut self, region: RegionId) -> Result<(), LearnError> {
+        let machines = self.extract_machines(region)?;
+        self.set_machines(region, machines);
         Ok(())
     }
 
@@ -505,7 +818,8 @@ impl Learner {
     pub fn mark_all_stale(&mut self) {
         let leaves: Vec<RegionId> = self.tree.leaves().collect();
         for r in leaves {
-            self.regions[r].stale = true;
+            Arc::make_mut(&mut self.regions[r]).stale = true;
+            self.changed.insert(r);
         }
     }
 
@@ -518,15 +832,59 @@ impl Learner {
         Ok(stale.len())
     }
 
+    /// Rebuilds the given regions on up to `threads` threads (the extraction of one region
+    /// does not depend on another's, so the result is the sequential one).
+    pub fn rebuild_parallel(
+        &mut self,
+        regions: &[RegionId],
+        threads: usize,
+    ) -> Result<usize, LearnError> {
+        let threads = threads.clamp(1, regions.len().max(1));
+        if threads == 1 {
+            for &r in regions {
+                self.rebuild_machines(r)?;
+            }
+            return Ok(regions.len());
+        }
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let this = &*self;
+        type Extracted = Result<Option<(Machine, Machine)>, LearnError>;
+        let mut results: Vec<(usize, Extracted)> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..threads)
+                .map(|_| {
+                    s.spawn(|| {
+                        let mut out = Vec::new();
+                        loop {
+                            let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                            let Some(&r) = regions.get(k) else { break };
+                            out.push((k, this.extract_machines(r)));
+                        }
+                        out
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().expect("machine extraction panicked"))
+                .collect()
+        });
+        results.sort_by_key(|(k, _)| *k);
+        for (k, result) in results {
+            self.set_machines(regions[k], result?);
+        }
+        Ok(regions.len())
+    }
+
     /// Records a choice made by [`super::policy::choose`] for the action-frequency plots.
     pub fn log_action(&mut self, action: Action, choice: &Choice) {
         self.actions.push(ActionRecord {
-            iteration: self.trials.len() + self.backlog.len(),
+            iteration: self.learnt + self.backlog.len(),
             action,
             region: choice.region,
             mode: choice.mode,
             reward: choice.reward,
         });
+        compact(&mut self.actions, self.params.history_cap);
     }
 
     /// The current reward of a leaf, for the policy.
@@ -538,6 +896,12 @@ impl Learner {
     pub fn route_all(&self, motors: &[Pose]) -> Vec<RegionId> {
         motors.iter().map(|m| self.tree.route(m)).collect()
     }
+}
+
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 /// Size of the concept alphabet: 3 behaviours × 5 motion symbols.

@@ -256,6 +256,15 @@ pub struct SplitChoice {
 /// Criterion Γ over all components of m and all cuts between distinct values; `None` when no
 /// cut leaves a trial on both sides.
 pub fn best_split(trials: &[TrialSummary]) -> Option<SplitChoice> {
+    best_split_where(trials, |_| true)
+}
+
+/// [`best_split`] among the cuts `allowed` accepts (e.g. those that leave both children at
+/// least a minimum share of the action space).
+pub fn best_split_where(
+    trials: &[TrialSummary],
+    allowed: impl Fn(&Split) -> bool,
+) -> Option<SplitChoice> {
     let mut best: Option<SplitChoice> = None;
     let mut total = Moments::default();
     for t in trials {
@@ -281,7 +290,7 @@ pub fn best_split(trials: &[TrialSummary]) -> Option<SplitChoice> {
                 // gives the documented tie-break for free.
                 Some(b) => cost < b.cost - 1e-12 * b.cost.abs().max(1e-300),
             };
-            if better {
+            if better && allowed(&Split { component, value }) {
                 best = Some(SplitChoice {
                     split: Split { component, value },
                     cost,

@@ -70,6 +70,24 @@ impl ActionSpace {
         }
     }
 
+    /// About `n` motor commands spread evenly over the space (every start pose, angles at the
+    /// midpoints of equal steps): what a region's share of the action space is measured on.
+    pub fn reference_motors(&self, n: usize) -> Vec<Pose> {
+        let per_start = (n / self.starts.len().max(1)).max(1);
+        let mut out = Vec::with_capacity(per_start * self.starts.len());
+        for start_pose in 0..self.starts.len() {
+            for k in 0..per_start {
+                let f = (k as f64 + 0.5) / per_start as f64;
+                let angle_deg = self.angle_min_deg + f * (self.angle_max_deg - self.angle_min_deg);
+                out.push(self.motor_command(&Action {
+                    start_pose,
+                    angle_deg,
+                }));
+            }
+        }
+        out
+    }
+
     /// Unit push direction in the table plane for an angle (degrees).
     pub fn direction(angle_deg: f64) -> [f64; 2] {
         let a = angle_deg.to_radians();

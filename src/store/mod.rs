@@ -27,7 +27,8 @@ mod scenes;
 mod trials;
 
 pub use queue::{
-    BatchOutcome, ModelArtifact, ModelRow, PendingGroup, QueueItem, RunRecord, TrainingRunRow,
+    BatchOutcome, ModelArtifact, ModelRow, PendingGroup, QueueItem, RunRecord, StoredModel,
+    TrainingRunRow,
 };
 pub use scenes::{NewScene, SceneRow};
 pub use trials::{InsertOutcome, StoredTrial};

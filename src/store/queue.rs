@@ -35,15 +35,26 @@ pub struct QueueItem {
     pub reason: String,
 }
 
-/// Models kept per (scene, region): the newest few, so a row that fails to load can fall
-/// back without the table growing by a learner's size per training run.
-pub const MODELS_KEPT: i64 = 3;
+/// Rows kept per (scene, region): the newest and the one before, so the table holds about two
+/// models' worth, however long the service runs.
+pub const MODELS_KEPT: i64 = 2;
 
-/// A serialised model to persist atomically with the closing of its batch.
+/// A serialised model row (a scene's head or one region) to persist atomically with the
+/// closing of its batch.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelArtifact {
+    pub region: i64,
     pub version: i64,
     /// What the bytes are, e.g. `pushlearn-region-v1+json`; lets a loader refuse old formats.
+    pub format: String,
+    pub blob: Vec<u8>,
+}
+
+/// A stored model row with its bytes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredModel {
+    pub region: i64,
+    pub version: i64,
     pub format: String,
     pub blob: Vec<u8>,
 }
@@ -73,7 +84,12 @@ pub struct RunRecord {
 #[derive(Clone, Debug, PartialEq)]
 pub enum BatchOutcome {
     Done {
-        model: Option<ModelArtifact>,
+        /// The rows the run changed.
+        models: Vec<ModelArtifact>,
+        /// The rows replace every model row of the scene (a rebuild from scratch).
+        replace_all: bool,
+        /// The model version the run produced, if any (for `training_runs`).
+        version: Option<i64>,
         message: Option<String>,
     },
     Failed {
@@ -203,9 +219,9 @@ impl Store {
     ) -> Result<i64, StoreError> {
         let mut tx = self.begin_write().await?;
         let (label, message, version) = match outcome {
-            BatchOutcome::Done { model, message } => {
-                ("ok", message.clone(), model.as_ref().map(|m| m.version))
-            }
+            BatchOutcome::Done {
+                message, version, ..
+            } => ("ok", message.clone(), *version),
             BatchOutcome::Failed { message, .. } => ("failed", Some(message.clone()), None),
         };
         let run_id: i64 = sqlx::query_scalar(
@@ -225,26 +241,41 @@ impl Store {
         .await?;
         const BATCH: &str = "scene_id = ? AND region = ? AND done_ms IS NULL AND id <= ?";
         match outcome {
-            BatchOutcome::Done { model, .. } => {
-                if let Some(m) = model {
+            BatchOutcome::Done {
+                models,
+                replace_all,
+                ..
+            } => {
+                if *replace_all {
+                    sqlx::query("DELETE FROM models WHERE scene_id = ?")
+                        .bind(run.scene_id)
+                        .execute(&mut *tx)
+                        .await?;
+                }
+                for m in models {
                     sqlx::query(
                         "INSERT INTO models (scene_id, region, version, format, blob, created_ms)
                          VALUES (?, ?, ?, ?, ?, ?)",
                     )
                     .bind(run.scene_id)
-                    .bind(run.region)
+                    .bind(m.region)
                     .bind(m.version)
                     .bind(&m.format)
                     .bind(&m.blob)
                     .bind(run.finished_ms)
                     .execute(&mut *tx)
                     .await?;
+                    // Keep the newest MODELS_KEPT rows of the region.
                     sqlx::query(
-                        "DELETE FROM models WHERE scene_id = ? AND region = ? AND version <= ?",
+                        "DELETE FROM models WHERE scene_id = ? AND region = ? AND version <
+                           (SELECT MIN(version) FROM (SELECT version FROM models
+                              WHERE scene_id = ? AND region = ? ORDER BY version DESC LIMIT ?))",
                     )
                     .bind(run.scene_id)
-                    .bind(run.region)
-                    .bind(m.version - MODELS_KEPT)
+                    .bind(m.region)
+                    .bind(run.scene_id)
+                    .bind(m.region)
+                    .bind(MODELS_KEPT)
                     .execute(&mut *tx)
                     .await?;
                 }
@@ -305,6 +336,66 @@ impl Store {
                 .fetch_one(&self.pool)
                 .await?,
         )
+    }
+
+    /// The newest model version of a scene (any region).
+    pub async fn latest_scene_version(&self, scene_id: i64) -> Result<Option<i64>, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT MAX(version) FROM models WHERE scene_id = ?")
+                .bind(scene_id)
+                .fetch_one(&self.pool)
+                .await?,
+        )
+    }
+
+    /// A scene's model as stored: per region (the head row included), the newest row whose
+    /// version is at most the newest version of the scene's head row (every row if the scene
+    /// has no head row, e.g. rows of an earlier format), by region.
+    pub async fn scene_model_rows(&self, scene_id: i64) -> Result<Vec<StoredModel>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT m.region, m.version, m.format, m.blob FROM models m
+             WHERE m.scene_id = ?1 AND m.version = (
+               SELECT MAX(version) FROM models
+               WHERE scene_id = m.scene_id AND region = m.region AND version <= COALESCE(
+                 (SELECT MAX(version) FROM models WHERE scene_id = ?1 AND region = -1),
+                 version))
+             ORDER BY m.region",
+        )
+        .bind(scene_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(StoredModel {
+                    region: r.try_get("region")?,
+                    version: r.try_get("version")?,
+                    format: r.try_get("format")?,
+                    blob: r.try_get("blob")?,
+                })
+            })
+            .collect()
+    }
+
+    /// Whether a `rebuild` row of the scene is pending.
+    pub async fn rebuild_pending(&self, scene_id: i64) -> Result<bool, StoreError> {
+        let n: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM training_queue
+             WHERE scene_id = ? AND reason = 'rebuild' AND done_ms IS NULL",
+        )
+        .bind(scene_id)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(n > 0)
+    }
+
+    /// Total bytes of a scene's stored model rows.
+    pub async fn model_bytes(&self, scene_id: i64) -> Result<i64, StoreError> {
+        Ok(sqlx::query_scalar(
+            "SELECT COALESCE(SUM(LENGTH(blob)), 0) FROM models WHERE scene_id = ?",
+        )
+        .bind(scene_id)
+        .fetch_one(&self.pool)
+        .await?)
     }
 
     /// The newest model row of every region of a scene (without blobs), by region.
@@ -451,11 +542,14 @@ mod tests {
 
         let g3 = store.pending_groups().await.unwrap()[0];
         let done = BatchOutcome::Done {
-            model: Some(ModelArtifact {
+            models: vec![ModelArtifact {
+                region: 0,
                 version: 1,
                 format: "test-bytes".into(),
                 blob: vec![1, 2, 3],
-            }),
+            }],
+            replace_all: false,
+            version: Some(1),
             message: None,
         };
         let run = RunRecord {

@@ -172,6 +172,31 @@ impl Store {
         rows.iter().map(trial_from_row).collect()
     }
 
+    /// Up to `limit` trials of a scene with id > `after` whose training-queue row has an id up
+    /// to `max_queue_id`, in id order: a rebuild reads [`Store::trials_queued_up_to`] in
+    /// pages with this.
+    pub async fn trials_queued_page(
+        &self,
+        scene_id: i64,
+        max_queue_id: i64,
+        after: i64,
+        limit: i64,
+    ) -> Result<Vec<StoredTrial>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT t.id, t.scene_id, t.region, t.created_ms, t.body FROM trials t
+             WHERE t.scene_id = ? AND t.id > ? AND EXISTS (
+               SELECT 1 FROM training_queue q WHERE q.trial_id = t.id AND q.id <= ?)
+             ORDER BY t.id LIMIT ?",
+        )
+        .bind(scene_id)
+        .bind(after)
+        .bind(max_queue_id)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(trial_from_row).collect()
+    }
+
     /// The trials with the given ids (any scene), in id order; missing ids are skipped.
     pub async fn trials_by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, StoreError> {
         let mut out = Vec::with_capacity(ids.len());

@@ -5,38 +5,63 @@
 //! Why one learner per scene and not per region: a trial can make its region split
 //! (criterion Γ), and the children inherit the parent's quantizers, so the region tree and the
 //! regions' models change together. The queue is therefore kept per scene (under the root
-//! region's id) and a job learns a batch of the scene's trials; what stays per region is the
-//! expensive part — only the regions a batch touched get their machines re-extracted.
+//! region's id) and a job learns a batch of the scene's trials; what runs per region is the
+//! expensive part — only the regions a batch touched get their machines re-extracted, on a
+//! pool of threads sized to the cores (`training.threads`), and the batch's trials are
+//! validated in parallel the same way.
 //!
-//! A job starts from the published model (a clone: readers keep the old snapshot until the new
-//! one is swapped in), so a crash between two jobs loses nothing: the model row and the
-//! closing of its queue rows are one transaction, and unclosed rows are learnt again.
+//! Storage (DESIGN §9): the trials table is the only copy of the trials. A scene's model is
+//! one *head* row (region [`HEAD_REGION`]: parameters, scaling, region tree, bounded
+//! histories, validation series) and one row per region (quantizers, machines, reward history,
+//! the keys of the trials it learns from), each versioned with the run that wrote it. A batch
+//! writes the head and the rows of the regions it changed, in the transaction that closes its
+//! queue rows; a model is the head plus, per region, the newest row up to the head's version.
+//! A job starts from the published model (a cheap clone: regions are shared handles, and one
+//! is copied only when the batch changes it), reads from the store the trials of the regions
+//! it touches, and drops them again before publishing, so memory holds models, not trials.
 //!
 //! Prequential validation: every arriving trial is predicted by the published model *before*
 //! it is learnt (one-step and long-term, against persistence), which gives the validation error
 //! over time that the dashboard draws without holding out trials the robot paid for. The model
 //! is the one serving when the batch started: mid-batch, the learner's machines are stale.
 //!
-//! Persistence: MessagePack (`rmp-serde`, named fields) rather than JSON — a learner holds
-//! its trials' features, about 2,000 numbers per trial, and MessagePack keeps an f64 in 9
+//! Persistence: MessagePack (`rmp-serde`, named fields) rather than JSON: it keeps an f64 in 9
 //! bytes, exactly, NaN included.
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::{JobError, JobInput, JobOutput, Models, RegionModel, TrainedModel, TrainingJob};
+use super::{
+    JobError, JobInput, JobOutput, Models, StoredModel, TrainedModel, TrainingJob, TrialSource,
+};
 use crate::learning::evaluate::evaluate;
-use crate::learning::learner::{Learner, LearnerParams};
+use crate::learning::learner::{
+    Learner, LearnerHead, LearnerParams, RegionModel, TrialKey, compact,
+};
 use crate::metrics::{Metrics, RegionLabels, SceneLabels};
-use crate::store::SceneRow;
-use crate::trial::Trial;
+use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
+use crate::store::{ModelArtifact, SceneRow};
+use crate::trial::{Pose, Trial};
 
-/// The `format` of the model rows this job writes; a row of any other format is refused at
-/// load time (and relearnt).
-pub const MODEL_FORMAT: &str = "pushlearn-learner-v1+msgpack";
+/// The `format` of a scene's head row.
+pub const HEAD_FORMAT: &str = "pushlearn-scene-v2+msgpack";
+/// The `format` of a region row.
+pub const REGION_FORMAT: &str = "pushlearn-region-v2+msgpack";
+/// The single-row format of earlier versions (the whole learner, every trial's features
+/// included): refused at load time, so its scene is relearnt from the stored trials.
+pub const LEGACY_FORMAT: &str = "pushlearn-learner-v1+msgpack";
+/// The region id a scene's head row is stored under.
+pub const HEAD_REGION: i64 = -1;
 
 /// Validation points the re-anchoring rate is averaged over.
 const REANCHOR_WINDOW: usize = 20;
+/// Reference motor commands a region's share of the action space is measured on.
+const REFERENCE_MOTORS: usize = 4096;
+/// Trials a rebuild reads from the store at a time.
+const REBUILD_PAGE: i64 = 200;
+/// Regions whose trials are read back at a time to re-extract their machines.
+const EXTRACT_CHUNK: usize = 64;
 
 /// One trial predicted before it was learnt.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,10 +77,20 @@ pub struct ValidationPoint {
 }
 
 /// What the service publishes for a scene.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SceneModel {
     pub learner: Learner,
+    /// Compacted past the learner's `history_cap`.
     pub validation: Vec<ValidationPoint>,
+    /// The stored version of each region's row.
+    pub region_versions: BTreeMap<usize, i64>,
+}
+
+/// The head row.
+#[derive(Serialize, Deserialize)]
+struct HeadRow {
+    learner: LearnerHead,
+    validation: Vec<ValidationPoint>,
 }
 
 impl SceneModel {
@@ -63,26 +98,64 @@ impl SceneModel {
         SceneModel {
             learner: Learner::new(params),
             validation: Vec::new(),
+            region_versions: BTreeMap::new(),
         }
     }
 
-    pub fn encode(&self) -> Result<Vec<u8>, rmp_serde::encode::Error> {
-        rmp_serde::to_vec_named(self)
+    /// The head row's bytes.
+    pub fn encode_head(&self) -> Result<Vec<u8>, rmp_serde::encode::Error> {
+        rmp_serde::to_vec_named(&HeadRow {
+            learner: self.learner.head(),
+            validation: self.validation.clone(),
+        })
     }
 
-    pub fn decode(format: &str, blob: &[u8]) -> Result<SceneModel, JobError> {
-        if format != MODEL_FORMAT {
-            return Err(format!("model format {format:?} is not {MODEL_FORMAT:?}").into());
+    /// One region row's bytes.
+    pub fn encode_region(&self, region: usize) -> Result<Vec<u8>, rmp_serde::encode::Error> {
+        let model = self
+            .learner
+            .region(region)
+            .cloned()
+            .unwrap_or_else(RegionModel::default);
+        rmp_serde::to_vec_named(&model)
+    }
+
+    /// Reassembles a model from a scene's newest rows (the head and one row per region).
+    pub fn decode(rows: &[StoredModel]) -> Result<SceneModel, JobError> {
+        let head = rows
+            .iter()
+            .find(|r| r.region == HEAD_REGION)
+            .ok_or("the scene's model has no head row")?;
+        if head.format != HEAD_FORMAT {
+            return Err(format!("model format {:?} is not {HEAD_FORMAT:?}", head.format).into());
         }
-        Ok(rmp_serde::from_slice(blob)?)
+        let head_row: HeadRow = rmp_serde::from_slice(&head.blob)?;
+        let mut regions = Vec::new();
+        let mut region_versions = BTreeMap::new();
+        for r in rows.iter().filter(|r| r.region != HEAD_REGION) {
+            if r.format != REGION_FORMAT {
+                return Err(
+                    format!("region row format {:?} is not {REGION_FORMAT:?}", r.format).into(),
+                );
+            }
+            let id = usize::try_from(r.region).map_err(|_| "negative region id")?;
+            if id >= head_row.learner.tree.len() {
+                continue;
+            }
+            let model: RegionModel = rmp_serde::from_slice(&r.blob)?;
+            regions.push((id, Arc::new(model)));
+            region_versions.insert(id, r.version);
+        }
+        Ok(SceneModel {
+            learner: Learner::from_parts(head_row.learner, regions),
+            validation: head_row.validation,
+            region_versions,
+        })
     }
 
     /// The published model of a scene, if any.
     pub fn of(models: &Models, scene_id: i64) -> Option<&SceneModel> {
-        models
-            .regions
-            .get(&(scene_id, super::ROOT_REGION))
-            .and_then(|s| s.model.downcast_ref::<SceneModel>())
+        models.scene(scene_id).map(|s| s.model.as_ref())
     }
 
     /// The errors of this model's predictions of `trial`, if it can predict it.
@@ -109,15 +182,71 @@ impl SceneModel {
     }
 }
 
+/// Motor commands spread over a scene's action space, if its object is one the simulator
+/// knows (other scenes bound their tree by `max_leaves` only).
+pub fn reference_motors(scene: &SceneRow) -> Option<Vec<Pose>> {
+    let kind: ObjectKind = scene.object_kind.parse().ok()?;
+    let cfg = match scene.settings.get("scene") {
+        Some(v) => serde_json::from_value::<SceneConfig>(v.clone()).ok()?,
+        None => SceneConfig::default(),
+    };
+    Some(ActionSpace::new(kind, &cfg).reference_motors(REFERENCE_MOTORS))
+}
+
+/// Reads back the stored trials `learner` needs for `keys`.
+fn load_resident(
+    learner: &mut Learner,
+    source: &dyn TrialSource,
+    keys: &[TrialKey],
+) -> Result<(), JobError> {
+    if keys.is_empty() {
+        return Ok(());
+    }
+    let ids: Vec<i64> = keys.iter().map(|&k| k as i64).collect();
+    for t in source.by_ids(&ids)? {
+        learner.add_resident(t.id as u64, &t.trial);
+    }
+    Ok(())
+}
+
+/// Runs `f` over `items` on up to `threads` threads, results in order.
+fn par_map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = threads.clamp(1, items.len().max(1));
+    if threads == 1 {
+        return items.iter().map(f).collect();
+    }
+    let chunk = items.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .map(|c| s.spawn(|| c.iter().map(&f).collect::<Vec<R>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("worker thread panicked"))
+            .collect()
+    })
+}
+
 /// The learner's training job.
 pub struct LearnerJob {
     /// Parameters of a scene whose settings name none.
     pub params: LearnerParams,
+    /// Threads a run uses for per-region work (0: one per core).
+    pub threads: usize,
 }
 
 impl LearnerJob {
     pub fn new(params: LearnerParams) -> LearnerJob {
-        LearnerJob { params }
+        LearnerJob { params, threads: 0 }
+    }
+
+    fn threads(&self) -> usize {
+        if self.threads > 0 {
+            self.threads
+        } else {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        }
     }
 
     /// The scene's learner parameters: its `settings.learner` object (any subset of
@@ -130,6 +259,21 @@ impl LearnerJob {
         merge(&mut base, overrides);
         serde_json::from_value(base)
             .map_err(|e| format!("scene {:?}: settings.learner: {e}", scene.name).into())
+    }
+
+    /// Re-extracts the machines of every stale leaf, reading their trials back in chunks.
+    fn rebuild(&self, learner: &mut Learner, source: &dyn TrialSource) -> Result<usize, JobError> {
+        let stale = learner.stale_regions();
+        for chunk in stale.chunks(EXTRACT_CHUNK) {
+            let missing: Vec<TrialKey> = chunk.iter().flat_map(|&r| learner.missing_of(r)).collect();
+            let loaded = !missing.is_empty();
+            load_resident(learner, source, &missing)?;
+            learner.rebuild_parallel(chunk, self.threads())?;
+            if loaded {
+                learner.drop_resident();
+            }
+        }
+        Ok(stale.len())
     }
 }
 
@@ -148,37 +292,93 @@ impl TrainingJob for LearnerJob {
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
         let rebuild = input.items.iter().any(|i| i.reason == "rebuild");
         let retrain = input.items.iter().any(|i| i.reason == "retrain");
-        let published = SceneModel::of(&input.current, input.scene.id);
+        let published = SceneModel::of(&input.current, input.scene.id).filter(|_| !rebuild);
         let mut model = match published {
-            Some(m) if !rebuild => m.clone(),
-            _ => SceneModel::new(self.params_for(&input.scene)?),
+            Some(m) => m.clone(),
+            None => SceneModel::new(self.params_for(&input.scene)?),
         };
+        if !model.learner.has_reference_motors()
+            && let Some(refs) = reference_motors(&input.scene)
+        {
+            model.learner.set_reference_motors(refs);
+        }
+        let source = input.source.as_ref();
+        // Validated against the model the service was serving when the trials arrived, not
+        // the one half-way through this batch (whose machines are stale).
+        if let Some(p) = published {
+            let points = par_map(&input.trials, self.threads(), |t| {
+                p.validation_point(&t.trial)
+            });
+            model.validation.extend(points.into_iter().flatten());
+            compact(&mut model.validation, model.learner.params().history_cap);
+        }
         let mut refused = Vec::new();
-        let count = input.trials.len();
-        for stored in input.trials {
-            // Validated against the model the service was serving when the trial arrived,
-            // not the one half-way through this batch (whose machines are stale).
-            if let Some(p) = published.filter(|_| !rebuild) {
-                model.validation.extend(p.validation_point(&stored.trial));
+        let mut count = 0;
+        let mut learn = |model: &mut SceneModel, trials: Vec<crate::store::StoredTrial>| {
+            for stored in trials {
+                count += 1;
+                let missing = model.learner.missing_trials(&stored.trial.motor_command);
+                load_resident(&mut model.learner, source, &missing)?;
+                // Trials were validated on arrival; one the learner still refuses (its limits
+                // are configurable separately) is reported, not retried forever.
+                if let Err(e) = model.learner.learn_keyed(stored.id as u64, stored.trial) {
+                    if matches!(e, crate::learning::learner::LearnError::NotResident(_)) {
+                        return Err(JobError::from(e));
+                    }
+                    refused.push(format!("trial {}: {e}", stored.id));
+                }
             }
-            // Trials were validated on arrival; one the learner still refuses (its limits
-            // are configurable separately) is reported, not retried forever.
-            if let Err(e) = model.learner.learn(stored.trial) {
-                refused.push(format!("trial {}: {e}", stored.id));
+            Ok::<(), JobError>(())
+        };
+        if rebuild {
+            let mut after = 0;
+            loop {
+                let page = source.queued_page(after, REBUILD_PAGE)?;
+                let Some(last) = page.last() else { break };
+                after = last.id;
+                learn(&mut model, page)?;
+                // Bound memory: the trials of the regions learnt so far are read back when
+                // a region is touched again.
+                model.learner.drop_resident();
             }
+        } else {
+            learn(&mut model, input.trials)?;
         }
         if retrain {
             model.learner.mark_all_stale();
         }
-        let rebuilt = model.learner.rebuild_stale()?;
-        let blob = model.encode()?;
+        let rebuilt = self.rebuild(&mut model.learner, source)?;
+        model.learner.drop_resident();
+        let changed = model.learner.take_changed();
+        let mut rows = Vec::with_capacity(changed.len() + 1);
+        let mut bytes = 0;
+        for &region in &changed {
+            let blob = model.encode_region(region)?;
+            bytes += blob.len();
+            rows.push(ModelArtifact {
+                region: region as i64,
+                version: input.next_version,
+                format: REGION_FORMAT.to_owned(),
+                blob,
+            });
+            model.region_versions.insert(region, input.next_version);
+        }
+        let head = model.encode_head()?;
+        bytes += head.len();
+        rows.push(ModelArtifact {
+            region: HEAD_REGION,
+            version: input.next_version,
+            format: HEAD_FORMAT.to_owned(),
+            blob: head,
+        });
         let mut message = format!(
-            "{} trial(s) learnt{}, {} region(s) re-extracted, {} trials in the learner, {} bytes",
+            "{} trial(s) learnt{}, {} region(s) re-extracted, {} region row(s) written, {} trials in the learner, {} bytes",
             count - refused.len(),
             if rebuild { " from scratch" } else { "" },
             rebuilt,
+            changed.len(),
             model.learner.trials_learnt(),
-            blob.len()
+            bytes
         );
         if !refused.is_empty() {
             message.push_str("; refused: ");
@@ -186,23 +386,23 @@ impl TrainingJob for LearnerJob {
         }
         Ok(JobOutput {
             model: Some(TrainedModel {
-                format: MODEL_FORMAT.to_owned(),
-                blob,
+                rows,
+                replace_all: rebuild,
                 live: Arc::new(model),
             }),
             message: Some(message),
         })
     }
 
-    fn load(&self, format: &str, blob: &[u8]) -> Result<Arc<RegionModel>, JobError> {
-        let model = SceneModel::decode(format, blob)?;
+    fn load(&self, scene: &SceneRow, rows: &[StoredModel]) -> Result<Arc<SceneModel>, JobError> {
+        let mut model = SceneModel::decode(rows)?;
+        if let Some(refs) = reference_motors(scene) {
+            model.learner.set_reference_motors(refs);
+        }
         Ok(Arc::new(model))
     }
 
-    fn observe(&self, scene: &str, model: &RegionModel, metrics: &Metrics) {
-        let Some(model) = model.downcast_ref::<SceneModel>() else {
-            return;
-        };
+    fn observe(&self, scene: &str, model: &SceneModel, metrics: &Metrics) {
         let learner = &model.learner;
         for region in learner.leaves() {
             if let Some(r) = learner.reward(region) {

@@ -6,17 +6,20 @@
 //! `QueueNotifier`. The worker groups pending rows by (scene, region) and runs a group once
 //! it is *due*: no new row arrived for `training.debounce_ms`, or its oldest row waited
 //! `training.max_delay_ms` (so a steady trickle of trials still trains). The job runs on a
-//! blocking thread (`spawn_blocking`), never on the async runtime. Its result — an optional
-//! serialised model — is committed in the same transaction that closes the rows, and only
-//! then is the in-memory model published through the `Snapshot` holder.
+//! blocking thread (`spawn_blocking`), never on the async runtime. Its result — the model rows
+//! it changed (a scene's head row and the rows of the regions the batch touched) — is
+//! committed in the same transaction that closes the rows, and only then is the in-memory model
+//! published through the `Snapshot` holder. A job reads the stored trials it needs through a
+//! [`TrialSource`] (the trials table is the only copy of the trials).
 //!
 //! Failures: a job error or panic is recorded in `training_runs`, the rows stay pending with
 //! an exponential back-off, and after `training.max_attempts` attempts they are closed as
 //! failed (the trials themselves stay stored). On restart every row without `done_ms` is
 //! pending again, so interrupted work resumes by construction.
 //!
-//! One worker task runs the jobs one after another: training is CPU-bound and the target
-//! machine has two cores, one of which should keep serving requests.
+//! One worker task runs the scenes' jobs one after another; inside a job, the per-region work
+//! (machine extraction, validation) runs on a pool of threads sized to the cores
+//! (`LearnerJob::threads`). Predictions never wait for it: they read the published snapshot.
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -28,12 +31,13 @@ use crate::store::{
     BatchOutcome, ModelArtifact, PendingGroup, QueueItem, RunRecord, SceneRow, Store, StoreError,
     StoredTrial, now_ms,
 };
+pub use crate::store::StoredModel;
 
 pub mod learner_job;
 pub mod snapshot;
 
 pub use learner_job::{LearnerJob, SceneModel};
-pub use snapshot::{Models, RegionModel, RegionSnapshot, Snapshot};
+pub use snapshot::{Models, SceneSnapshot, Snapshot};
 
 /// Region id of the root of every scene's region tree. Until the learner splits regions,
 /// every trial is routed here.
@@ -51,18 +55,53 @@ pub struct JobInput {
     /// The trials those rows refer to, in id order (retrain rows refer to none). When a row
     /// asks for a `rebuild`, every trial of the scene queued up to this batch instead.
     pub trials: Vec<StoredTrial>,
-    /// The version a model produced by this job will get.
+    /// The version a model produced by this job will get (its rows carry it).
     pub next_version: i64,
     /// The models published when the job started (for warm starts).
     pub current: Arc<Models>,
+    /// The scene's stored trials, for what the job does not hold in memory.
+    pub source: Arc<dyn TrialSource>,
 }
 
-/// A model the job trained: the bytes to persist and the live value to publish.
+/// Stored trials, read from a blocking thread.
+pub trait TrialSource: Send + Sync {
+    /// The trials with these ids, in id order.
+    fn by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, JobError>;
+    /// For a rebuild: up to `limit` trials with id > `after` that the batch's queue covers,
+    /// in id order.
+    fn queued_page(&self, after: i64, limit: i64) -> Result<Vec<StoredTrial>, JobError>;
+}
+
+/// A [`TrialSource`] over the store, blocking on the runtime it was made on.
+struct StoreSource {
+    store: Store,
+    runtime: tokio::runtime::Handle,
+    scene_id: i64,
+    max_queue_id: i64,
+}
+
+impl TrialSource for StoreSource {
+    fn by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, JobError> {
+        Ok(self.runtime.block_on(self.store.trials_by_ids(ids))?)
+    }
+
+    fn queued_page(&self, after: i64, limit: i64) -> Result<Vec<StoredTrial>, JobError> {
+        Ok(self.runtime.block_on(self.store.trials_queued_page(
+            self.scene_id,
+            self.max_queue_id,
+            after,
+            limit,
+        ))?)
+    }
+}
+
+/// A model the job trained: the rows to persist and the live value to publish.
 pub struct TrainedModel {
-    /// What `blob` holds, e.g. `pushlearn-region-v1+json`.
-    pub format: String,
-    pub blob: Vec<u8>,
-    pub live: Arc<RegionModel>,
+    /// The rows this run changed (each with its region, this run's version and a format).
+    pub rows: Vec<ModelArtifact>,
+    /// The rows replace every stored row of the scene (a rebuild from scratch).
+    pub replace_all: bool,
+    pub live: Arc<SceneModel>,
 }
 
 #[derive(Default)]
@@ -78,14 +117,15 @@ pub type JobError = Box<dyn std::error::Error + Send + Sync>;
 pub trait TrainingJob: Send + Sync + 'static {
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError>;
 
-    /// Turns a stored model row back into the live model (at start-up). An error makes the
-    /// service relearn the scene from its stored trials.
-    fn load(&self, format: &str, _blob: &[u8]) -> Result<Arc<RegionModel>, JobError> {
-        Err(format!("this job cannot load models of format {format:?}").into())
+    /// Turns a scene's newest stored rows (a head row and region rows) back into the live
+    /// model (at start-up). An error makes the service relearn the scene from its trials.
+    fn load(&self, _scene: &SceneRow, rows: &[StoredModel]) -> Result<Arc<SceneModel>, JobError> {
+        let formats: Vec<&str> = rows.iter().map(|r| r.format.as_str()).collect();
+        Err(format!("this job cannot load models of formats {formats:?}").into())
     }
 
     /// Called after a model was published, to update the job's own metrics.
-    fn observe(&self, _scene: &str, _model: &RegionModel, _metrics: &Metrics) {}
+    fn observe(&self, _scene: &str, _model: &SceneModel, _metrics: &Metrics) {}
 }
 
 impl<F> TrainingJob for F
@@ -98,8 +138,9 @@ where
 }
 
 /// Publishes the newest stored model of every scene (at start-up, before the service is
-/// ready). A model that does not load is reported, counted, and its scene queued for a
-/// rebuild from the stored trials, so a corrupt or outdated row never stops the service.
+/// ready). A model that does not load (a corrupt row, or a format of an earlier version) is
+/// reported, counted, and its scene queued for a rebuild from the stored trials, so it never
+/// stops the service.
 pub async fn load_published(
     store: &Store,
     job: &dyn TrainingJob,
@@ -107,32 +148,35 @@ pub async fn load_published(
     metrics: &Metrics,
 ) -> Result<(), StoreError> {
     for scene in store.list_scenes().await? {
-        for row in store.latest_models(scene.id).await? {
-            let Some((format, blob)) = store.model_blob(scene.id, row.region, row.version).await?
-            else {
-                continue;
-            };
-            match job.load(&format, &blob) {
-                Ok(live) => {
-                    job.observe(&scene.name, live.as_ref(), metrics);
-                    let snapshot = RegionSnapshot {
-                        version: row.version,
-                        model: live,
-                    };
-                    models.update(|m| m.with_region(scene.id, row.region, snapshot.clone()));
-                    metrics
-                        .model_version
-                        .get_or_create(&RegionLabels {
-                            scene: scene.name.clone(),
-                            region: row.region.to_string(),
-                        })
-                        .set(row.version);
-                }
-                Err(e) => {
-                    tracing::error!(scene = %scene.name, region = row.region, version = row.version,
-                        error = %e, "stored model does not load; relearning the scene from its trials");
-                    metrics.model_load_failures.inc();
-                    store.enqueue(scene.id, row.region, "rebuild").await?;
+        models.update(|m| m.with_scene_row(scene.clone()));
+        let rows = store.scene_model_rows(scene.id).await?;
+        if rows.is_empty() {
+            continue;
+        }
+        let version = rows.iter().map(|r| r.version).max().unwrap_or(0);
+        match job.load(&scene, &rows) {
+            Ok(live) => {
+                drop(rows);
+                job.observe(&scene.name, live.as_ref(), metrics);
+                let snapshot = SceneSnapshot {
+                    version,
+                    model: live,
+                };
+                models.update(|m| m.with_scene(scene.id, snapshot.clone()));
+                metrics
+                    .model_version
+                    .get_or_create(&RegionLabels {
+                        scene: scene.name.clone(),
+                        region: ROOT_REGION.to_string(),
+                    })
+                    .set(version);
+            }
+            Err(e) => {
+                tracing::error!(scene = %scene.name, version, error = %e,
+                    "stored model does not load; relearning the scene from its trials");
+                metrics.model_load_failures.inc();
+                if !store.rebuild_pending(scene.id).await? {
+                    store.enqueue(scene.id, ROOT_REGION, "rebuild").await?;
                 }
             }
         }
@@ -262,7 +306,7 @@ impl Worker {
         };
         let next_version = self
             .store
-            .latest_model_version(g.scene_id, g.region)
+            .latest_scene_version(g.scene_id)
             .await?
             .unwrap_or(0)
             + 1;
@@ -274,6 +318,12 @@ impl Worker {
             trials,
             next_version,
             current: self.models.load(),
+            source: Arc::new(StoreSource {
+                store: self.store.clone(),
+                runtime: tokio::runtime::Handle::current(),
+                scene_id: g.scene_id,
+                max_queue_id: max_id,
+            }),
         };
         let started_ms = now_ms();
         let clock = Instant::now();
@@ -296,20 +346,25 @@ impl Worker {
         };
         let (outcome, live) = match result {
             Ok(Ok(out)) => {
-                let (artifact, live) = match out.model {
+                let (rows, replace_all, live) = match out.model {
                     Some(m) => (
-                        Some(ModelArtifact {
-                            version: next_version,
-                            format: m.format,
-                            blob: m.blob,
-                        }),
+                        m.rows
+                            .into_iter()
+                            .map(|r| ModelArtifact {
+                                version: next_version,
+                                ..r
+                            })
+                            .collect(),
+                        m.replace_all,
                         Some(m.live),
                     ),
-                    None => (None, None),
+                    None => (Vec::new(), false, None),
                 };
                 (
                     BatchOutcome::Done {
-                        model: artifact,
+                        models: rows,
+                        replace_all,
+                        version: live.as_ref().map(|_| next_version),
                         message: out.message,
                     },
                     live,
@@ -340,12 +395,12 @@ impl Worker {
         // Publish only after the commit: a reader never sees a model that is not durable.
         if let Some(live) = live {
             self.job.observe(&scene_name, live.as_ref(), &self.metrics);
-            let snapshot = RegionSnapshot {
+            let snapshot = SceneSnapshot {
                 version: next_version,
                 model: live,
             };
             self.models
-                .update(|m| m.with_region(g.scene_id, g.region, snapshot.clone()));
+                .update(|m| m.with_scene(g.scene_id, snapshot.clone()));
             self.metrics
                 .model_version
                 .get_or_create(&RegionLabels {

@@ -5,11 +5,13 @@
 //! cheaper guard) and keep a consistent view for as long as they hold it; the training worker
 //! builds the next value off to the side and swaps it in atomically. Writers are serialised
 //! by `update`'s read-copy-update loop, so two publishers never lose each other's change.
-use std::any::Any;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use arc_swap::ArcSwap;
+
+use super::learner_job::SceneModel;
+use crate::store::SceneRow;
 
 /// A value published atomically and read lock-free.
 pub struct Snapshot<T> {
@@ -46,83 +48,96 @@ impl<T: Default> Default for Snapshot<T> {
     }
 }
 
-/// The in-memory model of one region, as the learner builds it. Type-erased here so that the
-/// service framework does not depend on the learner; the learner downcasts
-/// (`model.downcast_ref::<ItsType>()`). When the learner lands, this alias can become its
-/// concrete type without touching the worker.
-pub type RegionModel = dyn Any + Send + Sync;
-
-/// One region's published model.
+/// One scene's published model: the learner (its regions behind shared handles) and what the
+/// service keeps beside it.
 #[derive(Clone)]
-pub struct RegionSnapshot {
-    /// The version stored in the `models` table with it.
+pub struct SceneSnapshot {
+    /// The scene model's version: the version of its head row in the `models` table, bumped
+    /// by every training run that produced a model.
     pub version: i64,
-    pub model: Arc<RegionModel>,
+    pub model: Arc<SceneModel>,
 }
 
-impl std::fmt::Debug for RegionSnapshot {
+impl std::fmt::Debug for SceneSnapshot {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RegionSnapshot")
+        f.debug_struct("SceneSnapshot")
             .field("version", &self.version)
             .finish_non_exhaustive()
     }
 }
 
-/// Every published model, by (scene id, region id). `generation` counts publications, so a
-/// reader can tell two snapshots apart cheaply.
+/// Everything published: each scene's model by scene id, and the scene rows by name (so that
+/// a request resolves its scene without a database round trip; scene rows do not change once
+/// created). `generation` counts publications, so a reader can tell two snapshots apart
+/// cheaply.
 #[derive(Clone, Debug, Default)]
 pub struct Models {
     pub generation: u64,
-    pub regions: BTreeMap<(i64, i64), RegionSnapshot>,
+    pub scenes: BTreeMap<i64, SceneSnapshot>,
+    pub scene_rows: BTreeMap<String, Arc<SceneRow>>,
 }
 
 impl Models {
-    /// A copy with one region's model replaced.
-    pub fn with_region(&self, scene_id: i64, region: i64, snapshot: RegionSnapshot) -> Models {
+    /// A copy with one scene's model replaced.
+    pub fn with_scene(&self, scene_id: i64, snapshot: SceneSnapshot) -> Models {
         let mut next = self.clone();
         next.generation += 1;
-        next.regions.insert((scene_id, region), snapshot);
+        next.scenes.insert(scene_id, snapshot);
         next
     }
 
-    pub fn region(&self, scene_id: i64, region: i64) -> Option<&RegionSnapshot> {
-        self.regions.get(&(scene_id, region))
+    /// A copy that caches a scene row.
+    pub fn with_scene_row(&self, row: SceneRow) -> Models {
+        let mut next = self.clone();
+        next.scene_rows.insert(row.name.clone(), Arc::new(row));
+        next
     }
 
-    /// (region, version) of every published model of a scene, by region.
+    pub fn scene(&self, scene_id: i64) -> Option<&SceneSnapshot> {
+        self.scenes.get(&scene_id)
+    }
+
+    pub fn scene_row(&self, name: &str) -> Option<&Arc<SceneRow>> {
+        self.scene_rows.get(name)
+    }
+
+    /// (region, version) of every stored region model of a scene, by region.
     pub fn versions(&self, scene_id: i64) -> Vec<(i64, i64)> {
-        self.regions
-            .range((scene_id, i64::MIN)..=(scene_id, i64::MAX))
-            .map(|(&(_, region), s)| (region, s.version))
-            .collect()
+        self.scenes.get(&scene_id).map_or_else(Vec::new, |s| {
+            s.model
+                .region_versions
+                .iter()
+                .map(|(&r, &v)| (r as i64, v))
+                .collect()
+        })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learning::learner::LearnerParams;
+
+    fn snapshot(version: i64) -> SceneSnapshot {
+        let mut model = SceneModel::new(LearnerParams::default());
+        model.region_versions.insert(0, version);
+        SceneSnapshot {
+            version,
+            model: Arc::new(model),
+        }
+    }
 
     #[test]
     fn readers_keep_their_view_while_writers_publish() {
         let holder = Snapshot::new(Models::default());
         let before = holder.load();
-        holder.update(|m| {
-            m.with_region(
-                1,
-                0,
-                RegionSnapshot {
-                    version: 3,
-                    model: Arc::new(42u32),
-                },
-            )
-        });
-        assert!(before.regions.is_empty());
+        holder.update(|m| m.with_scene(1, snapshot(3)));
+        assert!(before.scenes.is_empty());
         let after = holder.load();
         assert_eq!(after.generation, 1);
         assert_eq!(after.versions(1), vec![(0, 3)]);
         assert!(after.versions(2).is_empty());
-        let model = &after.region(1, 0).unwrap().model;
-        assert_eq!(model.downcast_ref::<u32>(), Some(&42));
+        assert_eq!(after.scene(1).unwrap().version, 3);
     }
 
     #[test]
@@ -133,16 +148,7 @@ mod tests {
                 let holder = holder.clone();
                 std::thread::spawn(move || {
                     for r in 0..50 {
-                        holder.update(|m| {
-                            m.with_region(
-                                t,
-                                r,
-                                RegionSnapshot {
-                                    version: 1,
-                                    model: Arc::new(()),
-                                },
-                            )
-                        });
+                        holder.update(|m| m.with_scene(t * 100 + r, snapshot(1)));
                     }
                 })
             })
@@ -151,7 +157,7 @@ mod tests {
             t.join().unwrap();
         }
         let m = holder.load();
-        assert_eq!(m.regions.len(), 200);
+        assert_eq!(m.scenes.len(), 200);
         assert_eq!(m.generation, 200);
     }
 }
