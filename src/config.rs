@@ -45,6 +45,10 @@ pub struct ServerConfig {
     pub db_max_connections: u32,
     #[serde(default = "default_busy_timeout_ms")]
     pub db_busy_timeout_ms: u64,
+    /// Largest size of the database file, MiB (0: no limit but the disk's). Past it, writes
+    /// fail like on a full disk: new trials are refused with 503 `store_unavailable`.
+    #[serde(default)]
+    pub db_max_size_mib: u64,
 }
 
 fn default_busy_timeout_ms() -> u64 {

@@ -57,6 +57,9 @@ enum Check {
     /// Writers posting trials and readers asking for predictions for a fixed time; prints
     /// requests/s and latency percentiles per route.
     Load(pushlearn::cli::load::LoadArgs),
+    /// The robot against the service for N trials; prints over time trials learnt/s, bytes
+    /// written per learnt trial, store size, RSS and one-step prediction p99.
+    Soak(pushlearn::cli::soak::SoakArgs),
 }
 
 #[derive(Subcommand)]
@@ -98,6 +101,7 @@ fn main() -> anyhow::Result<()> {
         Command::Import(args) => pushlearn::cli::transfer::run_import(&args),
         Command::Check { which } => match which {
             Check::Load(args) => pushlearn::cli::load::run(&args),
+            Check::Soak(args) => pushlearn::cli::soak::run(&args),
         },
     }
 }

@@ -264,3 +264,48 @@ async fn export_import_round_trip_is_idempotent_and_reports_bad_lines() {
     a.stop().await;
     b.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_store_refuses_new_trials_with_503_and_keeps_every_acknowledged_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = test_config(dir.path());
+    // A 1 MiB store fills after a few thousand small trials: the same SQLITE_FULL as a full
+    // disk.
+    config.server.db_max_size_mib = 1;
+    let svc = TestService::start(config).await;
+    let mut acked = Vec::new();
+    let mut refused = None;
+    for k in 0..20_000 {
+        let r = svc
+            .post("/v1/scenes/default/trials", &trial(40, k as f64 * 1e-3))
+            .await;
+        match r.status().as_u16() {
+            201 => acked.push(r.json::<Value>().await.unwrap()["id"].as_i64().unwrap()),
+            503 => {
+                assert!(r.headers().contains_key("retry-after"));
+                refused = Some(r.json::<Value>().await.unwrap());
+                break;
+            }
+            s => panic!("unexpected status {s}: {}", r.text().await.unwrap()),
+        }
+    }
+    let refused = refused.expect("the store never filled up");
+    assert_eq!(refused["error"]["code"], "store_unavailable", "{refused}");
+    assert!(acked.len() > 10, "{}", acked.len());
+    // Reads still work, and every acknowledged trial is stored.
+    let stored = stored_trials(&svc).await;
+    assert_eq!(stored.len(), acked.len());
+    assert_eq!(
+        svc.get_json("/v1/scenes/default").await["trials"],
+        acked.len()
+    );
+    svc.stop().await;
+    // After a restart without the limit, nothing acknowledged is missing and writes go on.
+    let mut config = test_config(dir.path());
+    config.server.db_max_size_mib = 0;
+    let svc = TestService::start(config).await;
+    assert_eq!(stored_trials(&svc).await.len(), acked.len());
+    let r = svc.post("/v1/scenes/default/trials", &trial(40, 0.5)).await;
+    assert_eq!(r.status(), 201);
+    svc.stop().await;
+}

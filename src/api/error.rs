@@ -17,6 +17,7 @@
 //! | 422 | `no_action_space` | `actions/next` on a scene whose object kind has no known action space |
 //! | 503 | `no_model` | a prediction or machine while the scene or region has no model yet (`Retry-After`) |
 //! | 503 | `not_ready`, `timeout` | start-up not finished; request over `server.request_timeout_ms` |
+//! | 503 | `store_unavailable` | the store takes no writes: disk full, `db_max_size_mib` reached, read-only or failing file (`Retry-After`; nothing was stored) |
 //! | 500 | `internal` | a database failure (logged; never caused by input) |
 use axum::Json;
 use axum::http::StatusCode;
@@ -102,6 +103,17 @@ impl From<StoreError> for ApiError {
                 format!("scene {name:?} already exists"),
             )
             .with_field("name"),
+            e if e.is_unwritable() => {
+                tracing::error!(error = %e, "the store refuses writes");
+                ApiError::new(
+                    StatusCode::SERVICE_UNAVAILABLE,
+                    "store_unavailable",
+                    format!(
+                        "the store cannot take writes ({e}); nothing was stored, retry later"
+                    ),
+                )
+                .with_retry_after(30)
+            }
             other => ApiError::internal(other),
         }
     }

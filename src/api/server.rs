@@ -86,6 +86,7 @@ impl Service {
                 max_connections: config.server.db_max_connections,
                 default_object_kind: config.scenes.default_object_kind.clone(),
                 busy_timeout: Duration::from_millis(config.server.db_busy_timeout_ms),
+                max_size_bytes: config.server.db_max_size_mib.saturating_mul(1 << 20),
             },
         )
         .await?;

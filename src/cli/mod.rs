@@ -12,4 +12,5 @@ pub mod quantize;
 pub mod robot;
 pub mod serve;
 pub mod sim;
+pub mod soak;
 pub mod transfer;

@@ -67,6 +67,28 @@ pub enum StoreError {
     Locked { path: PathBuf, waited_ms: u64 },
 }
 
+impl StoreError {
+    /// The store cannot take writes now: a full disk or size limit (SQLITE_FULL), a read-only
+    /// or vanished file (SQLITE_READONLY, SQLITE_CANTOPEN), an I/O error (SQLITE_IOERR).
+    /// Nothing half-written stays behind (the transaction rolled back); the service refuses new
+    /// work with 503 until the condition clears.
+    pub fn is_unwritable(&self) -> bool {
+        let db = match self {
+            StoreError::Db(e) => e,
+            StoreError::Migrate(sqlx::migrate::MigrateError::Execute(e)) => e,
+            _ => return false,
+        };
+        match db {
+            sqlx::Error::Io(_) => true,
+            sqlx::Error::Database(d) => d
+                .code()
+                .and_then(|c| c.parse::<i32>().ok())
+                .is_some_and(|c| matches!(c & 0xff, 8 | 10 | 13 | 14)),
+            _ => false,
+        }
+    }
+}
+
 /// SQLITE_BUSY and its extended codes (BUSY_RECOVERY, BUSY_SNAPSHOT, BUSY_TIMEOUT): another
 /// connection held the lock for longer than the busy timeout.
 fn is_busy(e: &sqlx::Error) -> bool {
@@ -86,6 +108,8 @@ pub struct StoreOptions {
     pub default_object_kind: String,
     /// How long a statement waits for another connection's lock before failing.
     pub busy_timeout: Duration,
+    /// Largest database file (`PRAGMA max_page_count`); 0 for no limit.
+    pub max_size_bytes: u64,
 }
 
 /// Milliseconds since the Unix epoch, the time unit of every table.
@@ -118,6 +142,7 @@ impl Store {
                 max_connections,
                 default_object_kind: default_object_kind.to_owned(),
                 busy_timeout: Duration::from_secs(10),
+                max_size_bytes: 0,
             },
         )
         .await
@@ -152,7 +177,7 @@ impl Store {
                 StoreError::Db(e)
             }
         };
-        let connect = SqliteConnectOptions::new()
+        let mut connect = SqliteConnectOptions::new()
             .filename(&path)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
@@ -160,6 +185,11 @@ impl Store {
             .synchronous(SqliteSynchronous::Full)
             .foreign_keys(true)
             .busy_timeout(busy_timeout);
+        if options.max_size_bytes > 0 {
+            // The default page size; a limit below what the file holds fails writes at once.
+            let pages = (options.max_size_bytes / 4096).max(1);
+            connect = connect.pragma("max_page_count", pages.to_string());
+        }
         let pool = SqlitePoolOptions::new()
             .max_connections(options.max_connections)
             .connect_with(connect)

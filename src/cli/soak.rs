@@ -1,0 +1,466 @@
+//! `pushlearn check soak`: the robot against a running service for many trials, and what the
+//! service does over time (DESIGN §9: "memory, bytes written per trial and learning rate stay
+//! flat as trials accumulate").
+//!
+//! `--robots` robot tasks run the loop of `pushlearn robot` (ask `actions/next`, simulate the
+//! push with rapier, post the trial; wait while more than `--max-pending` trials are queued),
+//! and one task sends one-step predictions (`predict/step`, a prefix of a recently simulated
+//! trial) at `--predict-rate` per second. Every `--every` seconds a row is printed:
+//!
+//! - trials learnt (the scene's `trials_learnt`) and the learning rate over the interval;
+//! - bytes the server process wrote to storage per trial learnt over the interval
+//!   (`write_bytes` of `/proc/PID/io`: database, WAL and checkpoints together), with `--pid`;
+//! - the store's size (database + WAL files, with `--data-dir`) and its ratio to the trials'
+//!   own JSON (the bytes of the trial bodies posted by this run plus, at the start, the trials
+//!   already stored, counted at this run's mean trial size);
+//! - the server's resident memory (`VmRSS`, with `--pid`);
+//! - the one-step prediction latency p50/p99 over the interval, and 503 `no_model` answers.
+//!
+//! The run ends when the scene has learnt `--trials` trials more than at the start (or after
+//! `--max-seconds`), then prints a summary. The exit status is 1 if a request failed other than
+//! with a documented answer.
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use hdrhistogram::Histogram;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use serde_json::{Value, json};
+use tokio::sync::Mutex;
+
+use super::client::{ApiClient, path_segment};
+use crate::sim::{ObjectKind, SceneConfig, Simulator};
+use crate::trial::{Action, Trial};
+
+#[derive(Args, Debug, Clone)]
+pub struct SoakArgs {
+    /// Base URL of the service, e.g. http://127.0.0.1:8080.
+    #[arg(long, value_name = "URL")]
+    pub server: String,
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+    /// Trials to have learnt (beyond those learnt at the start).
+    #[arg(long, default_value_t = 2000)]
+    pub trials: u64,
+    /// Robot tasks posting trials.
+    #[arg(long, default_value_t = 2)]
+    pub robots: usize,
+    /// Probability of a random push (default: the service's); 1 is online learning.
+    #[arg(long)]
+    pub epsilon: Option<f64>,
+    /// A robot waits while more than this many trials are queued for training.
+    #[arg(long, default_value_t = 30)]
+    pub max_pending: i64,
+    /// One-step predictions sent per second.
+    #[arg(long, default_value_t = 20.0)]
+    pub predict_rate: f64,
+    /// Seconds between report rows.
+    #[arg(long, default_value_t = 30)]
+    pub every: u64,
+    /// Give up after this many seconds (0: never).
+    #[arg(long, default_value_t = 0)]
+    pub max_seconds: u64,
+    /// Pid of a local server process: its resident memory and bytes written.
+    #[arg(long)]
+    pub pid: Option<u32>,
+    /// The server's data directory: the store's size.
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+    /// Bearer token (role `write`).
+    #[arg(long, env = "PUSHLEARN_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print the rows and the summary as JSON lines instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One report row.
+#[derive(Clone, Debug, Serialize)]
+pub struct SoakRow {
+    pub seconds: f64,
+    pub trials_learnt: i64,
+    pub learnt_per_s: f64,
+    pub bytes_written_per_trial: Option<f64>,
+    pub store_mib: Option<f64>,
+    pub store_over_json: Option<f64>,
+    pub rss_mib: Option<f64>,
+    pub predict_p50_ms: Option<f64>,
+    pub predict_p99_ms: Option<f64>,
+    pub predictions: u64,
+    pub no_model: u64,
+    pub queue_pending: i64,
+    pub regions: i64,
+    pub load_avg: Option<f64>,
+}
+
+#[derive(Default)]
+struct Shared {
+    latencies: Option<Histogram<u64>>,
+    no_model: u64,
+    errors: Vec<String>,
+    json_bytes: u64,
+    posted: u64,
+    recent: Vec<Trial>,
+}
+
+fn proc_field(pid: u32, file: &str, name: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/{file}")).ok()?;
+    text.lines()
+        .find(|l| l.starts_with(name))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+}
+
+fn store_bytes(dir: &std::path::Path) -> Option<u64> {
+    let db = dir.join(crate::store::DB_FILE);
+    let size = |p: PathBuf| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let main = std::fs::metadata(&db).ok()?.len();
+    let mut wal = db.clone().into_os_string();
+    wal.push("-wal");
+    Some(main + size(PathBuf::from(wal)))
+}
+
+fn load_avg() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+async fn scene_json(client: &ApiClient, path: &str) -> anyhow::Result<Value> {
+    let reply = client.get(path).await?;
+    anyhow::ensure!(
+        reply.is_success(),
+        "GET {path}: {}",
+        reply.describe_error()
+    );
+    Ok(reply.body)
+}
+
+/// Runs the soak; returns the rows.
+pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
+    anyhow::ensure!(args.robots > 0, "--robots must be at least 1");
+    anyhow::ensure!(args.every > 0, "--every must be positive");
+    let client = Arc::new(ApiClient::new(&args.server, args.token.clone())?);
+    let scene_path = format!("/v1/scenes/{}", path_segment(&args.scene));
+    let scene = scene_json(&client, &scene_path)
+        .await
+        .with_context(|| format!("is the service at {} running?", args.server))?;
+    let kind: ObjectKind = scene["object_kind"]
+        .as_str()
+        .unwrap_or_default()
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.scene))?;
+    let start_learnt = scene["trials_learnt"].as_i64().unwrap_or(0);
+    let start_stored = scene["trials"].as_i64().unwrap_or(0) as u64;
+    let target = start_learnt + args.trials as i64;
+    let sim = Simulator::new(kind, SceneConfig::default());
+    let shared = Arc::new(Mutex::new(Shared {
+        latencies: Some(Histogram::new_with_bounds(1, 60_000_000, 3)?),
+        ..Shared::default()
+    }));
+    let stop = Arc::new(AtomicBool::new(false));
+    let run_id = format!("soak-{}-{}", args.seed, crate::store::now_ms());
+    let counter = Arc::new(AtomicU64::new(0));
+    let mut tasks = Vec::new();
+    let mut next_body = json!({});
+    if let Some(e) = args.epsilon {
+        next_body["epsilon"] = json!(e);
+    }
+    let next_body = serde_json::to_vec(&next_body)?;
+    for r in 0..args.robots {
+        let (client, shared, stop, sim, counter) = (
+            client.clone(),
+            shared.clone(),
+            stop.clone(),
+            sim.clone(),
+            counter.clone(),
+        );
+        let (scene_path, run_id, next_body) = (scene_path.clone(), run_id.clone(), next_body.clone());
+        let max_pending = args.max_pending;
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(r as u64));
+        tasks.push(tokio::spawn(async move {
+            while !stop.load(Ordering::Relaxed) {
+                let scene = scene_json(&client, &scene_path).await?;
+                if scene["queue_pending"].as_i64().unwrap_or(0) > max_pending {
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+                let i = counter.fetch_add(1, Ordering::Relaxed);
+                let key = format!("{run_id}-{i}");
+                let reply = client
+                    .post_idempotent(&format!("{scene_path}/actions/next"), &next_body, &key, 8)
+                    .await?;
+                anyhow::ensure!(
+                    reply.is_success(),
+                    "actions/next: {}",
+                    reply.describe_error()
+                );
+                let action: Action = serde_json::from_value(reply.body["action"].clone())
+                    .context("actions/next: unexpected reply")?;
+                let seed: u64 = rng.random();
+                let s = sim.clone();
+                let trial = tokio::task::spawn_blocking(move || s.try_run(&action, seed))
+                    .await
+                    .context("the simulation panicked")?
+                    .map_err(|e| anyhow::anyhow!("the service chose a refused action: {e}"))?;
+                let body = serde_json::to_vec(&trial)?;
+                let len = body.len() as u64;
+                let reply = client
+                    .post_idempotent(&format!("{scene_path}/trials"), &body, &key, 8)
+                    .await?;
+                let mut sh = shared.lock().await;
+                if reply.is_success() {
+                    sh.json_bytes += len;
+                    sh.posted += 1;
+                    if sh.recent.len() >= 64 {
+                        let k = (i as usize) % 64;
+                        sh.recent[k] = trial;
+                    } else {
+                        sh.recent.push(trial);
+                    }
+                } else {
+                    sh.errors
+                        .push(format!("POST trial: {}", reply.describe_error()));
+                    if sh.errors.len() > 20 {
+                        anyhow::bail!("too many refused trials: {:?}", sh.errors);
+                    }
+                }
+            }
+            Ok::<(), anyhow::Error>(())
+        }));
+    }
+    // The predictor.
+    {
+        let (client, shared, stop) = (client.clone(), shared.clone(), stop.clone());
+        let path = format!("{scene_path}/predict/step");
+        let period = Duration::from_secs_f64(1.0 / args.predict_rate.max(0.01));
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ 0x50A4);
+        tasks.push(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(period);
+            while !stop.load(Ordering::Relaxed) {
+                tick.tick().await;
+                let body = {
+                    let sh = shared.lock().await;
+                    if sh.recent.is_empty() {
+                        continue;
+                    }
+                    let t = &sh.recent[rng.random_range(0..sh.recent.len())];
+                    if t.steps.len() < 3 {
+                        continue;
+                    }
+                    let k = rng.random_range(2..t.steps.len());
+                    serde_json::to_vec(&json!({
+                        "motor_command": t.motor_command,
+                        "steps": &t.steps[..k],
+                    }))?
+                };
+                let started = Instant::now();
+                let reply = client.post_body(&path, body).await;
+                let micros = started.elapsed().as_micros() as u64;
+                let mut sh = shared.lock().await;
+                match reply {
+                    Ok(r) if r.is_success() => {
+                        if let Some(h) = sh.latencies.as_mut() {
+                            h.saturating_record(micros.max(1));
+                        }
+                    }
+                    Ok(r) if r.status == 503 && r.error_code() == "no_model" => sh.no_model += 1,
+                    Ok(r) => sh.errors.push(format!("predict/step: {}", r.describe_error())),
+                    Err(e) => sh.errors.push(format!("predict/step: {e}")),
+                }
+            }
+            Ok::<(), anyhow::Error>(())
+        }));
+    }
+
+    let started = Instant::now();
+    let mut rows = Vec::new();
+    let mut last_learnt = start_learnt;
+    let mut last_t = 0.0;
+    let mut last_written = args
+        .pid
+        .and_then(|p| proc_field(p, "io", "write_bytes:"));
+    let mut tick = tokio::time::interval(Duration::from_secs(args.every));
+    tick.tick().await;
+    if !args.json {
+        println!(
+            "{:>7} {:>8} {:>9} {:>12} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
+            "seconds",
+            "learnt",
+            "learnt/s",
+            "bytes/trial",
+            "store MiB",
+            "store/J",
+            "RSS MiB",
+            "p50 ms",
+            "p99 ms",
+            "503",
+            "pending",
+            "leaves",
+            "load"
+        );
+    }
+    let mut failed = None;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = tokio::time::sleep(Duration::from_millis(500)) => {
+                if tasks.iter().any(|t| t.is_finished()) {
+                    failed = Some("a task stopped");
+                } else {
+                    continue;
+                }
+            }
+        }
+        let t = started.elapsed().as_secs_f64();
+        let scene = scene_json(&client, &scene_path).await?;
+        let learnt = scene["trials_learnt"].as_i64().unwrap_or(0);
+        let written = args
+            .pid
+            .and_then(|p| proc_field(p, "io", "write_bytes:"));
+        let d_learnt = learnt - last_learnt;
+        let bytes_written_per_trial = match (written, last_written) {
+            (Some(w), Some(l)) if d_learnt > 0 => Some((w - l) as f64 / d_learnt as f64),
+            _ => None,
+        };
+        let (p50, p99, n, no_model, json_bytes, posted) = {
+            let mut sh = shared.lock().await;
+            let h = sh.latencies.as_mut().expect("histogram");
+            let out = if h.is_empty() {
+                (None, None, 0)
+            } else {
+                (
+                    Some(h.value_at_quantile(0.5) as f64 / 1000.0),
+                    Some(h.value_at_quantile(0.99) as f64 / 1000.0),
+                    h.len(),
+                )
+            };
+            h.reset();
+            let nm = std::mem::take(&mut sh.no_model);
+            (out.0, out.1, out.2, nm, sh.json_bytes, sh.posted)
+        };
+        let store = args.data_dir.as_deref().and_then(store_bytes);
+        // The trials stored before this run are counted at this run's mean trial size.
+        let json_total = if posted > 0 {
+            json_bytes as f64 * (posted + start_stored) as f64 / posted as f64
+        } else {
+            0.0
+        };
+        let row = SoakRow {
+            seconds: t,
+            trials_learnt: learnt,
+            learnt_per_s: d_learnt as f64 / (t - last_t).max(1e-9),
+            bytes_written_per_trial,
+            store_mib: store.map(|b| b as f64 / (1 << 20) as f64),
+            store_over_json: store
+                .filter(|_| json_total > 0.0)
+                .map(|b| b as f64 / json_total),
+            rss_mib: args
+                .pid
+                .and_then(|p| proc_field(p, "status", "VmRSS:"))
+                .map(|kb| kb as f64 / 1024.0),
+            predict_p50_ms: p50,
+            predict_p99_ms: p99,
+            predictions: n,
+            no_model,
+            queue_pending: scene["queue_pending"].as_i64().unwrap_or(0),
+            regions: scene["regions"].as_i64().unwrap_or(0),
+            load_avg: load_avg(),
+        };
+        let f = |v: Option<f64>, p: usize| v.map_or("-".to_owned(), |v| format!("{v:.p$}"));
+        if args.json {
+            println!("{}", serde_json::to_string(&row)?);
+        } else {
+            println!(
+                "{:>7.0} {:>8} {:>9.2} {:>12} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
+                row.seconds,
+                row.trials_learnt,
+                row.learnt_per_s,
+                f(row.bytes_written_per_trial, 0),
+                f(row.store_mib, 1),
+                f(row.store_over_json, 2),
+                f(row.rss_mib, 1),
+                f(row.predict_p50_ms, 2),
+                f(row.predict_p99_ms, 2),
+                row.no_model,
+                row.queue_pending,
+                row.regions,
+                f(row.load_avg, 2),
+            );
+        }
+        rows.push(row);
+        last_learnt = learnt;
+        last_t = t;
+        last_written = written;
+        if learnt >= target
+            || failed.is_some()
+            || (args.max_seconds > 0 && t >= args.max_seconds as f64)
+        {
+            break;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let mut task_errors = Vec::new();
+    for t in tasks {
+        match tokio::time::timeout(Duration::from_secs(30), t).await {
+            Ok(Ok(Ok(()))) => {}
+            Ok(Ok(Err(e))) => task_errors.push(e.to_string()),
+            Ok(Err(e)) => task_errors.push(e.to_string()),
+            Err(_) => {}
+        }
+    }
+    let errors = shared.lock().await.errors.clone();
+    if !errors.is_empty() || !task_errors.is_empty() {
+        anyhow::bail!(
+            "requests failed: {:?} {:?}",
+            &errors[..errors.len().min(10)],
+            task_errors
+        );
+    }
+    Ok(rows)
+}
+
+pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let rows = rt.block_on(run_soak(args))?;
+    let learnt: Vec<&SoakRow> = rows.iter().filter(|r| r.learnt_per_s > 0.0).collect();
+    if let (Some(first), Some(last)) = (rows.first(), rows.last()) {
+        let secs = last.seconds;
+        let n = last.trials_learnt - first.trials_learnt
+            + (first.learnt_per_s * first.seconds) as i64;
+        let p99 = rows
+            .iter()
+            .filter_map(|r| r.predict_p99_ms)
+            .fold(0.0f64, f64::max);
+        let rss = rows.iter().filter_map(|r| r.rss_mib).fold(0.0f64, f64::max);
+        let summary = json!({
+            "seconds": secs,
+            "trials_learnt": n,
+            "mean_learnt_per_s": n as f64 / secs.max(1e-9),
+            "intervals_learning": learnt.len(),
+            "max_predict_p99_ms": p99,
+            "max_rss_mib": rss,
+            "final_store_mib": last.store_mib,
+            "final_store_over_json": last.store_over_json,
+        });
+        if args.json {
+            println!("{summary}");
+        } else {
+            println!("summary: {}", serde_json::to_string_pretty(&summary)?);
+        }
+    }
+    Ok(())
+}
