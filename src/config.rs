@@ -104,6 +104,17 @@ pub struct TrainingConfig {
     /// Most trials one training job learns before it publishes, so a burst of trials still
     /// yields a model every few seconds.
     pub max_batch: u32,
+    /// Nice value of the training threads (0-19; Linux): training yields the cores to request
+    /// handling, so predictions do not queue behind it.
+    #[serde(default = "default_training_nice")]
+    pub nice: i32,
+    /// Threads a training job uses for its per-region work (0: one per core).
+    #[serde(default)]
+    pub threads: usize,
+}
+
+fn default_training_nice() -> i32 {
+    10
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

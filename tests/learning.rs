@@ -121,3 +121,87 @@ fn a_small_experiment_beats_persistence() {
         "one-step NRMSE {model} against persistence {persistence}"
     );
 }
+
+#[test]
+fn dropping_resident_trials_and_reading_them_back_learns_the_same() {
+    let sim = sim();
+    let trials = random_trials(&sim, 60, 21, None);
+    let params = LearnerParams {
+        phi: 5,
+        max_region_trials: 8,
+        min_region_share: 1.0 / 8.0,
+        ..LearnerParams::default()
+    };
+    let refs = sim.action_space().reference_motors(512);
+    let mut kept = Learner::new(params.clone());
+    kept.set_reference_motors(refs.clone());
+    let mut dropped = Learner::new(params);
+    dropped.set_reference_motors(refs);
+    for (k, t) in trials.iter().enumerate() {
+        kept.learn_keyed(k as u64, t.clone()).unwrap();
+        // The service's way: read back the trials the leaf learns from, learn, forget them.
+        for key in dropped.missing_trials(&t.motor_command) {
+            dropped.add_resident(key, &trials[key as usize]);
+        }
+        dropped.learn_keyed(k as u64, t.clone()).unwrap();
+        if k % 7 == 6 {
+            dropped.rebuild_stale().unwrap();
+            kept.rebuild_stale().unwrap();
+            dropped.drop_resident();
+        }
+    }
+    assert_eq!(dropped, kept);
+    // Bounded: at most 1 / min_region_share leaves, at most max_region_trials per region, and
+    // only the reservoirs' trials resident.
+    assert!(kept.leaves().len() <= 8, "{} leaves", kept.leaves().len());
+    assert!(kept.leaves().len() >= 2);
+    let held: usize = kept.leaves().iter().map(|&r| kept.region(r).unwrap().trials.len()).sum();
+    assert!(kept.regions().iter().all(|r| r.trials.len() <= 8));
+    assert_eq!(kept.resident_len(), held);
+    let counted: usize = kept
+        .leaves()
+        .iter()
+        .map(|&r| kept.region(r).unwrap().trial_count)
+        .sum();
+    assert!(counted <= 60 && kept.trials_learnt() == 60, "{counted}");
+    // A learner that does not hold a leaf's trials refuses to touch it rather than guess.
+    let mut cold = kept.clone();
+    cold.drop_resident();
+    let t = &trials[0];
+    assert!(!cold.missing_trials(&t.motor_command).is_empty());
+    assert!(cold.learn_keyed(100, t.clone()).is_err());
+}
+
+#[test]
+fn head_and_region_rows_reassemble_the_learner() {
+    let sim = sim();
+    let trials = random_trials(&sim, 25, 22, None);
+    let mut learner = Learner::new(LearnerParams::default());
+    for t in &trials {
+        learner.learn(t.clone()).unwrap();
+    }
+    learner.rebuild_stale().unwrap();
+    let head = serde_json::to_string(&learner.head()).unwrap();
+    let regions: Vec<(usize, String)> = learner
+        .region_handles()
+        .iter()
+        .enumerate()
+        .map(|(id, r)| (id, serde_json::to_string(r.as_ref()).unwrap()))
+        .collect();
+    let back = Learner::from_parts(
+        serde_json::from_str(&head).unwrap(),
+        regions
+            .iter()
+            .map(|(id, r)| (*id, std::sync::Arc::new(serde_json::from_str(r).unwrap()))),
+    );
+    assert_eq!(back, learner);
+    // Only what changed is named for writing.
+    let mut again = back.clone();
+    assert!(again.take_changed().is_empty());
+    for key in again.missing_trials(&trials[0].motor_command) {
+        again.add_resident(key, &trials[key as usize]);
+    }
+    again.learn_keyed(99, trials[0].clone()).unwrap();
+    let changed = again.take_changed();
+    assert!(!changed.is_empty() && changed.len() <= 3, "{changed:?}");
+}

@@ -48,9 +48,11 @@ pub struct Service {
 impl Service {
     /// A service running the learner (default parameters) unless `job` sets another.
     pub fn new(config: Config) -> Service {
+        let mut job = LearnerJob::new(LearnerParams::default());
+        job.threads = config.training.threads;
         Service {
             config,
-            job: Arc::new(LearnerJob::new(LearnerParams::default())),
+            job: Arc::new(job),
             models: Arc::new(Snapshot::default()),
             metrics: None,
         }

@@ -129,5 +129,7 @@ pub fn run_with_job(args: &ServeArgs, job: Arc<dyn TrainingJob>) -> anyhow::Resu
 
 /// `pushlearn serve`: the service with the learner.
 pub fn run(args: &ServeArgs) -> anyhow::Result<()> {
-    run_with_job(args, Arc::new(LearnerJob::new(LearnerParams::default())))
+    let mut job = LearnerJob::new(LearnerParams::default());
+    job.threads = resolve_config(args)?.training.threads;
+    run_with_job(args, Arc::new(job))
 }

@@ -298,8 +298,9 @@ pub struct LearnerHead {
 }
 
 /// The whole learner state. Serialises and reloads into an identical learner, except for the
-/// resident trial features and the reference motor commands, which the owner supplies again.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// resident trial features and the reference motor commands, which the owner supplies again
+/// (equality ignores them, and the set of regions changed since the last store).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Learner {
     pub(crate) params: LearnerParams,
     pub(crate) scaling: Option<FeatureScaling>,
@@ -321,6 +322,20 @@ pub struct Learner {
     /// Regions changed since the last [`Learner::take_changed`].
     #[serde(skip)]
     pub(crate) changed: BTreeSet<RegionId>,
+}
+
+impl PartialEq for Learner {
+    fn eq(&self, other: &Learner) -> bool {
+        self.params == other.params
+            && self.scaling == other.scaling
+            && self.tree == other.tree
+            && self.regions == other.regions
+            && self.learnt == other.learnt
+            && self.next_key == other.next_key
+            && self.backlog == other.backlog
+            && self.actions == other.actions
+            && self.motors == other.motors
+    }
 }
 
 /// A region's trials are not resident: the caller must supply them first.
@@ -630,39 +645,25 @@ impl Learner {
     }
 
     fn train_quantizers(&mut self, region: RegionId) -> Result<(), LearnError> {
-        let (inputs, outputs) = self.region_points(region)?;
-        let seed_in = self.seed(region, 1);
-        let seed_out = self.seed(region, 2);
-        let p_in = self.params.input_quantizer.clone();
-        let p_out = self.params.output_quantizer.clone();
-        let cap = self.params.history_cap;
-        let iteration = self.learnt;
+        let points = self.region_points(region)?;
+        let job = self.fit_job(region);
         self.changed.insert(region);
-        let model = Arc::make_mut(&mut self.regions[region]);
-        match &mut model.input_quantizer {
-            Some(q) => {
-                q.refit(&inputs)?;
-            }
-            None => model.input_quantizer = Some(RobustGng::fit(&inputs, &p_in, seed_in)?),
+        let mut model = std::mem::take(Arc::make_mut(&mut self.regions[region]));
+        let result = job.run(&mut model, &points);
+        self.regions[region] = Arc::new(model);
+        result
+    }
+
+    /// What fitting a region's quantizers needs besides its model and points.
+    fn fit_job(&self, region: RegionId) -> FitJob {
+        FitJob {
+            seed_in: self.seed(region, 1),
+            seed_out: self.seed(region, 2),
+            p_in: self.params.input_quantizer.clone(),
+            p_out: self.params.output_quantizer.clone(),
+            cap: self.params.history_cap,
+            iteration: self.learnt,
         }
-        match &mut model.output_quantizer {
-            Some(q) => {
-                q.refit(&outputs)?;
-            }
-            None => model.output_quantizer = Some(RobustGng::fit(&outputs, &p_out, seed_out)?),
-        }
-        let reward = model
-            .input_quantizer
-            .as_ref()
-            .map(|q| q.norm_error_l(&inputs))
-            .unwrap_or(f64::NAN);
-        model.rewards.push(RewardPoint {
-            iteration,
-            norm_error_l: reward,
-        });
-        compact(&mut model.rewards, cap);
-        model.stale = true;
-        Ok(())
     }
 
     /// The cuts of `region` that leave both children their minimum share of the references
@@ -712,10 +713,12 @@ impl Learner {
             child.trials.push(k);
             child.trial_count += 1;
         }
+        // The children's quantizers are fitted in parallel: each depends on its own data only.
+        let mut fits = Vec::with_capacity(2);
         for &child in &children {
             self.changed.insert(child);
             let (inputs, outputs) = self.region_points(child)?;
-            let model = Arc::make_mut(&mut self.regions[child]);
+            let mut model = std::mem::take(Arc::make_mut(&mut self.regions[child]));
             model.rewards = parent.rewards.clone();
             let mut q_in = parent.input_quantizer.clone();
             let mut q_out = parent.output_quantizer.clone();
@@ -727,7 +730,33 @@ impl Learner {
             }
             model.input_quantizer = q_in;
             model.output_quantizer = q_out;
-            self.train_quantizers(child)?;
+            fits.push((child, self.fit_job(child), model, (inputs, outputs)));
+        }
+        let results: Vec<(RegionId, RegionModel, Result<(), LearnError>)> =
+            std::thread::scope(|s| {
+                let handles: Vec<_> = fits
+                    .into_iter()
+                    .map(|(child, job, mut model, points)| {
+                        s.spawn(move || {
+                            let r = job.run(&mut model, &points);
+                            (child, model, r)
+                        })
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("quantizer fit panicked"))
+                    .collect()
+            });
+        let mut first_error = None;
+        for (child, model, r) in results {
+            self.regions[child] = Arc::new(model);
+            if let Err(e) = r {
+                first_error.get_or_insert(e);
+            }
+        }
+        if let Some(e) = first_error {
+            return Err(e);
         }
         // The inner region keeps only its history and its count (see the module docs).
         self.regions[region] = Arc::new(RegionModel {
@@ -895,6 +924,50 @@ impl Learner {
     /// Routes candidate motor commands, for the policy.
     pub fn route_all(&self, motors: &[Pose]) -> Vec<RegionId> {
         motors.iter().map(|m| self.tree.route(m)).collect()
+    }
+}
+
+/// Fitting one region's two quantizers (warm start when they exist) and recording its reward.
+/// The input and output quantizers are independent, so they are fitted on two threads; the
+/// result is the sequential one.
+struct FitJob {
+    seed_in: u64,
+    seed_out: u64,
+    p_in: quantize::Params,
+    p_out: quantize::Params,
+    cap: usize,
+    iteration: usize,
+}
+
+impl FitJob {
+    fn run(&self, model: &mut RegionModel, points: &(Points, Points)) -> Result<(), LearnError> {
+        let (inputs, outputs) = points;
+        let fit = |q: &mut Option<RobustGng>, data: &Points, p: &quantize::Params, seed: u64| {
+            match q {
+                Some(q) => q.refit(data).map(|_| ()),
+                None => RobustGng::fit(data, p, seed).map(|g| *q = Some(g)),
+            }
+        };
+        let (q_in, q_out) = (&mut model.input_quantizer, &mut model.output_quantizer);
+        let (r_in, r_out) = std::thread::scope(|s| {
+            let h = s.spawn(|| fit(q_in, inputs, &self.p_in, self.seed_in));
+            let r_out = fit(q_out, outputs, &self.p_out, self.seed_out);
+            (h.join().expect("quantizer fit panicked"), r_out)
+        });
+        r_in?;
+        r_out?;
+        let reward = model
+            .input_quantizer
+            .as_ref()
+            .map(|q| q.norm_error_l(inputs))
+            .unwrap_or(f64::NAN);
+        model.rewards.push(RewardPoint {
+            iteration: self.iteration,
+            norm_error_l: reward,
+        });
+        compact(&mut model.rewards, self.cap);
+        model.stale = true;
+        Ok(())
     }
 }
 

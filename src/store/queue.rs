@@ -35,9 +35,10 @@ pub struct QueueItem {
     pub reason: String,
 }
 
-/// Rows kept per (scene, region): the newest and the one before, so the table holds about two
-/// models' worth, however long the service runs.
-pub const MODELS_KEPT: i64 = 2;
+/// Rows kept per (scene, region): the newest only. A run's rows and the deletion of the rows
+/// they replace are one transaction, so a crash at any point leaves the previous rows serving;
+/// older versions would only double the store.
+pub const MODELS_KEPT: i64 = 1;
 
 /// A serialised model row (a scene's head or one region) to persist atomically with the
 /// closing of its batch.

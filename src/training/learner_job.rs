@@ -303,6 +303,7 @@ impl TrainingJob for LearnerJob {
             model.learner.set_reference_motors(refs);
         }
         let source = input.source.as_ref();
+        let clock = std::time::Instant::now();
         // Validated against the model the service was serving when the trials arrived, not
         // the one half-way through this batch (whose machines are stale).
         if let Some(p) = published {
@@ -312,6 +313,7 @@ impl TrainingJob for LearnerJob {
             model.validation.extend(points.into_iter().flatten());
             compact(&mut model.validation, model.learner.params().history_cap);
         }
+        let validate_s = clock.elapsed().as_secs_f64();
         let mut refused = Vec::new();
         let mut count = 0;
         let mut learn = |model: &mut SceneModel, trials: Vec<crate::store::StoredTrial>| {
@@ -347,7 +349,9 @@ impl TrainingJob for LearnerJob {
         if retrain {
             model.learner.mark_all_stale();
         }
+        let learn_s = clock.elapsed().as_secs_f64() - validate_s;
         let rebuilt = self.rebuild(&mut model.learner, source)?;
+        let extract_s = clock.elapsed().as_secs_f64() - validate_s - learn_s;
         model.learner.drop_resident();
         let changed = model.learner.take_changed();
         let mut rows = Vec::with_capacity(changed.len() + 1);
@@ -371,8 +375,11 @@ impl TrainingJob for LearnerJob {
             format: HEAD_FORMAT.to_owned(),
             blob: head,
         });
+        let encode_s = clock.elapsed().as_secs_f64() - validate_s - learn_s - extract_s;
         let mut message = format!(
-            "{} trial(s) learnt{}, {} region(s) re-extracted, {} region row(s) written, {} trials in the learner, {} bytes",
+            "{} trial(s) learnt{}, {} region(s) re-extracted, {} region row(s) written, {} trials \
+             in the learner, {} bytes; seconds: validate {validate_s:.3}, learn {learn_s:.3}, \
+             extract {extract_s:.3}, encode {encode_s:.3}",
             count - refused.len(),
             if rebuild { " from scratch" } else { "" },
             rebuilt,

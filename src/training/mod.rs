@@ -6,7 +6,7 @@
 //! `QueueNotifier`. The worker groups pending rows by (scene, region) and runs a group once
 //! it is *due*: no new row arrived for `training.debounce_ms`, or its oldest row waited
 //! `training.max_delay_ms` (so a steady trickle of trials still trains). The job runs on a
-//! blocking thread (`spawn_blocking`), never on the async runtime. Its result — the model rows
+//! thread of its own at a lower priority (`training.nice`), never on the async runtime. Its result — the model rows
 //! it changed (a scene's head row and the rows of the regions the batch touched) — is
 //! committed in the same transaction that closes the rows, and only then is the in-memory model
 //! published through the `Snapshot` holder. A job reads the stored trials it needs through a
@@ -211,6 +211,40 @@ pub struct Worker {
     pub shutdown: watch::Receiver<bool>,
 }
 
+/// Runs a training job on a thread of its own at a lower priority (`nice`), so request
+/// handling keeps the cores it needs; the threads the job starts inherit the priority.
+async fn run_off_runtime<T: Send + 'static>(
+    nice: i32,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, String> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let spawned = std::thread::Builder::new()
+        .name("pushlearn-training".into())
+        .spawn(move || {
+            #[cfg(target_os = "linux")]
+            if nice > 0 {
+                // SAFETY: setpriority has no memory-safety preconditions; on Linux, who = 0
+                // with PRIO_PROCESS names the calling thread. A failure leaves the priority.
+                unsafe {
+                    libc::setpriority(libc::PRIO_PROCESS, 0, nice.min(19));
+                }
+            }
+            let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+        });
+    if let Err(e) = spawned {
+        return Err(format!("cannot start a training thread: {e}"));
+    }
+    match rx.await {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(panic)) => Err(panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into())),
+        Err(_) => Err("the training thread ended without an answer".into()),
+    }
+}
+
 /// When a group may run: after its debounce (bounded by the maximal delay), and not before
 /// its retry time.
 fn due_ms(g: &PendingGroup, config: &TrainingConfig) -> i64 {
@@ -328,7 +362,7 @@ impl Worker {
         let started_ms = now_ms();
         let clock = Instant::now();
         let job = self.job.clone();
-        let result = tokio::task::spawn_blocking(move || job.run(input)).await;
+        let result = run_off_runtime(self.config.nice, move || job.run(input)).await;
         let seconds = clock.elapsed().as_secs_f64();
         let run = RunRecord {
             scene_id: g.scene_id,
@@ -425,6 +459,8 @@ mod tests {
             max_delay_ms: 5000,
             max_attempts: 3,
             max_batch: 10,
+            nice: 0,
+            threads: 0,
         }
     }
 
