@@ -155,7 +155,11 @@ fn dropping_resident_trials_and_reading_them_back_learns_the_same() {
     // only the reservoirs' trials resident.
     assert!(kept.leaves().len() <= 8, "{} leaves", kept.leaves().len());
     assert!(kept.leaves().len() >= 2);
-    let held: usize = kept.leaves().iter().map(|&r| kept.region(r).unwrap().trials.len()).sum();
+    let held: usize = kept
+        .leaves()
+        .iter()
+        .map(|&r| kept.region(r).unwrap().trials.len())
+        .sum();
     assert!(kept.regions().iter().all(|r| r.trials.len() <= 8));
     assert_eq!(kept.resident_len(), held);
     let counted: usize = kept

@@ -108,9 +108,7 @@ impl From<StoreError> for ApiError {
                 ApiError::new(
                     StatusCode::SERVICE_UNAVAILABLE,
                     "store_unavailable",
-                    format!(
-                        "the store cannot take writes ({e}); nothing was stored, retry later"
-                    ),
+                    format!("the store cannot take writes ({e}); nothing was stored, retry later"),
                 )
                 .with_retry_after(30)
             }

@@ -138,11 +138,7 @@ fn load_avg() -> Option<f64> {
 
 async fn scene_json(client: &ApiClient, path: &str) -> anyhow::Result<Value> {
     let reply = client.get(path).await?;
-    anyhow::ensure!(
-        reply.is_success(),
-        "GET {path}: {}",
-        reply.describe_error()
-    );
+    anyhow::ensure!(reply.is_success(), "GET {path}: {}", reply.describe_error());
     Ok(reply.body)
 }
 
@@ -185,7 +181,8 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
             sim.clone(),
             counter.clone(),
         );
-        let (scene_path, run_id, next_body) = (scene_path.clone(), run_id.clone(), next_body.clone());
+        let (scene_path, run_id, next_body) =
+            (scene_path.clone(), run_id.clone(), next_body.clone());
         let max_pending = args.max_pending;
         let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(r as u64));
         tasks.push(tokio::spawn(async move {
@@ -275,7 +272,9 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
                         }
                     }
                     Ok(r) if r.status == 503 && r.error_code() == "no_model" => sh.no_model += 1,
-                    Ok(r) => sh.errors.push(format!("predict/step: {}", r.describe_error())),
+                    Ok(r) => sh
+                        .errors
+                        .push(format!("predict/step: {}", r.describe_error())),
                     Err(e) => sh.errors.push(format!("predict/step: {e}")),
                 }
             }
@@ -287,9 +286,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
     let mut rows = Vec::new();
     let mut last_learnt = start_learnt;
     let mut last_t = 0.0;
-    let mut last_written = args
-        .pid
-        .and_then(|p| proc_field(p, "io", "write_bytes:"));
+    let mut last_written = args.pid.and_then(|p| proc_field(p, "io", "write_bytes:"));
     let mut tick = tokio::time::interval(Duration::from_secs(args.every));
     tick.tick().await;
     if !args.json {
@@ -325,9 +322,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
         let t = started.elapsed().as_secs_f64();
         let scene = scene_json(&client, &scene_path).await?;
         let learnt = scene["trials_learnt"].as_i64().unwrap_or(0);
-        let written = args
-            .pid
-            .and_then(|p| proc_field(p, "io", "write_bytes:"));
+        let written = args.pid.and_then(|p| proc_field(p, "io", "write_bytes:"));
         let d_learnt = learnt - last_learnt;
         let bytes_written_per_trial = match (written, last_written) {
             (Some(w), Some(l)) if d_learnt > 0 => Some((w - l) as f64 / d_learnt as f64),
@@ -439,8 +434,8 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
     let learnt: Vec<&SoakRow> = rows.iter().filter(|r| r.learnt_per_s > 0.0).collect();
     if let (Some(first), Some(last)) = (rows.first(), rows.last()) {
         let secs = last.seconds;
-        let n = last.trials_learnt - first.trials_learnt
-            + (first.learnt_per_s * first.seconds) as i64;
+        let n =
+            last.trials_learnt - first.trials_learnt + (first.learnt_per_s * first.seconds) as i64;
         let p99 = rows
             .iter()
             .filter_map(|r| r.predict_p99_ms)

@@ -186,7 +186,6 @@ impl Prepared {
     pub fn events(&self) -> usize {
         self.inputs.len() / INPUT_DIM
     }
-
 }
 
 /// The [a(t) b(t)] vectors Γ measures, normalised like the inputs (finger) and states.
@@ -942,12 +941,11 @@ struct FitJob {
 impl FitJob {
     fn run(&self, model: &mut RegionModel, points: &(Points, Points)) -> Result<(), LearnError> {
         let (inputs, outputs) = points;
-        let fit = |q: &mut Option<RobustGng>, data: &Points, p: &quantize::Params, seed: u64| {
-            match q {
+        let fit =
+            |q: &mut Option<RobustGng>, data: &Points, p: &quantize::Params, seed: u64| match q {
                 Some(q) => q.refit(data).map(|_| ()),
                 None => RobustGng::fit(data, p, seed).map(|g| *q = Some(g)),
-            }
-        };
+            };
         let (q_in, q_out) = (&mut model.input_quantizer, &mut model.output_quantizer);
         let (r_in, r_out) = std::thread::scope(|s| {
             let h = s.spawn(|| fit(q_in, inputs, &self.p_in, self.seed_in));

@@ -265,7 +265,8 @@ impl LearnerJob {
     fn rebuild(&self, learner: &mut Learner, source: &dyn TrialSource) -> Result<usize, JobError> {
         let stale = learner.stale_regions();
         for chunk in stale.chunks(EXTRACT_CHUNK) {
-            let missing: Vec<TrialKey> = chunk.iter().flat_map(|&r| learner.missing_of(r)).collect();
+            let missing: Vec<TrialKey> =
+                chunk.iter().flat_map(|&r| learner.missing_of(r)).collect();
             let loaded = !missing.is_empty();
             load_resident(learner, source, &missing)?;
             learner.rebuild_parallel(chunk, self.threads())?;

@@ -27,11 +27,11 @@ use tokio::sync::{Notify, watch};
 
 use crate::config::TrainingConfig;
 use crate::metrics::{Metrics, OutcomeLabels, RegionLabels};
+pub use crate::store::StoredModel;
 use crate::store::{
     BatchOutcome, ModelArtifact, PendingGroup, QueueItem, RunRecord, SceneRow, Store, StoreError,
     StoredTrial, now_ms,
 };
-pub use crate::store::StoredModel;
 
 pub mod learner_job;
 pub mod snapshot;
