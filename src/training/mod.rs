@@ -163,6 +163,7 @@ pub async fn load_published(
                     model: live,
                 };
                 models.update(|m| m.with_scene(scene.id, snapshot.clone()));
+                release_free_memory();
                 metrics
                     .model_version
                     .get_or_create(&RegionLabels {
@@ -209,6 +210,17 @@ pub struct Worker {
     pub config: TrainingConfig,
     pub notify: QueueNotifier,
     pub shutdown: watch::Receiver<bool>,
+}
+
+/// Returns the heap memory freed since the last call to the operating system (glibc keeps it
+/// otherwise: after a model's rows were decoded, or a batch's trials read back and dropped,
+/// the resident size would stay at its high-water mark). A no-op elsewhere.
+pub fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks the allocator's own free lists.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 /// Runs a training job on a thread of its own at a lower priority (`nice`), so request
@@ -443,6 +455,7 @@ impl Worker {
                 })
                 .set(next_version);
         }
+        release_free_memory();
         tracing::info!(scene = %scene_name, region = g.region, items = items.len(),
             seconds, outcome = label, "training run finished");
         Ok(())
