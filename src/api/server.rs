@@ -48,9 +48,11 @@ pub struct Service {
 impl Service {
     /// A service running the learner (default parameters) unless `job` sets another.
     pub fn new(config: Config) -> Service {
+        let mut job = LearnerJob::new(LearnerParams::default());
+        job.threads = config.training.threads;
         Service {
             config,
-            job: Arc::new(LearnerJob::new(LearnerParams::default())),
+            job: Arc::new(job),
             models: Arc::new(Snapshot::default()),
             metrics: None,
         }
@@ -86,6 +88,7 @@ impl Service {
                 max_connections: config.server.db_max_connections,
                 default_object_kind: config.scenes.default_object_kind.clone(),
                 busy_timeout: Duration::from_millis(config.server.db_busy_timeout_ms),
+                max_size_bytes: config.server.db_max_size_mib.saturating_mul(1 << 20),
             },
         )
         .await?;

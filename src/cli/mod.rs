@@ -12,6 +12,7 @@ pub mod quantize;
 pub mod robot;
 pub mod serve;
 pub mod sim;
+pub mod soak;
 pub mod transfer;
 
 /// Runs `future` to completion on a multi-threaded tokio runtime: the one place where the
