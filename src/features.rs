@@ -28,13 +28,16 @@
 //! A group that does not vary in the fitting data (e.g. the finger's roll and pitch) keeps
 //! scale 1 rather than an enormous one, so that later variation in it stays finite and sane.
 //!
-//! Behaviour labels (thesis ch. 3) are in [`labels`], re-exported here.
+//! Behaviour labels (thesis ch. 3) are in [`labels`], re-exported here. Robust filtering of
+//! tracked poses (outlier gate, smoothing) is in [`filter`].
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::motion;
 use crate::trial::Trial;
 
+pub mod filter;
 mod labels;
+pub use filter::{FilterParams, NoiseLevel};
 pub use labels::{
     LabelThresholds, SYMBOLS, behavior, concept_symbol, motion_symbols, push_direction,
     symbol_index,
@@ -245,6 +248,10 @@ pub struct FeatureScaling {
     pub input: Normalizer,
     pub state: Normalizer,
     pub output: Normalizer,
+    /// The tracker noise of the fitting trials (decides whether poses are filtered, see
+    /// [`filter`]); absent in scalings stored before it existed, which are never filtered.
+    #[serde(default)]
+    pub noise: Option<NoiseLevel>,
 }
 
 impl FeatureScaling {
@@ -265,6 +272,7 @@ impl FeatureScaling {
             input: Normalizer::fit_grouped(INPUT_DIM, &inputs, 3),
             state: Normalizer::fit_grouped(STATE_DIM, &states, 3),
             output: Normalizer::fit_grouped(OUTPUT_DIM, &outputs, 3),
+            noise: Some(NoiseLevel::estimate(trials)),
         }
     }
 }

@@ -44,6 +44,9 @@ pub struct Args {
     /// The pushed object.
     #[arg(long, value_enum, default_value = "polyflap")]
     pub object: ObjectArg,
+    /// Also score every decoding/anchoring variant of the learner (one-step and long-term).
+    #[arg(long)]
+    pub variants: bool,
     /// Print one JSON object `{"results": [...]}` instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -102,6 +105,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             ObjectArg::Box => ObjectKind::Box,
         },
         params,
+        variants: args.variants,
     };
     let report = experiment.run(|msg| eprintln!("{msg}"));
     if let Some(dir) = &args.plots {

@@ -13,7 +13,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::learning::evaluate::{Evaluation, LONG_VARIANTS, STEP_VARIANTS, evaluate, variant_name};
+use crate::features::FeatureScaling;
+use crate::learning::evaluate::{
+    EvalOptions, Evaluation, LONG_VARIANTS, References, STEP_VARIANTS, evaluate_with, variant_name,
+};
 use crate::learning::learner::{Learner, LearnerParams};
 use crate::learning::policy::{self};
 use crate::learning::stats::mean_ci;
@@ -52,6 +55,8 @@ pub struct PushExperiment {
     pub noise: bool,
     pub object: ObjectKind,
     pub params: LearnerParams,
+    /// Also score every decoding/anchoring variant (slower).
+    pub variants: bool,
 }
 
 /// One row of the results: a training-set size and a mode.
@@ -72,12 +77,31 @@ pub struct PushResult {
     pub orientation_deg_long: f64,
     pub persistence_position_mm_step: f64,
     pub persistence_orientation_deg_step: f64,
+    pub position_mm_step_ci: f64,
+    pub position_mm_long_ci: f64,
+    pub persistence_position_mm_long: f64,
+    pub persistence_orientation_deg_long: f64,
+    pub velocity_position_mm_step: f64,
+    pub velocity_orientation_deg_step: f64,
+    /// The k-NN (k = 10) one-step reference on the same training trials.
+    pub knn_step: f64,
+    pub knn_position_mm_step: f64,
+    pub knn_orientation_deg_step: f64,
+    /// The nearest-action (1 and 5 neighbours) long-term references.
+    pub nearest_action_long: f64,
+    pub nearest_action_position_mm_long: f64,
+    pub nearest_action_orientation_deg_long: f64,
+    pub nearest_actions5_long: f64,
+    pub nearest_actions5_position_mm_long: f64,
+    pub nearest_actions5_orientation_deg_long: f64,
     pub misclass_fine: f64,
     pub misclass_fine_ci: f64,
     pub misclass_coarse: f64,
     pub misclass_coarse_ci: f64,
     pub misclass_fine_long: f64,
     pub misclass_coarse_long: f64,
+    /// Trials whose behaviour `predict_concept` got wrong.
+    pub misclass_behavior_trial: f64,
     pub reanchor_rate_long: f64,
     /// One-step NRMSE of every decoding/anchoring variant (name → value).
     pub nrmse_step_variants: Vec<(String, f64)>,
@@ -166,6 +190,10 @@ impl PushExperiment {
         sizes.sort_unstable();
         sizes.dedup();
         let max = sizes.last().copied().unwrap_or(0);
+        // One scaling for every NRMSE of the run (all modes, repeats and sizes), fitted on the
+        // first validation set: each learner's own scaling comes from its first trials, and
+        // errors on different scalings do not compare.
+        let fixed = FeatureScaling::fit(validation.first().map_or(&[][..], |v| v.as_slice()));
         let mut report = PushReport {
             validation_example: validation.first().cloned().unwrap_or_default(),
             ..PushReport::default()
@@ -189,6 +217,7 @@ impl PushExperiment {
                 };
                 let mut seconds = 0.0;
                 let mut next_size = 0;
+                let mut learnt: Vec<Trial> = Vec::with_capacity(max);
                 for i in 0..max {
                     let started = Instant::now();
                     let space = sim.action_space();
@@ -212,10 +241,11 @@ impl PushExperiment {
                     if let Some(noise) = &noise {
                         noise.apply(&mut trial, &mut rng);
                     }
-                    if let Err(e) = learner.learn(trial) {
+                    if let Err(e) = learner.learn(trial.clone()) {
                         progress(&format!("trial {i} refused: {e}"));
                         continue;
                     }
+                    learnt.push(trial);
                     if let Err(e) = learner.rebuild_stale() {
                         progress(&format!("machine rebuild failed after trial {i}: {e}"));
                     }
@@ -230,9 +260,15 @@ impl PushExperiment {
                             learner.leaves().len(),
                             learner.machine_states()
                         ));
+                        let references = References::fit(&learnt, &fixed);
+                        let opts = EvalOptions {
+                            scaling: Some(&fixed),
+                            references: references.as_ref(),
+                            variants: self.variants,
+                        };
                         let evals = validation
                             .iter()
-                            .filter_map(|set| evaluate(&learner, set).ok())
+                            .filter_map(|set| evaluate_with(&learner, set, &opts).ok())
                             .collect();
                         per_size[next_size].push(Checkpoint {
                             evals,
@@ -273,6 +309,8 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
     let mean = |f: &dyn Fn(&Evaluation) -> f64| mean_ci(&col(f)).mean;
     let step = mean_ci(&col(&|e| e.step.nrmse()));
     let long = mean_ci(&col(&|e| e.long.nrmse()));
+    let step_mm = mean_ci(&col(&|e| e.step.position_mm()));
+    let long_mm = mean_ci(&col(&|e| e.long.position_mm()));
     let fine = mean_ci(&col(&|e| e.fine_step.rate()));
     let coarse = mean_ci(&col(&|e| e.coarse_step.rate()));
     let n = cps.len().max(1) as f64;
@@ -286,9 +324,24 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         persistence_step: mean(&|e| e.persistence_step.nrmse()),
         persistence_long: mean(&|e| e.persistence_long.nrmse()),
         velocity_step: mean(&|e| e.velocity_step.nrmse()),
-        position_mm_step: mean(&|e| e.step.position_mm()),
+        position_mm_step: step_mm.mean,
+        position_mm_step_ci: step_mm.ci,
+        position_mm_long_ci: long_mm.ci,
+        persistence_position_mm_long: mean(&|e| e.persistence_long.position_mm()),
+        persistence_orientation_deg_long: mean(&|e| e.persistence_long.orientation_deg()),
+        velocity_position_mm_step: mean(&|e| e.velocity_step.position_mm()),
+        velocity_orientation_deg_step: mean(&|e| e.velocity_step.orientation_deg()),
+        knn_step: mean(&|e| e.knn_step.nrmse()),
+        knn_position_mm_step: mean(&|e| e.knn_step.position_mm()),
+        knn_orientation_deg_step: mean(&|e| e.knn_step.orientation_deg()),
+        nearest_action_long: mean(&|e| e.nearest_action_long.nrmse()),
+        nearest_action_position_mm_long: mean(&|e| e.nearest_action_long.position_mm()),
+        nearest_action_orientation_deg_long: mean(&|e| e.nearest_action_long.orientation_deg()),
+        nearest_actions5_long: mean(&|e| e.nearest_actions5_long.nrmse()),
+        nearest_actions5_position_mm_long: mean(&|e| e.nearest_actions5_long.position_mm()),
+        nearest_actions5_orientation_deg_long: mean(&|e| e.nearest_actions5_long.orientation_deg()),
         orientation_deg_step: mean(&|e| e.step.orientation_deg()),
-        position_mm_long: mean(&|e| e.long.position_mm()),
+        position_mm_long: long_mm.mean,
         orientation_deg_long: mean(&|e| e.long.orientation_deg()),
         persistence_position_mm_step: mean(&|e| e.persistence_step.position_mm()),
         persistence_orientation_deg_step: mean(&|e| e.persistence_step.orientation_deg()),
@@ -298,21 +351,25 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         misclass_coarse_ci: coarse.ci,
         misclass_fine_long: mean(&|e| e.fine_long.rate()),
         misclass_coarse_long: mean(&|e| e.coarse_long.rate()),
+        misclass_behavior_trial: mean(&|e| e.behavior_trial.rate()),
         reanchor_rate_long: mean(&|e| e.reanchored as f64 / e.long_steps.max(1) as f64),
         nrmse_step_variants: STEP_VARIANTS
             .iter()
             .enumerate()
             .map(|(k, &(d, a))| {
-                (
-                    variant_name(d, Some(a)),
-                    mean(&|e| e.step_variants[k].nrmse()),
-                )
+                let v = mean(&|e| e.step_variants.get(k).map_or(f64::NAN, |v| v.nrmse()));
+                (variant_name(d, Some(a)), v)
             })
+            .filter(|(_, v)| v.is_finite())
             .collect(),
         nrmse_long_variants: LONG_VARIANTS
             .iter()
             .enumerate()
-            .map(|(k, &d)| (variant_name(d, None), mean(&|e| e.long_variants[k].nrmse())))
+            .map(|(k, &d)| {
+                let v = mean(&|e| e.long_variants.get(k).map_or(f64::NAN, |v| v.nrmse()));
+                (variant_name(d, None), v)
+            })
+            .filter(|(_, v)| v.is_finite())
             .collect(),
         states: cps.iter().map(|c| c.states as f64).sum::<f64>() / n,
         regions: cps.iter().map(|c| c.regions as f64).sum::<f64>() / n,
@@ -348,6 +405,45 @@ pub fn format_table(results: &[PushResult]) -> String {
             r.regions,
             r.seconds
         ));
+    }
+    s.push_str(
+        "\nphysical units, beside the references on the same trials (mm / degrees per predicted step; NRMSE on the run's one fixed scaling):\n",
+    );
+    s.push_str(
+        "trials  mode    one-step mm (±CI)  deg    persist mm/deg  const-vel mm/deg  k-NN(10) mm/deg   | long mm (±CI)      deg    persist mm/deg   1-NN-actions mm/deg  5-NN-actions mm/deg | NRMSE step/k-NN  long/1-NN   behaviour wrong (trials)\n",
+    );
+    for r in results {
+        s.push_str(&format!(
+            "{:>6}  {:<6}  {:>7.4} ± {:.4}  {:>5.3}  {:>6.3}/{:<6.3}  {:>6.3}/{:<6.3}     {:>6.4}/{:<6.3}   | {:>6.3} ± {:.3}    {:>5.2}  {:>6.2}/{:<6.2}   {:>6.3}/{:<6.3}        {:>6.3}/{:<6.3}      | {:.4}/{:.4}    {:.4}/{:.4}   {:.3}\n",
+            r.trials,
+            r.mode.as_str(),
+            r.position_mm_step,
+            r.position_mm_step_ci,
+            r.orientation_deg_step,
+            r.persistence_position_mm_step,
+            r.persistence_orientation_deg_step,
+            r.velocity_position_mm_step,
+            r.velocity_orientation_deg_step,
+            r.knn_position_mm_step,
+            r.knn_orientation_deg_step,
+            r.position_mm_long,
+            r.position_mm_long_ci,
+            r.orientation_deg_long,
+            r.persistence_position_mm_long,
+            r.persistence_orientation_deg_long,
+            r.nearest_action_position_mm_long,
+            r.nearest_action_orientation_deg_long,
+            r.nearest_actions5_position_mm_long,
+            r.nearest_actions5_orientation_deg_long,
+            r.nrmse_step,
+            r.knn_step,
+            r.nrmse_long,
+            r.nearest_action_long,
+            r.misclass_behavior_trial,
+        ));
+    }
+    if results.iter().all(|r| r.nrmse_step_variants.is_empty()) {
+        return s;
     }
     s.push_str("\nvariants (NRMSE):\n");
     for r in results {

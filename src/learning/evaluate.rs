@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::learner::{Decoding, Learner};
 use super::predict::{Anchoring, PredictError};
+use super::reference::{ActionReference, StepReference};
 use super::stats::{Misclassification, PoseErrors};
 use crate::features::{self, FeatureScaling};
 use crate::geometry::{angle_diff, apply_motion, motion};
@@ -28,10 +29,21 @@ pub struct Evaluation {
     pub persistence_step: PoseErrors,
     pub persistence_long: PoseErrors,
     pub velocity_step: PoseErrors,
+    /// The k-NN one-step reference ([`References`]), when given.
+    #[serde(default)]
+    pub knn_step: PoseErrors,
+    /// The nearest-action long-term references (1 and 5 neighbours), when given.
+    #[serde(default)]
+    pub nearest_action_long: PoseErrors,
+    #[serde(default)]
+    pub nearest_actions5_long: PoseErrors,
     pub fine_step: Misclassification,
     pub coarse_step: Misclassification,
     pub fine_long: Misclassification,
     pub coarse_long: Misclassification,
+    /// The behaviour of each whole trial predicted from the action alone (`predict_concept`).
+    #[serde(default)]
+    pub behavior_trial: Misclassification,
     /// Long-term steps at which the parser re-anchored, and steps predicted.
     pub reanchored: usize,
     pub long_steps: usize,
@@ -44,7 +56,8 @@ pub struct Evaluation {
 }
 
 /// The one-step variants measured beside the default.
-pub const STEP_VARIANTS: [(Decoding, Anchoring); 5] = [
+pub const STEP_VARIANTS: [(Decoding, Anchoring); 6] = [
+    (Decoding::LocalLinear, Anchoring::AfterObservedOutput),
     (Decoding::OutputPrototypes, Anchoring::AfterObservedOutput),
     (Decoding::OutputPrototypes, Anchoring::Unlabelled),
     (Decoding::OutputPrototypes, Anchoring::Filtered),
@@ -53,11 +66,16 @@ pub const STEP_VARIANTS: [(Decoding, Anchoring); 5] = [
 ];
 
 /// The long-term variants measured beside the default.
-pub const LONG_VARIANTS: [Decoding; 2] = [Decoding::OutputPrototypes, Decoding::StateVectors];
+pub const LONG_VARIANTS: [Decoding; 3] = [
+    Decoding::LocalLinear,
+    Decoding::OutputPrototypes,
+    Decoding::StateVectors,
+];
 
 /// A variant's name for tables and JSON.
 pub fn variant_name(d: Decoding, a: Option<Anchoring>) -> String {
     let d = match d {
+        Decoding::LocalLinear => "local_linear",
         Decoding::OutputPrototypes => "output_prototypes",
         Decoding::StateVectors => "state_vectors",
     };
@@ -92,15 +110,67 @@ fn add(errors: &mut PoseErrors, scaling: &FeatureScaling, predicted: &Pose, trut
     );
 }
 
-/// Evaluates `learner` on `trials`.
+/// Reference predictors fitted on a learner's training trials (yardsticks, see
+/// [`super::reference`]).
+pub struct References {
+    /// k-NN one-step (k = 10, as in the scikit-learn run).
+    pub knn: StepReference,
+    pub nearest_action: ActionReference,
+    pub nearest_actions5: ActionReference,
+}
+
+impl References {
+    /// The references on `train`, features normalised with `scaling`.
+    pub fn fit(train: &[Trial], scaling: &FeatureScaling) -> Option<References> {
+        Some(References {
+            knn: StepReference::new(train, scaling, 10)?,
+            nearest_action: ActionReference::new(train, scaling, 1)?,
+            nearest_actions5: ActionReference::new(train, scaling, 5)?,
+        })
+    }
+}
+
+/// How an evaluation is scored.
+#[derive(Default)]
+pub struct EvalOptions<'a> {
+    /// The scaling of the NRMSE; the learner's own when `None`. Runs that are to be compared
+    /// (modes, repeats, sizes) must share one.
+    pub scaling: Option<&'a FeatureScaling>,
+    pub references: Option<&'a References>,
+    /// Also score every decoding/anchoring variant ([`STEP_VARIANTS`], [`LONG_VARIANTS`]).
+    pub variants: bool,
+}
+
+/// Evaluates `learner` on `trials` on its own scaling, with the variants, without references.
 pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, PredictError> {
-    let scaling = learner.scaling().ok_or(PredictError::NoScaling)?;
+    evaluate_with(
+        learner,
+        trials,
+        &EvalOptions {
+            variants: true,
+            ..EvalOptions::default()
+        },
+    )
+}
+
+/// Evaluates `learner` on `trials`.
+pub fn evaluate_with(
+    learner: &Learner,
+    trials: &[Trial],
+    opts: &EvalOptions<'_>,
+) -> Result<Evaluation, PredictError> {
+    let own = learner.scaling().ok_or(PredictError::NoScaling)?;
+    let scaling = opts.scaling.unwrap_or(own);
     let labels = &learner.params().labels;
     let mut ev = Evaluation {
         step_variants: vec![PoseErrors::default(); STEP_VARIANTS.len()],
         long_variants: vec![PoseErrors::default(); LONG_VARIANTS.len()],
         ..Evaluation::default()
     };
+    if !opts.variants {
+        ev.step_variants.clear();
+        ev.long_variants.clear();
+    }
     for trial in trials {
         let steps = &trial.steps;
         let n = steps.len().saturating_sub(1);
@@ -127,9 +197,19 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
                 }
                 Err(e) => return Err(e),
             }
-            for (k, &(d, a)) in STEP_VARIANTS.iter().enumerate() {
-                let f = learner.predict_step_with(m, &steps[..=t], d, a)?;
-                add(&mut ev.step_variants[k], scaling, &f.object, truth);
+            if opts.variants {
+                for (k, &(d, a)) in STEP_VARIANTS.iter().enumerate() {
+                    let f = learner.predict_step_with(m, &steps[..=t], d, a)?;
+                    add(&mut ev.step_variants[k], scaling, &f.object, truth);
+                }
+            }
+            if let Some(r) = opts.references {
+                add(
+                    &mut ev.knn_step,
+                    scaling,
+                    &r.knn.predict(m, &steps[..=t]),
+                    truth,
+                );
             }
             add(&mut ev.persistence_step, scaling, &steps[t].object, truth);
             let velocity = apply_motion(
@@ -155,15 +235,30 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
             add(&mut ev.long, scaling, predicted, &step.object);
             add(&mut ev.persistence_long, scaling, &initial, &step.object);
         }
-        for (k, &d) in LONG_VARIANTS.iter().enumerate() {
-            let v = learner.predict_trajectory_with(m, &initial, &finger, d)?;
-            for (predicted, step) in v.objects.iter().zip(steps).skip(1) {
-                add(&mut ev.long_variants[k], scaling, predicted, &step.object);
+        if opts.variants {
+            for (k, &d) in LONG_VARIANTS.iter().enumerate() {
+                let v = learner.predict_trajectory_with(m, &initial, &finger, d)?;
+                for (predicted, step) in v.objects.iter().zip(steps).skip(1) {
+                    add(&mut ev.long_variants[k], scaling, predicted, &step.object);
+                }
+            }
+        }
+        if let Some(r) = opts.references {
+            for (acc, reference) in [
+                (&mut ev.nearest_action_long, &r.nearest_action),
+                (&mut ev.nearest_actions5_long, &r.nearest_actions5),
+            ] {
+                let p = reference.predict(m, &initial, &finger);
+                for (predicted, step) in p.iter().zip(steps).skip(1) {
+                    add(acc, scaling, predicted, &step.object);
+                }
             }
         }
         ev.reanchored += traj.reanchored;
         ev.long_steps += n;
         let concept = learner.predict_concept(m, &initial, &finger)?;
+        ev.behavior_trial
+            .add(concept.behavior.index(), behavior.index());
         for (t, &c) in concept.concepts.iter().enumerate() {
             ev.fine_long
                 .add(c, features::concept_symbol(behavior, symbols[t]));
@@ -172,4 +267,98 @@ pub fn evaluate(learner: &Learner, trials: &[Trial]) -> Result<Evaluation, Predi
         }
     }
     Ok(ev)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learning::learner::LearnerParams;
+    use crate::learning::testdata::{STEPS, sliding};
+
+    fn trained(n: usize) -> (Learner, Vec<Trial>) {
+        let mut l = Learner::new(LearnerParams {
+            phi: 1000,
+            ..LearnerParams::default()
+        });
+        let train: Vec<Trial> = (0..n).map(sliding).collect();
+        for t in &train {
+            l.learn(t.clone()).unwrap();
+        }
+        l.rebuild_stale().unwrap();
+        (l, train)
+    }
+
+    #[test]
+    fn baselines_and_references_by_hand() {
+        let (l, train) = trained(12);
+        let scaling = l.scaling().unwrap().clone();
+        let refs = References::fit(&train, &scaling).unwrap();
+        // Validation: trials the learner has seen, so the 1-NN action reference replays them.
+        let val: Vec<Trial> = (0..3).map(sliding).collect();
+        let ev = evaluate_with(
+            &l,
+            &val,
+            &EvalOptions {
+                scaling: Some(&scaling),
+                references: Some(&refs),
+                variants: true,
+            },
+        )
+        .unwrap();
+        // Persistence predicts b(t), constant velocity b(t) + (b(t) − b(t−1)); one-step scores
+        // t = 1..n−1. The objects move along x only, so the errors are |Δx| by hand.
+        let (mut persist, mut cv, mut steps) = (0.0, 0.0, 0);
+        for t in &val {
+            let x: Vec<f64> = t.steps.iter().map(|s| s.object[0]).collect();
+            for k in 1..x.len() - 1 {
+                persist += (x[k + 1] - x[k]).abs();
+                cv += (x[k + 1] - 2.0 * x[k] + x[k - 1]).abs();
+                steps += 1;
+            }
+        }
+        assert_eq!(ev.persistence_step.steps(), steps);
+        let mm = |v: f64| 1000.0 * v / steps as f64;
+        assert!((ev.persistence_step.position_mm() - mm(persist)).abs() < 1e-9);
+        assert!((ev.velocity_step.position_mm() - mm(cv)).abs() < 1e-9);
+        assert!(
+            mm(cv) < 0.5 * mm(persist),
+            "the data must tell the two apart"
+        );
+        // The 1-NN action reference on training trials is exact; persistence long-term is not.
+        assert!(ev.nearest_action_long.position_mm() < 1e-9);
+        assert!(ev.persistence_long.position_mm() > 1.0);
+        assert_eq!(ev.long.steps(), val.len() * (STEPS - 1));
+        // NRMSE on the given scaling: persistence's position error over 6 dimensions.
+        assert!(ev.persistence_step.nrmse() > 0.0);
+        assert_eq!(ev.step_variants.len(), STEP_VARIANTS.len());
+        // Concepts: all sliding, and the learner was told so.
+        assert_eq!(ev.coarse_step.rate(), 0.0);
+        assert_eq!(ev.behavior_trial.total, val.len());
+        assert_eq!(ev.behavior_trial.rate(), 0.0);
+    }
+
+    #[test]
+    fn one_fixed_scaling_makes_runs_comparable() {
+        let (l, _) = trained(12);
+        let val: Vec<Trial> = (20..22).map(sliding).collect();
+        let own = evaluate(&l, &val).unwrap();
+        let mut doubled = l.scaling().unwrap().clone();
+        doubled.state.scale.iter_mut().for_each(|s| *s *= 2.0);
+        let fixed = evaluate_with(
+            &l,
+            &val,
+            &EvalOptions {
+                scaling: Some(&doubled),
+                ..EvalOptions::default()
+            },
+        )
+        .unwrap();
+        // Same predictions, errors measured on the given scale.
+        assert!(
+            (fixed.persistence_step.nrmse() - 2.0 * own.persistence_step.nrmse()).abs() < 1e-12
+        );
+        assert!((fixed.step.nrmse() - 2.0 * own.step.nrmse()).abs() < 1e-12);
+        assert_eq!(fixed.step.position_mm(), own.step.position_mm());
+        assert!(fixed.step_variants.is_empty());
+    }
 }

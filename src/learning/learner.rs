@@ -22,10 +22,12 @@
 //!   space, so the whole learner is a function of (seed, trials in order).
 use serde::{Deserialize, Serialize};
 
+use super::decode::{self, LocalMapParams, LocalMaps};
 use super::policy::{Choice, Mode, PolicyParams};
 use super::regions::{RegionId, RegionTree, STEP_VECTOR_DIM, TrialSummary, best_split};
 use crate::features::{
-    self, FeatureScaling, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM, TrialFeatures,
+    self, FeatureScaling, FilterParams, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM,
+    TrialFeatures,
 };
 use crate::quantize::{self, Points, RobustGng};
 use crate::ssm::{self, ExtractParams, Machine, Sequence};
@@ -47,6 +49,10 @@ pub struct LearnerParams {
     pub limits: TrialLimits,
     /// How predicted poses are decoded from the machines.
     pub decoding: Decoding,
+    /// Ridge weights of the local linear maps ([`Decoding::LocalLinear`]).
+    pub local_maps: LocalMapParams,
+    /// Filtering of tracked object poses, for training and for queries.
+    pub filter: FilterParams,
     pub seed: u64,
 }
 
@@ -69,6 +75,8 @@ impl Default for LearnerParams {
             labels: LabelThresholds::default(),
             limits: TrialLimits::default(),
             decoding: Decoding::default(),
+            local_maps: LocalMapParams::default(),
+            filter: FilterParams::default(),
             seed: 0,
         }
     }
@@ -80,10 +88,12 @@ impl Default for LearnerParams {
 pub enum Decoding {
     /// Λ_s⁻¹: the expected state model vector of the predicted state distribution.
     StateVectors,
-    /// Λ_o⁻¹: the current pose composed with the expected output prototype (the default:
-    /// measured better, see the experiment notes in README).
-    #[default]
+    /// Λ_o⁻¹: the current pose composed with the expected output prototype.
     OutputPrototypes,
+    /// The current pose composed with the output of the input node's local linear map
+    /// ([`super::decode`]); the default: measured best, see the experiment notes in README.
+    #[default]
+    LocalLinear,
 }
 
 /// Why the learner refused a trial or a request.
@@ -113,12 +123,29 @@ pub(crate) struct Prepared {
 }
 
 impl Prepared {
-    fn new(trial: Trial, scaling: &FeatureScaling, labels: &LabelThresholds) -> Prepared {
+    fn new(
+        trial: Trial,
+        scaling: &FeatureScaling,
+        labels: &LabelThresholds,
+        filter: &FilterParams,
+    ) -> Prepared {
+        // Features come from the filtered poses when the scene's tracker is noisy; the raw
+        // trial is kept as it came (it is what is stored and exported).
+        let raw_features = || features::trial_features(&trial);
         let TrialFeatures {
             mut inputs,
             mut states,
             mut outputs,
-        } = features::trial_features(&trial);
+        } = match scaling
+            .noise
+            .as_ref()
+            .filter(|_| filter.active(scaling.noise.as_ref()))
+        {
+            Some(noise) => {
+                features::trial_features(&features::filter::smooth_trial(&trial, noise, filter))
+            }
+            None => raw_features(),
+        };
         scaling.input.apply_in_place(&mut inputs);
         scaling.state.apply_in_place(&mut states);
         scaling.output.apply_in_place(&mut outputs);
@@ -184,6 +211,9 @@ pub struct RegionModel {
     pub output_quantizer: Option<RobustGng>,
     pub trajectory: Option<Machine>,
     pub concept: Option<Machine>,
+    /// Local linear maps of the output per input node (refitted with the machines).
+    #[serde(default)]
+    pub local_maps: Option<LocalMaps>,
     /// The machines no longer reflect the quantizers and trials.
     pub stale: bool,
     /// Bumped each time the machines are rebuilt.
@@ -254,6 +284,11 @@ impl Learner {
     pub fn params(&self) -> &LearnerParams {
         &self.params
     }
+    /// Changes how queries' histories are filtered (trials already learnt keep the features
+    /// they were prepared with), for experiments.
+    pub fn set_filter(&mut self, filter: FilterParams) {
+        self.params.filter = filter;
+    }
     pub fn scaling(&self) -> Option<&FeatureScaling> {
         self.scaling.as_ref()
     }
@@ -319,7 +354,7 @@ impl Learner {
             .scaling
             .as_ref()
             .expect("scaling fitted before learning");
-        let prepared = Prepared::new(trial, scaling, &self.params.labels);
+        let prepared = Prepared::new(trial, scaling, &self.params.labels, &self.params.filter);
         let index = self.trials.len();
         let region = self.tree.route(&prepared.trial.motor_command);
         self.trials.push(prepared);
@@ -488,6 +523,7 @@ impl Learner {
                 outputs: p.concepts.clone(),
             });
         }
+        let maps = self.fit_local_maps(region, q_in);
         let n_in = q_in.len();
         let n_out = q_out.len();
         let extract = &self.params.extract;
@@ -496,9 +532,46 @@ impl Learner {
         let model = &mut self.regions[region];
         model.trajectory = Some(traj.machine);
         model.concept = Some(conc.machine);
+        model.local_maps = maps;
         model.stale = false;
         model.version += 1;
         Ok(())
+    }
+
+    /// The local linear maps of `region` on its trials, cells by `q_in`.
+    fn fit_local_maps(&self, region: RegionId, q_in: &RobustGng) -> Option<LocalMaps> {
+        let events: Vec<([f64; decode::REGRESSOR_DIM], &[f64])> = self.regions[region]
+            .trials
+            .iter()
+            .flat_map(|&i| {
+                let p = &self.trials[i];
+                (0..p.events()).map(move |e| {
+                    let z = decode::regressor(
+                        &p.inputs[e * INPUT_DIM..(e + 1) * INPUT_DIM],
+                        &p.states[e * STATE_DIM..(e + 1) * STATE_DIM],
+                        &p.outputs[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM],
+                    );
+                    (z, &p.outputs[(e + 1) * OUTPUT_DIM..(e + 2) * OUTPUT_DIM])
+                })
+            })
+            .collect();
+        LocalMaps::fit(
+            q_in,
+            events.iter().map(|(z, o)| (z.as_slice(), *o)),
+            &self.params.local_maps,
+        )
+    }
+
+    /// Refits every leaf's local linear maps with `params` (the machines stay as they are).
+    pub fn refit_local_maps(&mut self, params: LocalMapParams) {
+        self.params.local_maps = params;
+        for r in self.tree.leaves().collect::<Vec<_>>() {
+            let maps = self.regions[r]
+                .input_quantizer
+                .as_ref()
+                .and_then(|q| self.fit_local_maps(r, q));
+            self.regions[r].local_maps = maps;
+        }
     }
 
     /// Marks every leaf's machines for re-extraction (a requested retrain).

@@ -18,6 +18,7 @@
 //! object is predicted not to move.
 use serde::{Deserialize, Serialize};
 
+use super::decode::{self, LocalMaps, REGRESSOR_DIM};
 use super::learner::{CONCEPT_SYMBOLS, Decoding, Learner, RegionModel};
 use super::regions::RegionId;
 use crate::features::{FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
@@ -115,6 +116,9 @@ struct Model<'a> {
     q_out: &'a RobustGng,
     trajectory: &'a Machine,
     concept: &'a Machine,
+    /// Absent only in models saved before the maps existed; [`Decoding::LocalLinear`] then
+    /// falls back to the output prototypes.
+    maps: Option<&'a LocalMaps>,
 }
 
 fn model<'a>(
@@ -143,6 +147,7 @@ fn model<'a>(
                 q_out,
                 trajectory,
                 concept,
+                maps: m.local_maps.as_ref(),
             },
             scaling,
         )),
@@ -164,12 +169,46 @@ fn input_symbol(
     finger: &Pose,
     prev_object: &Pose,
 ) -> usize {
+    q_in.quantize(&normalised_input(scaling, motor, finger, prev_object))
+}
+
+fn normalised_input(
+    scaling: &FeatureScaling,
+    motor: &Pose,
+    finger: &Pose,
+    prev_object: &Pose,
+) -> [f64; INPUT_DIM] {
     let mut i = [0.0; INPUT_DIM];
     i[..6].copy_from_slice(motor);
     i[6..12].copy_from_slice(finger);
     i[12..].copy_from_slice(prev_object);
     scaling.input.apply_in_place(&mut i);
-    q_in.quantize(&i)
+    i
+}
+
+/// What the decoders need of a step: the input symbol x(t) and the regressor
+/// z(t) = [i(t), s(t), o(t−1)] of the local maps, from b(t−1), b(t) and a(t).
+struct StepContext {
+    x: usize,
+    z: [f64; REGRESSOR_DIM],
+}
+
+fn step_context(
+    scaling: &FeatureScaling,
+    q_in: &RobustGng,
+    motor: &Pose,
+    finger: &Pose,
+    prev_object: &Pose,
+    object: &Pose,
+) -> StepContext {
+    let i = normalised_input(scaling, motor, finger, prev_object);
+    let s = normalised_state(scaling, object);
+    let mut o = motion(prev_object, object);
+    scaling.output.apply_in_place(&mut o);
+    StepContext {
+        x: q_in.quantize(&i),
+        z: decode::regressor(&i, &s, &o),
+    }
 }
 
 /// Refuses an observed history that cannot be predicted from: fewer than two steps (b(t−1)
@@ -278,10 +317,12 @@ fn decode(
     scaling: &FeatureScaling,
     m: &Model<'_>,
     current: &Pose,
+    ctx: &StepContext,
     pred: &StepPrediction,
 ) -> Pose {
     match decoding {
-        Decoding::OutputPrototypes => {
+        Decoding::LocalLinear if m.maps.is_some() => local_linear(scaling, m, current, ctx),
+        Decoding::OutputPrototypes | Decoding::LocalLinear => {
             apply_motion(current, &expected_motion(scaling, m.q_out, &pred.outputs))
         }
         Decoding::StateVectors => {
@@ -292,6 +333,90 @@ fn decode(
             out
         }
     }
+}
+
+/// The current pose composed with the local map's motion (the maps must exist).
+fn local_linear(
+    scaling: &FeatureScaling,
+    m: &Model<'_>,
+    current: &Pose,
+    ctx: &StepContext,
+) -> Pose {
+    let o = m
+        .maps
+        .map(|maps| maps.predict(ctx.x, &ctx.z))
+        .unwrap_or([0.0; OUTPUT_DIM]);
+    let raw = scaling.output.invert(&o);
+    let mut motion = [0.0; 6];
+    motion.copy_from_slice(&raw);
+    apply_motion(current, &motion)
+}
+
+/// The observed history with its last `causal_window` object poses filtered when the scene's
+/// tracker is noisy (see [`crate::features::filter`]); `None` when it is not, or when the region
+/// has no local maps to predict with.
+///
+/// A fixed-gain predictor-corrector: from the two previous estimates and the finger, the local
+/// map predicts the pose (as in a one-step prediction); the estimate is the prediction moved by
+/// `gain` towards the observation, or the prediction alone when the observation is an outlier
+/// (farther than the gate in some coordinate). Two outliers in a row mean the track jumped (or
+/// the model is wrong): the estimate is reset to the observation. The filter starts from the
+/// raw poses at the window's start, whose errors decay as (1 − gain)^k.
+fn filtered_history(
+    l: &Learner,
+    m: &Model<'_>,
+    scaling: &FeatureScaling,
+    motor: &Pose,
+    steps: &[Step],
+) -> Option<Vec<Step>> {
+    let filter = &l.params().filter;
+    let noise = scaling.noise.as_ref()?;
+    if !filter.active(Some(noise)) || m.maps.is_none() {
+        return None;
+    }
+    let n = steps.len();
+    let start = n.saturating_sub(filter.causal_window.max(3));
+    let lim = crate::features::filter::limits(noise, filter);
+    let mut out = steps.to_vec();
+    let mut rejected = 0;
+    for t in start + 2..n {
+        let ctx = step_context(
+            scaling,
+            m.q_in,
+            motor,
+            &out[t - 1].finger,
+            &out[t - 2].object,
+            &out[t - 1].object,
+        );
+        let pred = local_linear(scaling, m, &out[t - 1].object, &ctx);
+        let obs = steps[t].object;
+        let d: [f64; 6] = std::array::from_fn(|k| {
+            if k < 3 {
+                obs[k] - pred[k]
+            } else {
+                crate::geometry::angle_diff(pred[k], obs[k])
+            }
+        });
+        let outlier = d.iter().zip(&lim).any(|(d, l)| d.abs() > *l);
+        out[t].object = if !outlier {
+            rejected = 0;
+            std::array::from_fn(|k| {
+                let v = pred[k] + filter.gain * d[k];
+                if k < 3 {
+                    v
+                } else {
+                    crate::geometry::canonical(v)
+                }
+            })
+        } else if rejected >= 1 {
+            rejected = 0;
+            obs
+        } else {
+            rejected += 1;
+            pred
+        };
+    }
+    Some(out)
 }
 
 impl Learner {
@@ -309,9 +434,19 @@ impl Learner {
     ) -> Result<StepForecast, PredictError> {
         check_history(motor, steps)?;
         let (m, scaling) = model(self, motor)?;
+        let filtered = filtered_history(self, &m, scaling, motor, steps);
+        let steps = filtered.as_deref().unwrap_or(steps);
         let t = steps.len() - 1;
         let (x, s) = last_input(scaling, &m, motor, steps);
         let current = steps[t].object;
+        let ctx = step_context(
+            scaling,
+            m.q_in,
+            motor,
+            &steps[t].finger,
+            &steps[t - 1].object,
+            &current,
+        );
         let d = match anchoring {
             Anchoring::Unlabelled => m.trajectory.start(&s),
             Anchoring::AfterObservedOutput => {
@@ -346,8 +481,13 @@ impl Learner {
         };
         let (pred, reanchored) = step_or_reanchor(m.trajectory, &d, &s, x);
         let Some(pred) = pred else {
+            // No state knows x: the local map still does (it needs no transition).
+            let object = match (decoding, m.maps) {
+                (Decoding::LocalLinear, Some(_)) => local_linear(scaling, &m, &current, &ctx),
+                _ => current,
+            };
             return Ok(StepForecast {
-                object: current,
+                object,
                 outputs: Vec::new(),
                 entropy: 0.0,
                 region: m.region,
@@ -355,7 +495,7 @@ impl Learner {
                 reanchored,
             });
         };
-        let object = decode(decoding, scaling, &m, &current, &pred);
+        let object = decode(decoding, scaling, &m, &current, &ctx, &pred);
         let outputs = pred
             .outputs
             .iter()
@@ -383,6 +523,8 @@ impl Learner {
     ) -> Result<usize, PredictError> {
         check_history(motor, steps)?;
         let (m, scaling) = model(self, motor)?;
+        let filtered = filtered_history(self, &m, scaling, motor, steps);
+        let steps = filtered.as_deref().unwrap_or(steps);
         let (x, s) = last_input(scaling, &m, motor, steps);
         let d = m.concept.start(&s);
         let (pred, _) = step_or_reanchor(m.concept, &d, &s, x);
@@ -424,14 +566,16 @@ impl Learner {
         let mut d = m.trajectory.start(&normalised_state(scaling, &current));
         let mut reanchored = 0;
         for a in &finger[..finger.len() - 1] {
-            let x = input_symbol(scaling, m.q_in, motor, a, &prev);
+            let ctx = step_context(scaling, m.q_in, motor, a, &prev, &current);
+            let x = ctx.x;
             inputs.push(x);
             let s = normalised_state(scaling, &current);
             let (pred, re) = step_or_reanchor(m.trajectory, &d, &s, x);
             reanchored += usize::from(re);
-            let next = match &pred {
-                Some(p) => decode(decoding, scaling, &m, &current, p),
-                None => current,
+            let next = match (&pred, decoding, m.maps) {
+                (_, Decoding::LocalLinear, Some(_)) => local_linear(scaling, &m, &current, &ctx),
+                (Some(p), ..) => decode(decoding, scaling, &m, &current, &ctx, p),
+                (None, ..) => current,
             };
             entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
             if let Some(p) = pred {
@@ -513,4 +657,152 @@ fn argmax(outputs: &[(usize, f64)]) -> usize {
 fn still_concept() -> usize {
     debug_assert!(CONCEPT_SYMBOLS == 3 * SYMBOLS.len());
     Behavior::Sliding.index() * SYMBOLS.len() + 2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learning::learner::LearnerParams;
+    use crate::learning::testdata::{STEPS, sliding, speed};
+
+    fn trained(n: usize) -> Learner {
+        let mut l = Learner::new(LearnerParams {
+            // One region: the tests are about decoding, not about splitting.
+            phi: 1000,
+            ..LearnerParams::default()
+        });
+        for k in 0..n {
+            l.learn(sliding(k)).unwrap();
+        }
+        l.rebuild_stale().unwrap();
+        l
+    }
+
+    fn history(poses: &[Pose], finger: &[Pose]) -> Vec<Step> {
+        poses
+            .iter()
+            .zip(finger)
+            .map(|(&object, &finger)| Step { finger, object })
+            .collect()
+    }
+
+    #[test]
+    fn long_term_feeds_its_own_predictions_back_eq_38() {
+        let l = trained(20);
+        let t = sliding(23);
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let b0 = t.steps[0].object;
+        let traj = l
+            .predict_trajectory(&t.motor_command, &b0, &finger)
+            .unwrap();
+        assert_eq!(traj.objects.len(), STEPS);
+        assert_eq!(traj.objects[0], b0);
+        // Eq. 39: the first step takes b(0) for b(−1); it is the one-step prediction from the
+        // history [b(0), b(0)] with the finger at a(0).
+        let first = l
+            .predict_step(
+                &t.motor_command,
+                &history(&[b0, b0], &[finger[0], finger[0]]),
+            )
+            .unwrap();
+        assert_eq!(traj.objects[1], first.object);
+        // Eq. 38: every later step is the one-step prediction from the *predicted* poses.
+        for k in 1..STEPS - 1 {
+            let steps = history(&traj.objects[k - 1..=k], &finger[k - 1..=k]);
+            let p = l.predict_step(&t.motor_command, &steps).unwrap();
+            assert_eq!(traj.objects[k + 1], p.object, "step {k}");
+        }
+        // And it tracks the truth: the object ends where the push took it.
+        let end = traj.objects[STEPS - 1][0];
+        let truth = t.steps[STEPS - 1].object[0];
+        assert!((end - truth).abs() < 0.1 * truth, "{end} vs {truth}");
+    }
+
+    #[test]
+    fn local_maps_beat_the_prototypes_and_persistence_one_step() {
+        let l = trained(20);
+        let (mut err_ll, mut err_proto, mut err_persist) = (0.0, 0.0, 0.0);
+        for k in 20..26 {
+            let t = sliding(k);
+            for end in 2..STEPS {
+                let steps = &t.steps[..end];
+                let truth = t.steps[end].object[0];
+                for (d, acc) in [
+                    (Decoding::LocalLinear, &mut err_ll),
+                    (Decoding::OutputPrototypes, &mut err_proto),
+                ] {
+                    let f = l
+                        .predict_step_with(&t.motor_command, steps, d, Anchoring::default())
+                        .unwrap();
+                    *acc += (f.object[0] - truth).abs();
+                }
+                err_persist += (steps[end - 1].object[0] - truth).abs();
+            }
+        }
+        assert!(err_ll < 0.8 * err_proto, "{err_ll} vs {err_proto}");
+        assert!(err_ll < 0.2 * err_persist, "{err_ll} vs {err_persist}");
+    }
+
+    #[test]
+    fn both_machine_decodings_follow_their_definitions() {
+        let l = trained(12);
+        let t = sliding(3);
+        let (m, scaling) = model(&l, &t.motor_command).unwrap();
+        let current = t.steps[10].object;
+        let ctx = step_context(
+            scaling,
+            m.q_in,
+            &t.motor_command,
+            &t.steps[10].finger,
+            &t.steps[9].object,
+            &current,
+        );
+        // Λ_o⁻¹: the current pose composed with the mixture of two output prototypes.
+        let ys = [0, m.q_out.len() - 1];
+        let pred = StepPrediction {
+            outputs: vec![(ys[0], 0.25), (ys[1], 0.75)],
+            next: StateDist::single(0),
+            mass: 1.0,
+            vanished: false,
+        };
+        let got = decode(
+            Decoding::OutputPrototypes,
+            scaling,
+            &m,
+            &current,
+            &ctx,
+            &pred,
+        );
+        let mut o = [0.0; OUTPUT_DIM];
+        for (y, p) in [(ys[0], 0.25), (ys[1], 0.75)] {
+            for (acc, v) in o.iter_mut().zip(m.q_out.prototype(y)) {
+                *acc += p * v;
+            }
+        }
+        let raw = scaling.output.invert(&o);
+        let want = apply_motion(&current, &raw.try_into().unwrap());
+        for k in 0..6 {
+            assert!((got[k] - want[k]).abs() < 1e-12);
+        }
+        // Λ_s⁻¹: the model vector of the predicted state, back in physical units, whatever the
+        // current pose.
+        let q = m.trajectory.n_states() - 1;
+        let pred = StepPrediction {
+            next: StateDist::single(q),
+            ..pred
+        };
+        let got = decode(Decoding::StateVectors, scaling, &m, &[9.0; 6], &ctx, &pred);
+        let want = scaling.state.invert(m.trajectory.state_vector(q));
+        for k in 0..6 {
+            assert!((got[k] - want[k]).abs() < 1e-12);
+        }
+        // The object moves at its own speed: the local map, fed the observed velocity, knows it.
+        let got = local_linear(scaling, &m, &current, &ctx);
+        let truth = t.steps[11].object[0];
+        assert!(
+            (got[0] - truth).abs() < 0.05 * speed(3),
+            "{} vs {truth}",
+            got[0]
+        );
+    }
 }

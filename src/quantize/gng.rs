@@ -650,7 +650,10 @@ impl RobustGng {
         g.restrict[s1] = d_now;
         if raw1 > 0.0 {
             let sigma = restricted_step(d_prev, d_now, delta1, raw1);
-            let f = p.eta_winner * g.rate[s1] * sigma / raw1;
+            // Eq. 12 moves by η·σ along the unit vector to x. σ includes the 10⁻² offset, so
+            // for a sample closer than σ the literal step would carry the winner past x (η·σ/raw
+            // > 1 when raw ≪ 10⁻²): the step is capped at the sample's own distance.
+            let f = p.eta_winner * g.rate[s1] * sigma.min(raw1) / raw1;
             move_towards(&mut g.w[s1 * dim..(s1 + 1) * dim], x, f);
         }
         // Eqs. 13 and 12 for the neighbours (their d_k only changes when they win).
@@ -661,7 +664,8 @@ impl RobustGng {
             if raw > 0.0 {
                 let dj = g.restrict[j];
                 let sigma = restricted_step(dj, dj, raw + off, raw);
-                let f = p.eta_neighbor * g.rate[j] * sigma / raw;
+                // Capped like the winner's step: never past the sample.
+                let f = p.eta_neighbor * g.rate[j] * sigma.min(raw) / raw;
                 move_towards(&mut g.w[j * dim..(j + 1) * dim], x, f);
             }
         }
@@ -1171,6 +1175,22 @@ mod tests {
         );
         // The two nodes are now connected (s1–s2 edge).
         assert_eq!(q.edges(), vec![(0, 1)]);
+    }
+
+    #[test]
+    fn a_sample_closer_than_the_offset_never_carries_the_winner_past_it() {
+        // Raw distance 10⁻⁴ ≪ the 10⁻² offset: the literal Eq. 12 factor η·σ/raw is ~30, which
+        // would throw the winner ~30× the distance beyond the sample.
+        let protos = Points::new(2, vec![0.0, 0.0, 5.0, 5.0]).unwrap();
+        let mut q = RobustGng::from_prototypes(&protos, &Params::synthetic(), 0).unwrap();
+        let x = [1e-4, 0.0];
+        q.present_sample(&x);
+        let w = q.prototype(0);
+        assert!(
+            w[0] >= 0.0 && w[0] <= x[0] + 1e-15,
+            "winner at {w:?}, sample {x:?}"
+        );
+        assert!(learning::dist(w, &x) <= 1e-4 + 1e-15);
     }
 
     #[test]

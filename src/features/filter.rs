@@ -1,0 +1,393 @@
+//! Robust filtering of tracked object poses before they become features (DESIGN §9; the thesis's
+//! real scenario, §6.2, fed tracker poses straight into Defs. 7–9).
+//!
+//! A camera tracker jitters (≈ 1 mm, 0.6°) and now and then loses the object (outliers of
+//! centimetres). Raw, that noise lands three times in every event: in i(t) through b(t−1), in
+//! s(t) = b(t) and in o(t) = b(t) ⊖ b(t+1). Two filters:
+//!
+//! - [`smooth_trial`], for training (non-causal, the whole trial is known): per pose
+//!   coordinate (positions, and Euler angles unwrapped along the trial), an outlier gate
+//!   against the median of the neighbours' linear predictions (a sample farther than `gate`
+//!   noise deviations from it is replaced by it), then a local quadratic least-squares fit (Savitzky–Golay) over a centred
+//!   window of 2h + 1 poses, shortened symmetrically at the ends.
+//! - For a query's observed history (causal: only the past is known) the filter needs a model of
+//!   the motion, and the learner has one: `learning::predict` runs a fixed-gain predictor-corrector
+//!   over the last `causal_window` poses, its predictions from the region's local maps, each
+//!   observation pulled towards by `gain` unless it is farther than `gate` noise deviations (an
+//!   outlier, ignored). Measured on 30 noisy simulated pushes, a causal local linear fit of the
+//!   last 8 poses was worse than the raw poses (4.4 mm against 1.8 mm): it lags behind every
+//!   acceleration, and extrapolations from noisy poses make a poor gate.
+//!
+//! Whether to filter at all is decided from the data ([`NoiseLevel::estimate`]): the robust
+//! standard deviation of the second differences of positions, 1.4826·median|Δ²p|/√6, is the
+//! jitter of white noise and ≈ 0 on clean (simulated) tracks, whose poses move smoothly or not at
+//! all. Filtering clean poses would only blur the contacts, so below `min_noise` nothing is done.
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::angle_diff;
+use crate::trial::{Pose, Trial};
+
+/// The tracker noise of a scene, estimated from its first trials.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoiseLevel {
+    /// Standard deviation of one position coordinate (m).
+    pub position: f64,
+    /// Standard deviation of one Euler angle (rad).
+    pub angle: f64,
+}
+
+impl NoiseLevel {
+    /// Robust estimate from the object poses of `trials`.
+    pub fn estimate(trials: &[Trial]) -> NoiseLevel {
+        let mut pos = Vec::new();
+        let mut ang = Vec::new();
+        for t in trials {
+            let s = &t.steps;
+            for w in s.windows(3) {
+                for k in 0..3 {
+                    pos.push((w[2].object[k] - 2.0 * w[1].object[k] + w[0].object[k]).abs());
+                    let a = angle_diff(w[2].object[k + 3], w[1].object[k + 3]);
+                    let b = angle_diff(w[1].object[k + 3], w[0].object[k + 3]);
+                    ang.push((a - b).abs());
+                }
+            }
+        }
+        let robust = |v: &mut Vec<f64>| {
+            if v.is_empty() {
+                return 0.0;
+            }
+            let mid = v.len() / 2;
+            let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+            1.4826 * *m / 6f64.sqrt()
+        };
+        NoiseLevel {
+            position: robust(&mut pos),
+            angle: robust(&mut ang),
+        }
+    }
+}
+
+/// How tracked poses are filtered.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FilterParams {
+    /// `Some(true)` / `Some(false)` force the filters on / off; `None` decides from the scene's
+    /// estimated noise (on when the position noise exceeds `min_noise`).
+    pub enabled: Option<bool>,
+    /// Position noise (m) above which the filters turn on by themselves.
+    pub min_noise: f64,
+    /// Half-width h of the training smoother's window (2h + 1 poses).
+    pub half_window: usize,
+    /// Poses of a query's history that the causal filter runs over.
+    pub causal_window: usize,
+    /// Gain of the causal filter's correction towards each observation (0: trust the model,
+    /// 1: trust the tracker).
+    pub gain: f64,
+    /// Outlier gate, in noise standard deviations from the running median.
+    pub gate: f64,
+}
+
+impl Default for FilterParams {
+    fn default() -> Self {
+        FilterParams {
+            enabled: None,
+            // 0.05 mm: ten times below a good tracker's jitter, far above a simulator's.
+            min_noise: 5e-5,
+            half_window: 4,
+            causal_window: 12,
+            gain: 0.4,
+            // The gate compares a pose with extrapolations from its noisy neighbours (≈ 2.4σ
+            // apart for white noise): 6σ keeps good poses and still catches the centimetre
+            // outliers of a lost track.
+            gate: 6.0,
+        }
+    }
+}
+
+impl FilterParams {
+    /// Whether to filter poses of a scene with noise `noise` (`None`: unknown, no filter).
+    pub fn active(&self, noise: Option<&NoiseLevel>) -> bool {
+        self.enabled
+            .unwrap_or_else(|| noise.is_some_and(|n| n.position > self.min_noise))
+    }
+}
+
+/// The object poses as 6 continuous series: angles unwrapped along the sequence.
+fn series(poses: &[Pose]) -> [Vec<f64>; 6] {
+    let mut out: [Vec<f64>; 6] = Default::default();
+    for (t, p) in poses.iter().enumerate() {
+        for k in 0..6 {
+            let v = if k < 3 || t == 0 {
+                p[k]
+            } else {
+                out[k][t - 1] + angle_diff(poses[t - 1][k], p[k])
+            };
+            out[k].push(v);
+        }
+    }
+    out
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}
+
+/// The median of the linear predictions of x[t] from its neighbours (see [`gate`]).
+fn predicted(v: &[f64], t: usize, causal: bool) -> Option<f64> {
+    let n = v.len();
+    let mut c: Vec<f64> = Vec::with_capacity(3);
+    if causal {
+        if t >= 2 {
+            c.push(2.0 * v[t - 1] - v[t - 2]);
+        }
+        if t >= 3 {
+            c.push(1.5 * v[t - 1] - 0.5 * v[t - 3]);
+            c.push(3.0 * v[t - 2] - 2.0 * v[t - 3]);
+        }
+    } else {
+        if t >= 1 && t + 1 < n {
+            c.push(0.5 * (v[t - 1] + v[t + 1]));
+        }
+        if t >= 2 {
+            c.push(2.0 * v[t - 1] - v[t - 2]);
+        }
+        if t + 2 < n {
+            c.push(2.0 * v[t + 1] - v[t + 2]);
+        }
+    }
+    (!c.is_empty()).then(|| median(&mut c))
+}
+
+/// Replaces samples farther than `limit` from the median of their neighbours' linear
+/// predictions. A median of predictions, not of values, because a moving object's own
+/// neighbours are all on one side of it (a median of values gates the ends of every fast
+/// motion). Non-causal: the mean of the two neighbours and the extrapolations from either side;
+/// the worst sample is replaced first and the rest judged again, because an outlier spoils two
+/// of its neighbours' three predictions. Causal: three extrapolations from the already gated
+/// past, in time order.
+fn gate(x: &mut [f64], limit: f64, causal: bool) {
+    let n = x.len();
+    if causal {
+        for t in 0..n {
+            if let Some(m) = predicted(x, t, true)
+                && (x[t] - m).abs() > limit
+            {
+                x[t] = m;
+            }
+        }
+        return;
+    }
+    for _ in 0..n {
+        let worst = (0..n)
+            .filter_map(|t| predicted(x, t, false).map(|m| (t, m, (x[t] - m).abs())))
+            .max_by(|a, b| a.2.total_cmp(&b.2));
+        match worst {
+            Some((t, m, d)) if d > limit => x[t] = m,
+            _ => break,
+        }
+    }
+}
+
+/// Least-squares polynomial (degree 1 or 2) through (u, y), evaluated at u = at.
+// Gaussian elimination on a 3×3 system reads best with indices.
+#[allow(clippy::needless_range_loop)]
+fn poly_fit_at(u: &[f64], y: &[f64], degree: usize, at: f64) -> f64 {
+    let n = u.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    let degree = degree.min(n - 1);
+    if degree == 0 {
+        return y.iter().sum::<f64>() / n as f64;
+    }
+    // Normal equations on powers of (u − at), so the answer is the constant coefficient.
+    let m = degree + 1;
+    let mut a = [[0.0; 3]; 3];
+    let mut b = [0.0; 3];
+    for (ui, yi) in u.iter().zip(y) {
+        let d = ui - at;
+        let pw = [1.0, d, d * d];
+        for r in 0..m {
+            b[r] += pw[r] * yi;
+            for c in 0..m {
+                a[r][c] += pw[r] * pw[c];
+            }
+        }
+    }
+    // Gaussian elimination (m ≤ 3, well conditioned for distinct integer u).
+    for col in 0..m {
+        let piv = a[col][col];
+        if piv.abs() < 1e-12 {
+            return y.iter().sum::<f64>() / n as f64;
+        }
+        for r in col + 1..m {
+            let f = a[r][col] / piv;
+            for c in col..m {
+                a[r][c] -= f * a[col][c];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 3];
+    for r in (0..m).rev() {
+        let mut s = b[r];
+        for c in r + 1..m {
+            s -= a[r][c] * x[c];
+        }
+        x[r] = s / a[r][r];
+    }
+    x[0]
+}
+
+/// Per pose coordinate, the outlier limit.
+pub fn limits(noise: &NoiseLevel, params: &FilterParams) -> [f64; 6] {
+    let p = params.gate * noise.position.max(1e-9);
+    let a = params.gate * noise.angle.max(1e-9);
+    [p, p, p, a, a, a]
+}
+
+fn rewrap(v: f64, k: usize) -> f64 {
+    if k < 3 {
+        v
+    } else {
+        crate::geometry::canonical(v)
+    }
+}
+
+/// The trial with its object poses gated and smoothed (finger poses untouched).
+pub fn smooth_trial(trial: &Trial, noise: &NoiseLevel, params: &FilterParams) -> Trial {
+    let poses: Vec<Pose> = trial.steps.iter().map(|s| s.object).collect();
+    let n = poses.len();
+    let mut out = trial.clone();
+    if n < 3 {
+        return out;
+    }
+    let lim = limits(noise, params);
+    let mut s = series(&poses);
+    let h = params.half_window;
+    for (k, x) in s.iter_mut().enumerate() {
+        gate(x, lim[k], false);
+        let u: Vec<f64> = (0..n).map(|t| t as f64).collect();
+        let smoothed: Vec<f64> = (0..n)
+            .map(|t| {
+                let r = h.min(t).min(n - 1 - t);
+                let (lo, hi) = (t - r, t + r + 1);
+                poly_fit_at(&u[lo..hi], &x[lo..hi], 2, t as f64)
+            })
+            .collect();
+        for (t, v) in smoothed.into_iter().enumerate() {
+            out.steps[t].object[k] = rewrap(v, k);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trial::Step;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    fn trial(poses: Vec<Pose>) -> Trial {
+        Trial {
+            motor_command: [0.0; 6],
+            action: None,
+            steps: poses
+                .into_iter()
+                .map(|object| Step {
+                    finger: [0.0; 6],
+                    object,
+                })
+                .collect(),
+            behavior: None,
+            symbols: None,
+        }
+    }
+
+    fn moving(n: usize) -> Vec<Pose> {
+        // Accelerating along x, turning about z across the ±π seam.
+        (0..n)
+            .map(|t| {
+                let t = t as f64;
+                [
+                    1e-4 * t * t,
+                    0.002 * t,
+                    0.01,
+                    0.0,
+                    0.0,
+                    crate::geometry::canonical(3.0 + 0.02 * t),
+                ]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn noise_estimate_is_zero_on_smooth_tracks_and_sigma_on_jitter() {
+        let clean = trial(moving(50));
+        assert!(NoiseLevel::estimate(std::slice::from_ref(&clean)).position < 1e-6);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let jitter = Normal::new(0.0, 0.001).unwrap();
+        let noisy: Vec<Trial> = (0..20)
+            .map(|_| {
+                let mut t = clean.clone();
+                for s in &mut t.steps {
+                    for k in 0..3 {
+                        s.object[k] += jitter.sample(&mut rng);
+                    }
+                }
+                t
+            })
+            .collect();
+        let est = NoiseLevel::estimate(&noisy).position;
+        assert!((est - 0.001).abs() < 0.0002, "{est}");
+    }
+
+    #[test]
+    fn smoothing_removes_outliers_and_jitter_and_keeps_the_motion() {
+        let truth = moving(50);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let jitter = Normal::new(0.0, 0.001).unwrap();
+        let mut noisy = truth.clone();
+        for p in &mut noisy {
+            for v in p.iter_mut().take(3) {
+                *v += jitter.sample(&mut rng);
+            }
+        }
+        noisy[20][0] += 0.02;
+        noisy[33][1] -= 0.015;
+        let noise = NoiseLevel {
+            position: 0.001,
+            angle: 0.01,
+        };
+        let out = smooth_trial(&trial(noisy.clone()), &noise, &FilterParams::default());
+        let err = |a: &[Pose]| -> f64 {
+            a.iter()
+                .zip(&truth)
+                .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+                .sum::<f64>()
+                / a.len() as f64
+        };
+        let raw = err(&noisy);
+        let filtered: Vec<Pose> = out.steps.iter().map(|s| s.object).collect();
+        let smoothed = err(&filtered);
+        assert!(smoothed < 0.6 * raw, "{smoothed} vs {raw}");
+        // The yaw crossing ±π is smoothed as one continuous angle, not averaged across the seam.
+        for (p, q) in filtered.iter().zip(&truth) {
+            assert!(angle_diff(p[5], q[5]).abs() < 1e-9, "{} vs {}", p[5], q[5]);
+        }
+        // Clean tracks pass (almost) unchanged: a quadratic fit is exact on this motion.
+        let clean = smooth_trial(&trial(truth.clone()), &noise, &FilterParams::default());
+        for (s, q) in clean.steps.iter().zip(&truth) {
+            assert!(
+                (s.object[0] - q[0]).abs() < 1e-9,
+                "{} vs {}",
+                s.object[0],
+                q[0]
+            );
+        }
+    }
+}
