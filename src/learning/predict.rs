@@ -9,6 +9,13 @@
 //! - Long-term (Eq. 38): from the initial pose and the whole finger path, the machine is parsed
 //!   forward and b(t−1) in each input is replaced by the prediction. For the first step the
 //!   initial pose stands in for b(−1) (Eq. 39).
+//! - Decoding: by default the motion comes from the local linear map of the input node
+//!   ([`super::decode`], [`Decoding::LocalLinear`]), which needs no transition of the machine;
+//!   the machine's output distribution is still reported, and the output-prototype (Λ_o⁻¹) and
+//!   state-vector (Λ_s⁻¹) decodings remain selectable.
+//! - Noisy trackers: when the scene's estimated noise turns the filters on
+//!   ([`crate::features::filter`]), a one-step query's recent history is first filtered by a
+//!   predictor-corrector built on the same local maps (see `filtered_history`).
 //! - Concept: the concept machine parsed with the same inputs; the behaviour probabilities of
 //!   the push are the mean, over steps, of each step's marginal behaviour probabilities.
 //!
