@@ -165,3 +165,50 @@ fn synthetic_experiment_prints_tables_and_plots() {
     let bad = pushlearn(&["experiment", "synthetic", "--distributions", "12"]);
     assert!(!bad.status.success());
 }
+
+/// The thesis's distribution 9: an 11 × 11 grid (spacing 1, σ = 0.1), 5,000 points. With its
+/// defaults `quantize` must find the 121 clusters (λ = |D| used to stop at 10–14 nodes).
+#[test]
+fn defaults_find_the_121_clusters_of_the_thesis_grid() {
+    let mut csv = String::from("x,y\n");
+    // A fixed LCG and Box–Muller keep the data independent of any RNG crate's versions.
+    let mut state: u64 = 9;
+    let mut uniform = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    for i in 0..5000 {
+        let c = i % 121;
+        let (u1, u2) = (uniform(), uniform());
+        let r = (-2.0 * u1.ln()).sqrt() * 0.1;
+        let a = 2.0 * std::f64::consts::PI * u2;
+        let (x, y) = ((c % 11) as f64 + r * a.cos(), (c / 11) as f64 + r * a.sin());
+        csv.push_str(&format!("{x},{y}\n"));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("grid.csv");
+    std::fs::write(&input, csv).unwrap();
+    let out = pushlearn(&[
+        "quantize",
+        "--input",
+        input.to_str().unwrap(),
+        "--seed",
+        "1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let nodes = v["nodes"].as_u64().unwrap();
+    assert!(
+        (110..=130).contains(&nodes),
+        "{nodes} nodes for 121 clusters"
+    );
+    // One prototype per cluster: the error is the clusters' own spread (2σ² = 0.02), not the
+    // grid's.
+    assert!(v["mse"].as_f64().unwrap() < 0.1, "{v}");
+}

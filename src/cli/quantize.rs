@@ -48,7 +48,7 @@ pub struct QuantizeArgs {
     /// ε, data accuracy of MDL (Eq. 20), in the data's units [default: from the preset].
     #[arg(long)]
     pub epsilon: Option<f64>,
-    /// λ, samples between MDL evaluations [default: the number of points].
+    /// λ, samples between MDL evaluations [default: the number of points, at most 1000].
     #[arg(long)]
     pub lambda: Option<usize>,
     /// Safety cap on the number of nodes [default: from the preset, 1000].

@@ -520,7 +520,10 @@ impl RobustGng {
     fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng) -> FitReport {
         let p = self.params.clone();
         let n = canon.len();
-        let lambda = p.lambda.unwrap_or(n).max(1) as u64;
+        let lambda = p
+            .lambda
+            .unwrap_or(n.min(super::params::DEFAULT_LAMBDA_CAP))
+            .max(1) as u64;
         let k_bits = vector_bits(canon, p.epsilon);
         self.graph.reinit_restrict(canon, p.distance_offset);
         self.mdl_history.clear();

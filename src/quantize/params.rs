@@ -28,7 +28,7 @@ pub struct Params {
     pub tau: usize,
     /// θ: smoothing window, in wins of a node: θ+1 inverse errors are averaged (Eq. 10).
     pub theta: usize,
-    /// λ: samples between MDL evaluations; `None` means |D| (one evaluation per epoch).
+    /// λ: samples between MDL evaluations; `None` means min(|D|, [`DEFAULT_LAMBDA_CAP`]).
     pub lambda: Option<usize>,
     /// κ: weight of the error length against the model length (Eq. 20).
     pub kappa: f64,
@@ -41,6 +41,14 @@ pub struct Params {
     /// Safety cap: one `fit`/`refit` call presents at most this many epochs of |D| samples.
     pub max_epochs: usize,
 }
+
+/// The default λ is the data set's size up to this many samples: the thesis's own choices
+/// (λ = |D| for its 1,000-point sets, λ = 1,000 for the 5,000-point 11 × 11 grid). Measured on
+/// that grid (seed 1): λ = 500, 1,000, 2,000, 3,000 give 117–120 nodes, λ = |D| = 5,000 gives 12
+/// (MSE 2.07): one evaluation per epoch is too rare for the T_e insertion test to fire before
+/// T_m epochs without a lower MDL end the fit. The learner's regions (≤ φ trials, < 1,000
+/// events) are unaffected.
+pub const DEFAULT_LAMBDA_CAP: usize = 1000;
 
 /// One error per broken rule, naming the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
