@@ -41,13 +41,15 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::decode::{self, LocalMapParams, LocalMaps};
 use super::policy::{Choice, Mode, PolicyParams};
 use super::progress::{self, RewardKind};
 use super::regions::{
     RegionId, RegionTree, STEP_VECTOR_DIM, Split, TrialSummary, best_split_where,
 };
 use crate::features::{
-    self, FeatureScaling, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM, TrialFeatures,
+    self, FeatureScaling, FilterParams, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM,
+    TrialFeatures,
 };
 use crate::quantize::{self, Points, RobustGng};
 use crate::ssm::{self, ExtractParams, Machine, Sequence};
@@ -69,6 +71,10 @@ pub struct LearnerParams {
     pub limits: TrialLimits,
     /// How predicted poses are decoded from the machines.
     pub decoding: Decoding,
+    /// Ridge weights of the local linear maps ([`Decoding::LocalLinear`]).
+    pub local_maps: LocalMapParams,
+    /// Filtering of tracked object poses, for training and for queries.
+    pub filter: FilterParams,
     pub seed: u64,
     /// Trials a region learns from at most (a reservoir sample beyond that).
     pub max_region_trials: usize,
@@ -100,6 +106,8 @@ impl Default for LearnerParams {
             labels: LabelThresholds::default(),
             limits: TrialLimits::default(),
             decoding: Decoding::default(),
+            local_maps: LocalMapParams::default(),
+            filter: FilterParams::default(),
             seed: 0,
             max_region_trials: 30,
             min_region_share: 1.0 / 512.0,
@@ -115,10 +123,12 @@ impl Default for LearnerParams {
 pub enum Decoding {
     /// Λ_s⁻¹: the expected state model vector of the predicted state distribution.
     StateVectors,
-    /// Λ_o⁻¹: the current pose composed with the expected output prototype (the default:
-    /// measured better, see the experiment notes in README).
-    #[default]
+    /// Λ_o⁻¹: the current pose composed with the expected output prototype.
     OutputPrototypes,
+    /// The current pose composed with the output of the input node's local linear map
+    /// ([`super::decode`]); the default: measured best, see the experiment notes in README.
+    #[default]
+    LocalLinear,
 }
 
 /// Why the learner refused a trial or a request.
@@ -152,12 +162,29 @@ pub(crate) struct Prepared {
 }
 
 impl Prepared {
-    fn new(trial: Trial, scaling: &FeatureScaling, labels: &LabelThresholds) -> Prepared {
+    fn new(
+        trial: Trial,
+        scaling: &FeatureScaling,
+        labels: &LabelThresholds,
+        filter: &FilterParams,
+    ) -> Prepared {
+        // Features come from the filtered poses when the scene's tracker is noisy; the raw
+        // trial is kept as it came (it is what is stored and exported).
+        let raw_features = || features::trial_features(&trial);
         let TrialFeatures {
             mut inputs,
             mut states,
             mut outputs,
-        } = features::trial_features(&trial);
+        } = match scaling
+            .noise
+            .as_ref()
+            .filter(|_| filter.active(scaling.noise.as_ref()))
+        {
+            Some(noise) => {
+                features::trial_features(&features::filter::smooth_trial(&trial, noise, filter))
+            }
+            None => raw_features(),
+        };
         scaling.input.apply_in_place(&mut inputs);
         scaling.state.apply_in_place(&mut states);
         scaling.output.apply_in_place(&mut outputs);
@@ -234,6 +261,14 @@ pub struct RewardPoint {
     pub norm_error_l: f64,
 }
 
+/// What [`Learner::extract_machines`] makes of a region, for [`Learner::set_machines`].
+#[derive(Clone, Debug)]
+pub struct RegionMachines {
+    pub trajectory: Machine,
+    pub concept: Machine,
+    pub local_maps: Option<LocalMaps>,
+}
+
 /// What a region owns.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RegionModel {
@@ -246,6 +281,9 @@ pub struct RegionModel {
     pub output_quantizer: Option<RobustGng>,
     pub trajectory: Option<Machine>,
     pub concept: Option<Machine>,
+    /// Local linear maps of the output per input node (refitted with the machines).
+    #[serde(default)]
+    pub local_maps: Option<LocalMaps>,
     /// The machines no longer reflect the quantizers and trials.
     pub stale: bool,
     /// Bumped each time the machines are rebuilt.
@@ -443,6 +481,11 @@ impl Learner {
     pub fn params(&self) -> &LearnerParams {
         &self.params
     }
+    /// Changes how queries' histories are filtered (trials already learnt keep the features
+    /// they were prepared with), for experiments.
+    pub fn set_filter(&mut self, filter: FilterParams) {
+        self.params.filter = filter;
+    }
     pub fn scaling(&self) -> Option<&FeatureScaling> {
         self.scaling.as_ref()
     }
@@ -506,7 +549,12 @@ impl Learner {
     /// Makes a trial's features resident again (it must be the trial learnt under `key`).
     pub fn add_resident(&mut self, key: TrialKey, trial: &Trial) {
         if let Some(scaling) = &self.scaling {
-            let p = Prepared::new(trial.clone(), scaling, &self.params.labels);
+            let p = Prepared::new(
+                trial.clone(),
+                scaling,
+                &self.params.labels,
+                &self.params.filter,
+            );
             self.resident.insert(key, Arc::new(p));
         }
     }
@@ -575,7 +623,7 @@ impl Learner {
             .scaling
             .as_ref()
             .expect("scaling fitted before learning");
-        let prepared = Prepared::new(trial, scaling, &self.params.labels);
+        let prepared = Prepared::new(trial, scaling, &self.params.labels, &self.params.filter);
         let motor = prepared.motor;
         let index = self.learnt;
         self.learnt += 1;
@@ -795,10 +843,7 @@ impl Learner {
     /// Extracts the trajectory and concept machines of `region` from its trials, without
     /// changing the learner (so that regions can be extracted in parallel); `None` when the
     /// region has no quantizers yet.
-    pub fn extract_machines(
-        &self,
-        region: RegionId,
-    ) -> Result<Option<(Machine, Machine)>, LearnError> {
+    pub fn extract_machines(&self, region: RegionId) -> Result<Option<RegionMachines>, LearnError> {
         let model = &self.regions[region];
         let (Some(q_in), Some(q_out)) = (&model.input_quantizer, &model.output_quantizer) else {
             return Ok(None);
@@ -830,23 +875,29 @@ impl Learner {
                 outputs: p.concepts.clone(),
             });
         }
+        let maps = self.fit_local_maps(region, q_in)?;
         let n_in = q_in.len();
         let n_out = q_out.len();
         let extract = &self.params.extract;
         let traj = ssm::extract(&trajectory, STATE_DIM, n_in, n_out, extract)?;
         let conc = ssm::extract(&concept, STATE_DIM, n_in, CONCEPT_SYMBOLS, extract)?;
-        Ok(Some((traj.machine, conc.machine)))
+        Ok(Some(RegionMachines {
+            trajectory: traj.machine,
+            concept: conc.machine,
+            local_maps: maps,
+        }))
     }
 
     /// Installs machines made by [`Learner::extract_machines`].
-    pub fn set_machines(&mut self, region: RegionId, machines: Option<(Machine, Machine)>) {
-        let Some((traj, conc)) = machines else {
+    pub fn set_machines(&mut self, region: RegionId, machines: Option<RegionMachines>) {
+        let Some(m) = machines else {
             return;
         };
         self.changed.insert(region);
         let model = Arc::make_mut(&mut self.regions[region]);
-        model.trajectory = Some(traj);
-        model.concept = Some(conc);
+        model.trajectory = Some(m.trajectory);
+        model.concept = Some(m.concept);
+        model.local_maps = m.local_maps;
         model.stale = false;
         model.version += 1;
     }
@@ -855,6 +906,52 @@ impl Learner {
     pub fn rebuild_machines(&mut self, region: RegionId) -> Result<(), LearnError> {
         let machines = self.extract_machines(region)?;
         self.set_machines(region, machines);
+        Ok(())
+    }
+
+    /// The local linear maps of `region` on its trials, cells by `q_in`.
+    fn fit_local_maps(
+        &self,
+        region: RegionId,
+        q_in: &RobustGng,
+    ) -> Result<Option<LocalMaps>, LearnError> {
+        let prepared = self.regions[region]
+            .trials
+            .iter()
+            .map(|&k| self.prepared(region, k))
+            .collect::<Result<Vec<_>, _>>()?;
+        let events: Vec<([f64; decode::REGRESSOR_DIM], &[f64])> = prepared
+            .iter()
+            .flat_map(|p| {
+                (0..p.events()).map(move |e| {
+                    let z = decode::regressor(
+                        &p.inputs[e * INPUT_DIM..(e + 1) * INPUT_DIM],
+                        &p.states[e * STATE_DIM..(e + 1) * STATE_DIM],
+                        &p.outputs[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM],
+                    );
+                    (z, &p.outputs[(e + 1) * OUTPUT_DIM..(e + 2) * OUTPUT_DIM])
+                })
+            })
+            .collect();
+        Ok(LocalMaps::fit(
+            q_in,
+            events.iter().map(|(z, o)| (z.as_slice(), *o)),
+            &self.params.local_maps,
+        ))
+    }
+
+    /// Refits every leaf's local linear maps with `params` (the machines stay as they are);
+    /// the leaves' trials must be resident.
+    pub fn refit_local_maps(&mut self, params: LocalMapParams) -> Result<(), LearnError> {
+        self.params.local_maps = params;
+        for r in self.tree.leaves().collect::<Vec<_>>() {
+            let maps = match &self.regions[r].input_quantizer {
+                Some(q) => self.fit_local_maps(r, q)?,
+                None => None,
+            };
+            Arc::make_mut(&mut self.regions[r]).local_maps = maps;
+            self.changed.insert(r);
+        }
         Ok(())
     }
 
@@ -892,7 +989,7 @@ impl Learner {
         }
         let next = std::sync::atomic::AtomicUsize::new(0);
         let this = &*self;
-        type Extracted = Result<Option<(Machine, Machine)>, LearnError>;
+        type Extracted = Result<Option<RegionMachines>, LearnError>;
         let mut results: Vec<(usize, Extracted)> = std::thread::scope(|s| {
             let handles: Vec<_> = (0..threads)
                 .map(|_| {
