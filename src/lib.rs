@@ -1,21 +1,18 @@
-//! pushlearn: learning how objects behave when pushed.
+//! pushlearn: learning how objects behave when pushed, as a long-running service.
 //!
-//! The numeric core (quantizers, machines, learning, geometry, simulation) is plain
-//! synchronous Rust, usable from tests, the command line and the service alike.
+//! This crate is the service and its command line: the HTTP API, the SQLite store, the background
+//! training worker and the clients. The numeric core (quantizers, machines, learning, geometry,
+//! simulation) is the `pushlearn-core` crate, re-exported here under its module names so that
+//! `pushlearn::learning` and `crate::learning` name the same thing everywhere.
 //! See `DESIGN.md` in the shared folder and the thesis for the science.
+
+pub use pushlearn_core::{
+    experiments, features, geometry, io, learning, quantize, sim, ssm, trial,
+};
 
 pub mod api;
 pub mod cli;
 pub mod config;
-pub mod experiments;
-pub mod features;
-pub mod geometry;
-pub mod io;
-pub mod learning;
 pub mod metrics;
-pub mod quantize;
-pub mod sim;
-pub mod ssm;
 pub mod store;
 pub mod training;
-pub mod trial;

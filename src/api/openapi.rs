@@ -1,15 +1,13 @@
 //! The OpenAPI 3.1 description served at `GET /openapi.json`, generated from the handlers'
 //! `#[utoipa::path]` attributes and the body types' `ToSchema` derives.
 //!
-//! `crate::trial::Trial` belongs to the numeric side and carries no utoipa derive; its schema
-//! is described here by mirror types (`TrialDoc`, `StepDoc`, …) that `Trial` delegates to. A
+//! `crate::trial::Trial` belongs to the numeric core (another crate) and carries no utoipa derive;
+//! its schema is described here by mirror types (`TrialDoc`, `StepDoc`, …) that name themselves
+//! `Trial`, `Step`, … and that the routes use in its place. A
 //! unit test checks the mirror lists exactly the fields serde writes, so the two cannot drift
 //! apart unnoticed.
-use std::borrow::Cow;
-
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-use utoipa::openapi::{RefOr, schema::Schema};
-use utoipa::{Modify, OpenApi, PartialSchema, ToSchema};
+use utoipa::{Modify, OpenApi};
 
 use super::error::{ErrorBody, ErrorDetail};
 use super::learning::{
@@ -24,7 +22,6 @@ use super::predict::{
 };
 use super::scenes::{ModelVersionView, NewSceneBody, SceneList, SceneView};
 use super::trials::{TrialCreated, TrialPage, TrialView};
-use crate::trial::Trial;
 
 #[derive(OpenApi)]
 #[openapi(
@@ -58,7 +55,7 @@ use crate::trial::Trial;
     ),
     components(schemas(
         ErrorBody, ErrorDetail, Status, NewSceneBody, SceneView, SceneList, ModelVersionView,
-        Trial, TrialCreated, TrialView, TrialPage,
+        doc::TrialDoc, TrialCreated, TrialView, TrialPage,
         NextActionRequest, NextAction, RegionList, RegionView, SplitView, MachineView,
         TransitionView, History, RewardSeries, ActionPoint, ValidationView, RunView,
         RetrainRequest, RetrainQueued,
@@ -133,26 +130,10 @@ pub(super) mod doc {
     }
 }
 
-impl PartialSchema for Trial {
-    fn schema() -> RefOr<Schema> {
-        doc::TrialDoc::schema()
-    }
-}
-
-impl ToSchema for Trial {
-    fn name() -> Cow<'static, str> {
-        Cow::Borrowed("Trial")
-    }
-
-    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
-        <doc::TrialDoc as ToSchema>::schemas(schemas);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trial::{Action, Behavior, Step};
+    use crate::trial::{Action, Behavior, Step, Trial};
 
     fn properties(schema: &serde_json::Value) -> Vec<String> {
         let mut keys: Vec<String> = schema["properties"]

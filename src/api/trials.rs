@@ -55,6 +55,7 @@ pub struct TrialView {
     pub region: i64,
     pub created_ms: i64,
     #[serde(flatten)]
+    #[schema(value_type = super::openapi::doc::TrialDoc)]
     pub trial: Trial,
 }
 
@@ -169,7 +170,7 @@ async fn ingest(
     Ok(response)
 }
 
-#[utoipa::path(post, path = "/v1/scenes/{scene}/trials", tag = "trials", request_body = Trial,
+#[utoipa::path(post, path = "/v1/scenes/{scene}/trials", tag = "trials", request_body = super::openapi::doc::TrialDoc,
     params(
         ("scene" = String, Path, description = "Scene name"),
         ("Idempotency-Key" = Option<String>, Header,

@@ -5,7 +5,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
+use pushlearn_core::sim::{ObjectKind, SceneConfig, Simulator};
 
 fn bench(c: &mut Criterion) {
     for kind in [ObjectKind::Polyflap, ObjectKind::Box] {

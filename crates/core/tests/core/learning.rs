@@ -1,9 +1,9 @@
 //! The learner end to end on simulated pushes: errors, reload, and that it learns something.
-use pushlearn::experiments::push::random_trials;
-use pushlearn::learning::evaluate::evaluate;
-use pushlearn::learning::learner::{Learner, LearnerParams};
-use pushlearn::learning::predict::PredictError;
-use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
+use pushlearn_core::experiments::push::random_trials;
+use pushlearn_core::learning::evaluate::evaluate;
+use pushlearn_core::learning::learner::{Learner, LearnerParams};
+use pushlearn_core::learning::predict::PredictError;
+use pushlearn_core::sim::{ObjectKind, SceneConfig, Simulator};
 
 fn sim() -> Simulator {
     Simulator::new(ObjectKind::Polyflap, SceneConfig::default())
@@ -128,7 +128,7 @@ fn a_small_experiment_beats_persistence() {
 /// asked for, as in the thesis).
 #[test]
 fn prequential_errors_drive_the_learning_progress_reward() {
-    use pushlearn::learning::progress::{self, RewardKind};
+    use pushlearn_core::learning::progress::{self, RewardKind};
     let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::varied());
     let trials = random_trials(&sim, 40, 5, None);
     let mut learner = Learner::new(LearnerParams::default());

@@ -23,7 +23,7 @@
 //!
 //! ## Use (what the learner does)
 //! ```
-//! use pushlearn::ssm::{extract, ExtractParams, Sequence};
+//! use pushlearn_core::ssm::{extract, ExtractParams, Sequence};
 //! // Parity: input bits, output the parity after the input, state vector = parity before it.
 //! let bits = [1, 0, 1, 1, 0, 0, 1, 0, 1, 1, 1, 0];
 //! let (mut states, mut outputs, mut parity) = (vec![0.0], vec![], 0);

@@ -1,10 +1,10 @@
 //! The simulated scene does what the thesis's scene did: pushes low slide the object, pushes
 //! at mid height flip it over, pushes at the top tilt it and let it fall back; the same seed
 //! gives the same trial; nothing sinks into the table or goes non-finite.
-use pushlearn::features::SYMBOLS;
-use pushlearn::geometry::tilt;
-use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
-use pushlearn::trial::{Action, Behavior, TrialLimits};
+use pushlearn_core::features::SYMBOLS;
+use pushlearn_core::geometry::tilt;
+use pushlearn_core::sim::{ObjectKind, SceneConfig, Simulator};
+use pushlearn_core::trial::{Action, Behavior, TrialLimits};
 
 /// Start pose index of (height row, lateral column) in the default 6 × 3 grid.
 fn start(row: usize, col: usize) -> usize {

@@ -5,8 +5,8 @@
 //!
 //! `cargo bench --bench quantize`; filter with e.g. `cargo bench --bench quantize -- present`.
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use pushlearn::experiments::synthetic::Distribution;
-use pushlearn::quantize::{Params, Points, RobustGng};
+use pushlearn_core::experiments::synthetic::Distribution;
+use pushlearn_core::quantize::{Params, Points, RobustGng};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;

@@ -10,8 +10,8 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use pushlearn::ssm::undi::equivalence_sets;
-use pushlearn::ssm::{ExtractParams, Sequence, Ssm, extract};
+use pushlearn_core::ssm::undi::equivalence_sets;
+use pushlearn_core::ssm::{ExtractParams, Sequence, Ssm, extract};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
