@@ -14,5 +14,6 @@ pub mod api;
 pub mod cli;
 pub mod config;
 pub mod metrics;
+pub mod service;
 pub mod store;
 pub mod training;

@@ -18,19 +18,18 @@
 //!   newest entry; the normErrorL series are drawn for the leaves only (an inner region's series
 //!   is the first part of its children's) and share a budget of four times `points`. A poll
 //!   stays small at any age.
-use axum::Json;
-use axum::body::Bytes;
 use axum::extract::State;
-use axum::extract::rejection::BytesRejection;
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use super::extract::{ApiPath, ApiQuery, body_bytes, parse_optional_json};
-use super::predict::{no_model, published};
+use super::extractors::{ApiPath, ApiQuery, OptionalJson};
+use super::predict::published;
 use super::scenes::find_scene;
 use crate::learning::policy::{self, Mode};
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
@@ -60,7 +59,7 @@ pub struct NextActionRequest {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct NextAction {
-    #[schema(value_type = super::openapi::doc::ActionDoc)]
+    #[schema(value_type = super::schemas::ActionDoc)]
     pub action: Action,
     /// The finger's target pose for the action.
     #[schema(value_type = Vec<f64>)]
@@ -76,9 +75,7 @@ pub struct NextAction {
 
 /// The action space of a scene, if its object is one the simulator knows.
 pub fn action_space(scene: &SceneRow) -> Result<ActionSpace, ApiError> {
-    let refuse = |message: String| {
-        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "no_action_space", message)
-    };
+    let refuse = ApiError::NoActionSpace;
     let kind: ObjectKind = scene
         .object_kind
         .parse()
@@ -89,6 +86,16 @@ pub fn action_space(scene: &SceneRow) -> Result<ActionSpace, ApiError> {
         None => SceneConfig::default(),
     };
     Ok(ActionSpace::new(kind, &cfg))
+}
+
+/// Next action, regions and machines, history and retraining, under `/v1/scenes/{scene}/`.
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/v1/scenes/{scene}/actions/next", post(next_action))
+        .route("/v1/scenes/{scene}/regions", get(regions))
+        .route("/v1/scenes/{scene}/regions/{id}/machine", get(machine))
+        .route("/v1/scenes/{scene}/metrics/history", get(history))
+        .route("/v1/scenes/{scene}/retrain", post(retrain))
 }
 
 #[utoipa::path(post, path = "/v1/scenes/{scene}/actions/next", tag = "learning",
@@ -103,9 +110,8 @@ pub fn action_space(scene: &SceneRow) -> Result<ActionSpace, ApiError> {
 pub async fn next_action(
     State(state): State<AppState>,
     ApiPath(scene): ApiPath<String>,
-    body: Result<Bytes, BytesRejection>,
+    OptionalJson(body): OptionalJson<NextActionRequest>,
 ) -> Result<Json<NextAction>, ApiError> {
-    let body: NextActionRequest = parse_optional_json(&body_bytes(body)?)?;
     let scene = find_scene(&state, &scene).await?;
     let space = action_space(&scene)?;
     let models = state.models.load();
@@ -114,12 +120,10 @@ pub async fn next_action(
     let defaults = learner.map(|l| l.params().policy).unwrap_or_default();
     let epsilon = body.epsilon.unwrap_or(defaults.epsilon);
     if !(0.0..=1.0).contains(&epsilon) {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_field",
+        return Err(ApiError::invalid_field(
+            "epsilon",
             "epsilon must be between 0 and 1",
-        )
-        .with_field("epsilon"));
+        ));
     }
     let mut rng = rand::rng();
     let candidates: Vec<Action> = (0..defaults.candidates.max(1))
@@ -338,7 +342,10 @@ pub async fn machine(
     let scene = find_scene(&state, &scene).await?;
     let models = state.models.load();
     let (model, _) = published(&models, scene.id)?;
-    let unknown = || ApiError::not_found(format!("no region {id}")).with_field("id");
+    let unknown = || ApiError::NotFound {
+        message: format!("no region {id}"),
+        field: Some("id".into()),
+    };
     let region = usize::try_from(id).map_err(|_| unknown())?;
     let r = model.learner.region(region).ok_or_else(unknown)?;
     let kind = query.kind.unwrap_or_default();
@@ -346,7 +353,7 @@ pub async fn machine(
         MachineKind::Trajectory => r.trajectory.as_ref(),
         MachineKind::Concept => r.concept.as_ref(),
     }
-    .ok_or_else(|| no_model(format!("region {id} has no machine yet")))?;
+    .ok_or_else(|| ApiError::NoModel(format!("region {id} has no machine yet")))?;
     Ok(match query.format.unwrap_or_default() {
         MachineFormat::Dot => (
             [(header::CONTENT_TYPE, "text/vnd.graphviz; charset=utf-8")],
@@ -532,9 +539,8 @@ pub struct RetrainQueued {
 pub async fn retrain(
     State(state): State<AppState>,
     ApiPath(scene): ApiPath<String>,
-    body: Result<Bytes, BytesRejection>,
+    OptionalJson(body): OptionalJson<RetrainRequest>,
 ) -> Result<(StatusCode, Json<RetrainQueued>), ApiError> {
-    let body: RetrainRequest = parse_optional_json(&body_bytes(body)?)?;
     let scene = find_scene(&state, &scene).await?;
     let reason = if body.from_scratch.unwrap_or(false) {
         "rebuild"

@@ -17,12 +17,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use axum::extract::{ConnectInfo, Request, State};
-use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use governor::clock::Clock;
 use governor::{DefaultKeyedRateLimiter, Quota, RateLimiter};
 
+use super::auth::bearer_token;
 use super::error::ApiError;
 use crate::config::Config;
 
@@ -78,17 +78,7 @@ impl RateLimits {
 }
 
 fn client_key(inner: &Inner, request: &Request) -> ClientKey {
-    let token = request
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| {
-            let (scheme, token) = v.split_once(' ')?;
-            scheme
-                .eq_ignore_ascii_case("bearer")
-                .then_some(token.trim())
-        });
-    if let Some(t) = token
+    if let Some(t) = bearer_token(request.headers())
         && inner.config.role_of(t).is_some()
     {
         return ClientKey::Token(t.to_owned());
@@ -123,20 +113,15 @@ pub async fn rate_limit(
             let wait = not_until.wait_time_from(inner.limiter.clock().now());
             let seconds = wait.as_secs() + u64::from(wait.subsec_nanos() > 0);
             let seconds = seconds.max(1);
-            let mut response = ApiError::new(
-                StatusCode::TOO_MANY_REQUESTS,
-                "rate_limited",
-                format!(
+            ApiError::RateLimited {
+                message: format!(
                     "too many requests: at most {} per second with bursts of {} per client; \
                      retry after {seconds} s",
                     inner.requests_per_second, inner.burst
                 ),
-            )
-            .into_response();
-            response
-                .headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
-            response
+                retry_after: seconds,
+            }
+            .into_response()
         }
     }
 }

@@ -7,12 +7,8 @@
 //! rewritten to `{"error": …}`) → rate limit (`limits`) → timeout → body limit → routing →
 //! auth (only on matched protected routes) → handler.
 //!
-//! Auth reading: with `[[auth.tokens]]` configured, every route except `/healthz` and
-//! `/readyz` (probes) and the dashboard's static page and assets (`/`, `/dashboard/*`: they
-//! hold no data; the page sends the token given as `/?token=…` with its API calls) needs a
-//! bearer token; GET/HEAD need `read` or `write`, every other
-//! method `write`. Without tokens the service refuses at start-up to listen on anything but
-//! a loopback address (see `server`).
+//! Auth (`auth`): with `[[auth.tokens]]` configured, every route except the probes and the
+//! dashboard's static files needs a bearer token.
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -20,29 +16,29 @@ use std::time::{Duration, Instant};
 use axum::Router;
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
-use axum::http::{Method, StatusCode, header};
+use axum::http::header;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 
-use crate::config::{Config, Role};
+use crate::config::Config;
 use crate::metrics::Metrics;
 use crate::store::Store;
 use crate::training::{Models, QueueNotifier, Snapshot};
 
+pub mod auth;
 pub mod dashboard;
 pub mod error;
-pub mod extract;
+pub mod extractors;
 pub mod learning;
 pub mod limits;
 pub mod openapi;
 pub mod ops;
 pub mod predict;
 pub mod scenes;
-pub mod server;
+pub mod schemas;
 pub mod trials;
 
-use error::{ApiError, code_for_status};
+use error::ApiError;
 
 /// What every handler can reach. Cheap to clone (all shared behind `Arc`s or pools).
 #[derive(Clone)]
@@ -61,45 +57,14 @@ pub struct AppState {
 /// The full router with its layers.
 pub fn router(state: AppState) -> Router {
     let protected = Router::new()
-        .route(
-            "/v1/scenes",
-            get(scenes::list_scenes).post(scenes::create_scene),
-        )
-        .route("/v1/scenes/{scene}", get(scenes::get_scene))
-        .route(
-            "/v1/scenes/{scene}/trials",
-            get(trials::list_trials).post(trials::post_trial),
-        )
-        .route("/v1/scenes/{scene}/trials/{id}", get(trials::get_trial))
-        .route(
-            "/v1/scenes/{scene}/actions/next",
-            post(learning::next_action),
-        )
-        .route(
-            "/v1/scenes/{scene}/predict/step",
-            post(predict::predict_step),
-        )
-        .route(
-            "/v1/scenes/{scene}/predict/trajectory",
-            post(predict::predict_trajectory),
-        )
-        .route(
-            "/v1/scenes/{scene}/predict/concept",
-            post(predict::predict_concept),
-        )
-        .route("/v1/scenes/{scene}/regions", get(learning::regions))
-        .route(
-            "/v1/scenes/{scene}/regions/{id}/machine",
-            get(learning::machine),
-        )
-        .route("/v1/scenes/{scene}/metrics/history", get(learning::history))
-        .route("/v1/scenes/{scene}/retrain", post(learning::retrain))
-        .route("/metrics", get(ops::metrics))
-        .route("/openapi.json", get(ops::openapi))
-        .route_layer(middleware::from_fn_with_state(state.clone(), auth));
+        .merge(scenes::routes())
+        .merge(trials::routes())
+        .merge(learning::routes())
+        .merge(predict::routes())
+        .merge(ops::routes())
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth::auth));
     Router::new()
-        .route("/healthz", get(ops::healthz))
-        .route("/readyz", get(ops::readyz))
+        .merge(ops::probes())
         .merge(dashboard::routes())
         .merge(protected)
         .fallback(not_found)
@@ -119,60 +84,14 @@ async fn not_found() -> ApiError {
     ApiError::not_found("no such route")
 }
 
-async fn auth(State(state): State<AppState>, request: Request, next: Next) -> Response {
-    if state.config.auth.tokens.is_empty() {
-        return next.run(request).await;
-    }
-    let token = request
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        // The scheme name is case-insensitive (RFC 9110 §11.1).
-        .and_then(|v| {
-            let (scheme, token) = v.split_once(' ')?;
-            scheme.eq_ignore_ascii_case("bearer").then_some(token)
-        })
-        .map(str::trim);
-    let Some(role) = token.and_then(|t| state.config.role_of(t)) else {
-        let mut response = ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "a valid `Authorization: Bearer TOKEN` header is required",
-        )
-        .with_field("Authorization")
-        .into_response();
-        response.headers_mut().insert(
-            header::WWW_AUTHENTICATE,
-            header::HeaderValue::from_static("Bearer"),
-        );
-        return response;
-    };
-    let needs = if matches!(*request.method(), Method::GET | Method::HEAD) {
-        Role::Read
-    } else {
-        Role::Write
-    };
-    if role < needs {
-        return ApiError::new(
-            StatusCode::FORBIDDEN,
-            "forbidden",
-            "this token may only read; writing needs a token with role \"write\"",
-        )
-        .into_response();
-    }
-    next.run(request).await
-}
-
 async fn timeout(State(state): State<AppState>, request: Request, next: Next) -> Response {
     let limit = Duration::from_millis(state.config.server.request_timeout_ms);
     match tokio::time::timeout(limit, next.run(request)).await {
         Ok(response) => response,
         // Dropping the handler future rolls back any open transaction: nothing is stored.
-        Err(_) => ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "timeout",
-            format!("the request took longer than {} ms", limit.as_millis()),
-        )
+        Err(_) => ApiError::Timeout {
+            limit_ms: limit.as_millis(),
+        }
         .into_response(),
     }
 }
@@ -205,7 +124,7 @@ async fn json_errors(request: Request, next: Next) -> Response {
     } else {
         text
     };
-    let mut rewritten = ApiError::new(status, code_for_status(status), message).into_response();
+    let mut rewritten = ApiError::Layer { status, message }.into_response();
     // Keep headers such as `Allow` on a 405.
     for (name, value) in parts.headers.iter() {
         if name != header::CONTENT_TYPE && name != header::CONTENT_LENGTH {

@@ -1,10 +1,8 @@
 //! The OpenAPI 3.1 description served at `GET /openapi.json`, generated from the handlers'
 //! `#[utoipa::path]` attributes and the body types' `ToSchema` derives.
 //!
-//! `crate::trial::Trial` belongs to the numeric core (another crate) and carries no utoipa derive;
-//! its schema is described here by mirror types (`TrialDoc`, `StepDoc`, …) that name themselves
-//! `Trial`, `Step`, … and that the routes use in its place. A
-//! unit test checks the mirror lists exactly the fields serde writes, so the two cannot drift
+//! The core's types (`Trial`, `Step`, …) are described by the mirror types of `schemas`; a unit
+//! test here checks the mirrors list exactly the fields serde writes, so the two cannot drift
 //! apart unnoticed.
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
@@ -21,6 +19,7 @@ use super::predict::{
     TrajectoryRequest,
 };
 use super::scenes::{ModelVersionView, NewSceneBody, SceneList, SceneView};
+use super::schemas::TrialDoc;
 use super::trials::{TrialCreated, TrialPage, TrialView};
 
 #[derive(OpenApi)]
@@ -55,7 +54,7 @@ use super::trials::{TrialCreated, TrialPage, TrialView};
     ),
     components(schemas(
         ErrorBody, ErrorDetail, Status, NewSceneBody, SceneView, SceneList, ModelVersionView,
-        doc::TrialDoc, TrialCreated, TrialView, TrialPage,
+        TrialDoc, TrialCreated, TrialView, TrialPage,
         NextActionRequest, NextAction, RegionList, RegionView, SplitView, MachineView,
         TransitionView, History, RewardSeries, ActionPoint, ValidationView, RunView,
         RetrainRequest, RetrainQueued,
@@ -75,58 +74,6 @@ impl Modify for BearerAuth {
             "bearer",
             SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
         );
-    }
-}
-
-// The mirror types exist only for their schema; their fields are never read.
-#[allow(dead_code)]
-pub(super) mod doc {
-    use utoipa::ToSchema;
-
-    /// One push (thesis Def. 16). Extra fields are ignored.
-    #[derive(ToSchema)]
-    #[schema(as = Trial)]
-    pub struct TrialDoc {
-        /// Motor command m: the finger's target pose [x, y, z, roll, pitch, yaw] (m, rad).
-        #[schema(value_type = Vec<f64>, min_items = 6, max_items = 6)]
-        pub motor_command: [f64; 6],
-        pub action: Option<ActionDoc>,
-        /// Steps t = 0..n (at least `trials.min_steps`, at most `trials.max_steps`).
-        pub steps: Vec<StepDoc>,
-        pub behavior: Option<BehaviorDoc>,
-        /// Per-step motion symbols, each one of -1, 1, 0, -0.5, 0.5; one per step.
-        pub symbols: Option<Vec<f64>>,
-    }
-
-    /// One time step: finger pose a(t) and object pose b(t).
-    #[derive(ToSchema)]
-    #[schema(as = Step)]
-    pub struct StepDoc {
-        #[schema(value_type = Vec<f64>, min_items = 6, max_items = 6)]
-        pub finger: [f64; 6],
-        #[schema(value_type = Vec<f64>, min_items = 6, max_items = 6)]
-        pub object: [f64; 6],
-    }
-
-    /// The action of the action space that produced the trial.
-    #[derive(ToSchema)]
-    #[schema(as = Action)]
-    pub struct ActionDoc {
-        pub start_pose: usize,
-        pub angle_deg: f64,
-    }
-
-    /// The coarse behaviour of the object over the trial.
-    #[derive(ToSchema)]
-    #[schema(as = Behavior)]
-    #[allow(clippy::enum_variant_names)]
-    pub enum BehaviorDoc {
-        #[schema(rename = "sliding")]
-        Sliding,
-        #[schema(rename = "flipping")]
-        Flipping,
-        #[schema(rename = "tilting")]
-        Tilting,
     }
 }
 

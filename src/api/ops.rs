@@ -2,10 +2,11 @@
 //! and the training worker started), `GET /metrics` (Prometheus text) and `GET /openapi.json`.
 use std::sync::atomic::Ordering;
 
-use axum::Json;
 use axum::extract::State;
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use utoipa::{OpenApi, ToSchema};
 
@@ -16,6 +17,20 @@ use crate::metrics;
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 pub struct Status {
     pub status: String,
+}
+
+/// The probes, never behind auth or rate limits.
+pub fn probes() -> Router<AppState> {
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+}
+
+/// Prometheus metrics and the OpenAPI description.
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/metrics", get(metrics))
+        .route("/openapi.json", get(openapi))
 }
 
 #[utoipa::path(get, path = "/healthz", tag = "ops",
@@ -37,11 +52,7 @@ pub async fn readyz(State(state): State<AppState>) -> Result<Json<Status>, ApiEr
             status: "ready".into(),
         }))
     } else {
-        Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "not_ready",
-            "the service is starting or stopping",
-        ))
+        Err(ApiError::NotReady)
     }
 }
 

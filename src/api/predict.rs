@@ -10,19 +10,16 @@
 //! pose only, and no variant using the next one was measured to gain (DESIGN §8).
 use std::sync::Arc;
 
-use axum::Json;
-use axum::body::Bytes;
 use axum::extract::State;
-use axum::extract::rejection::BytesRejection;
-use axum::http::StatusCode;
+use axum::routing::post;
+use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use super::extract::{ApiPath, body_bytes, parse_json};
+use super::extractors::{ApiJson, ApiPath};
 use super::scenes::find_scene;
-use crate::learning::predict::PredictError;
 use crate::training::{Models, SceneModel};
 
 use crate::trial::{Behavior, Pose, Step};
@@ -33,7 +30,7 @@ pub struct StepRequest {
     #[schema(value_type = Vec<f64>, min_items = 6, max_items = 6)]
     pub motor_command: Pose,
     /// The observed steps 0..=t (at least two).
-    #[schema(value_type = Vec<super::openapi::doc::StepDoc>)]
+    #[schema(value_type = Vec<super::schemas::StepDoc>)]
     pub steps: Vec<Step>,
     /// The finger pose at t+1, if the controller knows it (accepted, not used).
     #[schema(value_type = Option<Vec<f64>>)]
@@ -97,7 +94,7 @@ pub struct BehaviorProbabilities {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct ConceptReply {
-    #[schema(value_type = super::openapi::doc::BehaviorDoc)]
+    #[schema(value_type = super::schemas::BehaviorDoc)]
     pub behavior: Behavior,
     pub probabilities: BehaviorProbabilities,
     /// Most probable motion symbol per predicted step (−1, 1, 0, −0.5, 0.5).
@@ -115,27 +112,21 @@ pub(super) fn published(
 ) -> Result<(&SceneModel, i64), ApiError> {
     match models.scene(scene_id) {
         Some(s) => Ok((s.model.as_ref(), s.version)),
-        None => Err(no_model(
-            "the scene has no model yet: post trials and wait for training",
+        None => Err(ApiError::NoModel(
+            "the scene has no model yet: post trials and wait for training".into(),
         )),
     }
 }
 
-pub(super) fn no_model(message: impl Into<String>) -> ApiError {
-    ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_model", message).with_retry_after(2)
-}
-
-fn predict_error(e: PredictError) -> ApiError {
-    match e {
-        PredictError::NoScaling => no_model(e.to_string()),
-        PredictError::NoModel { .. } => no_model(format!(
-            "{e}: its region has too few trials for a machine yet"
-        )),
-        PredictError::Invalid { field, message } => {
-            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_field", message)
-                .with_field(field)
-        }
-    }
+/// `/v1/scenes/{scene}/predict/{step,trajectory,concept}`.
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/v1/scenes/{scene}/predict/step", post(predict_step))
+        .route(
+            "/v1/scenes/{scene}/predict/trajectory",
+            post(predict_trajectory),
+        )
+        .route("/v1/scenes/{scene}/predict/concept", post(predict_concept))
 }
 
 #[utoipa::path(post, path = "/v1/scenes/{scene}/predict/step", tag = "predict",
@@ -152,17 +143,15 @@ fn predict_error(e: PredictError) -> ApiError {
 pub async fn predict_step(
     State(state): State<AppState>,
     ApiPath(scene): ApiPath<String>,
-    body: Result<Bytes, BytesRejection>,
+    ApiJson(body): ApiJson<StepRequest>,
 ) -> Result<Json<StepReply>, ApiError> {
-    let body: StepRequest = parse_json(&body_bytes(body)?)?;
     check_length(&state, body.steps.len(), "steps")?;
     let scene = find_scene(&state, &scene).await?;
     let models = state.models.load();
     let (model, version) = published(&models, scene.id)?;
     let f = model
         .learner
-        .predict_step(&body.motor_command, &body.steps)
-        .map_err(predict_error)?;
+        .predict_step(&body.motor_command, &body.steps)?;
     Ok(Json(StepReply {
         object: f.object,
         output_distribution: f
@@ -195,17 +184,17 @@ pub async fn predict_step(
 pub async fn predict_trajectory(
     State(state): State<AppState>,
     ApiPath(scene): ApiPath<String>,
-    body: Result<Bytes, BytesRejection>,
+    ApiJson(body): ApiJson<TrajectoryRequest>,
 ) -> Result<Json<TrajectoryReply>, ApiError> {
-    let body: TrajectoryRequest = parse_json(&body_bytes(body)?)?;
     check_length(&state, body.finger.len(), "finger")?;
     let scene = find_scene(&state, &scene).await?;
     let models = state.models.load();
     let (model, version) = published(&models, scene.id)?;
-    let f = model
-        .learner
-        .predict_trajectory(&body.motor_command, &body.initial_object, &body.finger)
-        .map_err(predict_error)?;
+    let f = model.learner.predict_trajectory(
+        &body.motor_command,
+        &body.initial_object,
+        &body.finger,
+    )?;
     Ok(Json(TrajectoryReply {
         objects: f.objects,
         entropy: f.entropy,
@@ -229,17 +218,16 @@ pub async fn predict_trajectory(
 pub async fn predict_concept(
     State(state): State<AppState>,
     ApiPath(scene): ApiPath<String>,
-    body: Result<Bytes, BytesRejection>,
+    ApiJson(body): ApiJson<TrajectoryRequest>,
 ) -> Result<Json<ConceptReply>, ApiError> {
-    let body: TrajectoryRequest = parse_json(&body_bytes(body)?)?;
     check_length(&state, body.finger.len(), "finger")?;
     let scene = find_scene(&state, &scene).await?;
     let models = state.models.load();
     let (model, version) = published(&models, scene.id)?;
-    let f = model
-        .learner
-        .predict_concept(&body.motor_command, &body.initial_object, &body.finger)
-        .map_err(predict_error)?;
+    let f =
+        model
+            .learner
+            .predict_concept(&body.motor_command, &body.initial_object, &body.finger)?;
     let [sliding, flipping, tilting] = f.probabilities;
     Ok(Json(ConceptReply {
         behavior: f.behavior,
@@ -260,12 +248,10 @@ pub async fn predict_concept(
 fn check_length(state: &AppState, n: usize, field: &str) -> Result<(), ApiError> {
     let max = state.config.trials.limits().max_steps;
     if n < 2 || n > max {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_field",
+        return Err(ApiError::invalid_field(
+            field,
             format!("{field} must hold 2 to {max} entries, got {n}"),
-        )
-        .with_field(field));
+        ));
     }
     Ok(())
 }

@@ -3,15 +3,16 @@
 //! A scene is one object and robot set-up. Its view carries the trial count, the pending
 //! training work and the versions of the models published for it (empty until a learner
 //! publishes one; `model_version` is then 0).
-use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
+use axum::routing::get;
+use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use super::extract::{ApiPath, body_bytes, parse_json};
+use super::extractors::{ApiJson, ApiPath};
 use crate::store::{NewScene, SceneRow};
 use crate::training::SceneModel;
 
@@ -118,6 +119,13 @@ pub(super) async fn find_scene(state: &AppState, name: &str) -> Result<SceneRow,
     Ok(row)
 }
 
+/// `/v1/scenes` and `/v1/scenes/{scene}`.
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/v1/scenes", get(list_scenes).post(create_scene))
+        .route("/v1/scenes/{scene}", get(get_scene))
+}
+
 #[utoipa::path(post, path = "/v1/scenes", tag = "scenes", request_body = NewSceneBody,
     responses(
         (status = 201, description = "Created", body = SceneView),
@@ -127,36 +135,29 @@ pub(super) async fn find_scene(state: &AppState, name: &str) -> Result<SceneRow,
     security(("bearer" = [])))]
 pub async fn create_scene(
     State(state): State<AppState>,
-    body: Result<axum::body::Bytes, axum::extract::rejection::BytesRejection>,
+    ApiJson(body): ApiJson<NewSceneBody>,
 ) -> Result<(StatusCode, Json<SceneView>), ApiError> {
-    let body: NewSceneBody = parse_json(&body_bytes(body)?)?;
     if !valid_name(&body.name) {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_field",
+        return Err(ApiError::invalid_field(
+            "name",
             "scene names have 1-64 characters: letters, digits, '_', '-', '.', starting with a letter or digit",
-        )
-        .with_field("name"));
+        ));
     }
     let kind = body.object_kind.trim();
     if kind.is_empty() || kind.len() > 64 {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_field",
+        return Err(ApiError::invalid_field(
+            "object_kind",
             "object_kind must have 1-64 characters",
-        )
-        .with_field("object_kind"));
+        ));
     }
     let settings = body
         .settings
         .unwrap_or_else(|| serde_json::Value::Object(Default::default()));
     if !settings.is_object() {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_field",
+        return Err(ApiError::invalid_field(
+            "settings",
             "settings must be a JSON object",
-        )
-        .with_field("settings"));
+        ));
     }
     let row = state
         .store

@@ -18,18 +18,19 @@
 //! with the same key and trial gets the first reply (201, same `id` and `region`, header
 //! `Idempotent-Replayed: true`) and stores nothing; the same key with a different trial is
 //! refused with 422 `idempotency_key_reused`.
-use axum::Json;
 use axum::body::Bytes;
 use axum::extract::State;
 use axum::extract::rejection::BytesRejection;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
 use super::error::{ApiError, ErrorBody};
-use super::extract::{ApiPath, ApiQuery, body_bytes, parse_json};
+use super::extractors::{ApiPath, ApiQuery, body_error, parse_json};
 use super::scenes::find_scene;
 use crate::metrics::{CodeLabels, SceneLabels};
 use crate::store::{InsertOutcome, StoredTrial};
@@ -55,7 +56,7 @@ pub struct TrialView {
     pub region: i64,
     pub created_ms: i64,
     #[serde(flatten)]
-    #[schema(value_type = super::openapi::doc::TrialDoc)]
+    #[schema(value_type = super::schemas::TrialDoc)]
     pub trial: Trial,
 }
 
@@ -94,13 +95,9 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
     let Some(value) = headers.get(IDEMPOTENCY_KEY) else {
         return Ok(None);
     };
-    let bad = || {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "invalid_header",
-            "Idempotency-Key must have 1-255 visible ASCII characters",
-        )
-        .with_field("Idempotency-Key")
+    let bad = || ApiError::InvalidHeader {
+        message: "Idempotency-Key must have 1-255 visible ASCII characters".into(),
+        field: "Idempotency-Key".into(),
     };
     let text = value.to_str().map_err(|_| bad())?;
     if text.is_empty() || text.len() > 255 || !text.bytes().all(|b| b.is_ascii_graphic()) {
@@ -115,14 +112,17 @@ async fn ingest(
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ApiError> {
-    let bytes = body_bytes(body)?;
+    // Read here, not by an extractor, so that unreadable bodies count as refused trials too.
+    let bytes = body.map_err(body_error)?;
     let scene = find_scene(state, scene).await?;
     let key = idempotency_key(headers)?;
     let trial: Trial = parse_json(&bytes)?;
-    trial.validate(&state.config.trials.limits()).map_err(|e| {
-        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_trial", e.message)
-            .with_field(e.field)
-    })?;
+    trial
+        .validate(&state.config.trials.limits())
+        .map_err(|e| ApiError::InvalidTrial {
+            message: e.message,
+            field: e.field,
+        })?;
     let region = SceneModel::of(&state.models.load(), scene.id).map_or(ROOT_REGION, |m| {
         m.learner.tree().route(&trial.motor_command) as i64
     });
@@ -147,14 +147,7 @@ async fn ingest(
             (TrialCreated { id, region }, true)
         }
         InsertOutcome::KeyConflict { existing_id } => {
-            return Err(ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "idempotency_key_reused",
-                format!(
-                    "this Idempotency-Key was used for trial {existing_id} with a different body"
-                ),
-            )
-            .with_field("Idempotency-Key"));
+            return Err(ApiError::IdempotencyKeyReused { existing_id });
         }
     };
     let mut response = (StatusCode::CREATED, Json(created)).into_response();
@@ -170,7 +163,17 @@ async fn ingest(
     Ok(response)
 }
 
-#[utoipa::path(post, path = "/v1/scenes/{scene}/trials", tag = "trials", request_body = super::openapi::doc::TrialDoc,
+/// `/v1/scenes/{scene}/trials` and one trial by id.
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route(
+            "/v1/scenes/{scene}/trials",
+            get(list_trials).post(post_trial),
+        )
+        .route("/v1/scenes/{scene}/trials/{id}", get(get_trial))
+}
+
+#[utoipa::path(post, path = "/v1/scenes/{scene}/trials", tag = "trials", request_body = super::schemas::TrialDoc,
     params(
         ("scene" = String, Path, description = "Scene name"),
         ("Idempotency-Key" = Option<String>, Header,
@@ -192,7 +195,7 @@ pub async fn post_trial(
 ) -> Result<Response, ApiError> {
     let result = ingest(&state, &scene, &headers, body).await;
     if let Err(e) = &result
-        && e.status.is_client_error()
+        && e.status().is_client_error()
     {
         state
             .metrics
@@ -220,9 +223,14 @@ pub async fn get_trial(
     ApiPath((scene, id)): ApiPath<(String, i64)>,
 ) -> Result<Json<TrialView>, ApiError> {
     let scene = find_scene(&state, &scene).await?;
-    let trial = state.store.get_trial(scene.id, id).await?.ok_or_else(|| {
-        ApiError::not_found(format!("scene {:?} has no trial {id}", scene.name)).with_field("id")
-    })?;
+    let trial = state
+        .store
+        .get_trial(scene.id, id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound {
+            message: format!("scene {:?} has no trial {id}", scene.name),
+            field: Some("id".into()),
+        })?;
     Ok(Json(trial.into()))
 }
 
@@ -242,12 +250,10 @@ pub async fn list_trials(
     let scene = find_scene(&state, &scene).await?;
     let limit = page.limit.unwrap_or(DEFAULT_PAGE);
     if !(1..=MAX_PAGE).contains(&limit) {
-        return Err(ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "invalid_query",
-            format!("limit must be between 1 and {MAX_PAGE}"),
-        )
-        .with_field("limit"));
+        return Err(ApiError::InvalidQuery {
+            message: format!("limit must be between 1 and {MAX_PAGE}"),
+            field: Some("limit".into()),
+        });
     }
     let after = page.after.unwrap_or(0);
     let trials = state.store.list_trials(scene.id, after, limit).await?;

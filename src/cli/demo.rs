@@ -15,8 +15,8 @@ use tokio::sync::watch;
 
 use super::robot::{RobotArgs, run_robot};
 use super::serve::{ShutdownSignals, init_logging};
-use crate::api::server::{Service, StartError};
 use crate::config::Config;
+use crate::service::{Service, StartError};
 use crate::sim::Physics;
 
 #[derive(Args, Debug, Clone)]

@@ -13,9 +13,9 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::Args;
 
-use crate::api::server::Service;
 use crate::config::{Config, LogFormat};
 use crate::learning::learner::LearnerParams;
+use crate::service::Service;
 use crate::training::{LearnerJob, TrainingJob};
 
 #[derive(Args, Debug, Clone)]

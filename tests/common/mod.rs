@@ -9,8 +9,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
 
-use pushlearn::api::server::{RunningService, Service};
 use pushlearn::config::Config;
+use pushlearn::service::{RunningService, Service};
 use pushlearn::training::{NoLearner, TrainingJob};
 use serde_json::{Value, json};
 

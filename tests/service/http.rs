@@ -6,9 +6,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::common::{TestService, error_of, test_config, trial};
-use pushlearn::api::server::{Service, StartError};
 use pushlearn::config::{Role, TokenConfig};
 use pushlearn::learning::learner::LearnerParams;
+use pushlearn::service::{Service, StartError};
 use pushlearn::store::ModelArtifact;
 use pushlearn::training::{JobError, JobInput, JobOutput, SceneModel, TrainedModel, TrainingJob};
 use serde_json::{Value, json};

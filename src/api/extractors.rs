@@ -1,5 +1,6 @@
 //! Request extractors whose refusals are `ApiError`s, so malformed paths, queries and bodies
-//! get the same `{"error": …}` shape as everything else, with the offending field named.
+//! get the same `{"error": …}` shape as everything else, with the offending field named:
+//! `ApiPath`, `ApiQuery`, `ApiJson` (a JSON body) and `OptionalJson` (a body that may be empty).
 //!
 //! JSON bodies are read as bytes (bounded by `DefaultBodyLimit`) and parsed with
 //! `serde_path_to_error`, which reports the path of the field serde choked on. serde_json
@@ -12,7 +13,7 @@
 //! body is parsed as JSON either way.
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{FromRequestParts, Path, Query};
+use axum::extract::{FromRequest, FromRequestParts, Path, Query, Request};
 use axum::http::StatusCode;
 use axum::http::request::Parts;
 use serde::de::DeserializeOwned;
@@ -58,14 +59,12 @@ pub fn excess_depth(bytes: &[u8], max: usize) -> Option<usize> {
 /// Parses a JSON body, naming the failing field.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     if let Some(at) = excess_depth(bytes, MAX_JSON_DEPTH) {
-        return Err(ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "invalid_json",
-            format!(
-                "body is not acceptable JSON: nested deeper than {MAX_JSON_DEPTH} levels \
-                 at byte {at}"
+        return Err(ApiError::InvalidJson {
+            message: format!(
+                "body is not acceptable JSON: nested deeper than {MAX_JSON_DEPTH} levels at byte {at}"
             ),
-        ));
+            field: None,
+        });
     }
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
@@ -77,14 +76,9 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
         if inner.classify() == serde_json::error::Category::Syntax
             && serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok()
         {
-            let err = ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "invalid_field",
-                format!("wrong shape: {inner}"),
-            );
-            return match field {
-                Some(f) => err.with_field(f),
-                None => err,
+            return ApiError::InvalidField {
+                message: format!("wrong shape: {inner}"),
+                field,
             };
         }
         json_error(&inner, field)
@@ -95,53 +89,66 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
 }
 
 fn json_error(e: &serde_json::Error, field: Option<String>) -> ApiError {
-    let err = match e.classify() {
-        serde_json::error::Category::Data => ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_field",
-            e.to_string(),
-        ),
-        _ => ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "invalid_json",
-            format!("body is not valid JSON: {e}"),
-        ),
-    };
-    match field {
-        Some(f) => err.with_field(f),
-        None => err,
+    match e.classify() {
+        serde_json::error::Category::Data => ApiError::InvalidField {
+            message: e.to_string(),
+            field,
+        },
+        _ => ApiError::InvalidJson {
+            message: format!("body is not valid JSON: {e}"),
+            field,
+        },
     }
 }
 
 /// Maps a failure to read the body (too large, connection dropped) to an `ApiError`.
 pub fn body_error(rejection: BytesRejection) -> ApiError {
-    let status = rejection.status();
-    if status == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::new(
-            status,
-            "payload_too_large",
-            "request body is over the configured limit (server.body_limit_bytes)",
-        )
+    if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::PayloadTooLarge
     } else {
-        ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "invalid_body",
-            rejection.body_text(),
-        )
+        ApiError::InvalidBody(rejection.body_text())
     }
 }
 
-/// Reads the whole body, bounded by the configured limit.
-pub fn body_bytes(body: Result<Bytes, BytesRejection>) -> Result<Bytes, ApiError> {
-    body.map_err(body_error)
+/// Reads the whole body, bounded by the configured limit (`DefaultBodyLimit`).
+async fn body_bytes<S: Send + Sync>(request: Request, state: &S) -> Result<Bytes, ApiError> {
+    Bytes::from_request(request, state)
+        .await
+        .map_err(body_error)
 }
 
-/// Parses an optional JSON body: an empty (or all-blank) body means `T::default()`.
-pub fn parse_optional_json<T: DeserializeOwned + Default>(bytes: &[u8]) -> Result<T, ApiError> {
-    if bytes.iter().all(u8::is_ascii_whitespace) {
-        Ok(T::default())
-    } else {
-        parse_json(bytes)
+/// A JSON body parsed with `parse_json`.
+pub struct ApiJson<T>(pub T);
+
+impl<S, T> FromRequest<S> for ApiJson<T>
+where
+    S: Send + Sync,
+    T: DeserializeOwned,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
+        parse_json(&body_bytes(request, state).await?).map(ApiJson)
+    }
+}
+
+/// A JSON body that may be left out: an empty (or all-blank) body means `T::default()`.
+pub struct OptionalJson<T>(pub T);
+
+impl<S, T> FromRequest<S> for OptionalJson<T>
+where
+    S: Send + Sync,
+    T: DeserializeOwned + Default,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
+        let bytes = body_bytes(request, state).await?;
+        if bytes.iter().all(u8::is_ascii_whitespace) {
+            Ok(OptionalJson(T::default()))
+        } else {
+            parse_json(&bytes).map(OptionalJson)
+        }
     }
 }
 
@@ -158,11 +165,7 @@ where
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
         match Path::<T>::from_request_parts(parts, state).await {
             Ok(Path(value)) => Ok(ApiPath(value)),
-            Err(e) => Err(ApiError::new(
-                StatusCode::BAD_REQUEST,
-                "invalid_path",
-                e.body_text(),
-            )),
+            Err(e) => Err(ApiError::InvalidPath(e.body_text())),
         }
     }
 }
@@ -180,11 +183,10 @@ where
     async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
         match Query::<T>::from_request_parts(parts, state).await {
             Ok(Query(value)) => Ok(ApiQuery(value)),
-            Err(e) => Err(ApiError::new(
-                StatusCode::BAD_REQUEST,
-                "invalid_query",
-                e.body_text(),
-            )),
+            Err(e) => Err(ApiError::InvalidQuery {
+                message: e.body_text(),
+                field: None,
+            }),
         }
     }
 }
@@ -197,18 +199,18 @@ mod tests {
     #[test]
     fn serde_failures_name_the_field_and_pick_the_status() {
         let e = parse_json::<Trial>(br#"{"motor_command":[1,2,3,4,5],"steps":[]}"#).unwrap_err();
-        assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
-        assert_eq!(e.detail.field.as_deref(), Some("motor_command"));
+        assert_eq!(e.status(), StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(e.field(), Some("motor_command"));
 
         let e = parse_json::<Trial>(
             br#"{"motor_command":[1,2,3,4,5,6],"steps":[{"finger":[0,0,0,0,0,"x"],"object":[0,0,0,0,0,0]}]}"#,
         )
         .unwrap_err();
-        assert_eq!(e.detail.field.as_deref(), Some("steps[0].finger[5]"));
+        assert_eq!(e.field(), Some("steps[0].finger[5]"));
 
         let e = parse_json::<Trial>(br#"{"motor_command":[1,2"#).unwrap_err();
         assert_eq!(
-            (e.status, e.code()),
+            (e.status(), e.code()),
             (StatusCode::BAD_REQUEST, "invalid_json")
         );
 
@@ -237,10 +239,10 @@ mod tests {
         );
         let e = parse_json::<Trial>(deep.as_bytes()).unwrap_err();
         assert_eq!(
-            (e.status, e.code()),
+            (e.status(), e.code()),
             (StatusCode::BAD_REQUEST, "invalid_json")
         );
-        assert!(e.detail.message.contains("deeper than 64"), "{e:?}");
+        assert!(e.detail().message.contains("deeper than 64"), "{e:?}");
     }
 
     #[test]
@@ -250,8 +252,8 @@ mod tests {
         match parse_json::<Trial>(body) {
             Ok(t) => assert!(!t.motor_command[0].is_finite()),
             Err(e) => {
-                assert!(e.status.is_client_error());
-                assert_eq!(e.detail.field.as_deref(), Some("motor_command[0]"));
+                assert!(e.status().is_client_error());
+                assert_eq!(e.field(), Some("motor_command[0]"));
             }
         }
     }

@@ -14,7 +14,7 @@ use std::time::Duration;
 use tokio::sync::{Notify, watch};
 use tokio::task::JoinHandle;
 
-use super::{AppState, router};
+use crate::api::{AppState, router};
 use crate::config::Config;
 use crate::learning::learner::LearnerParams;
 use crate::metrics::Metrics;
