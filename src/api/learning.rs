@@ -34,7 +34,7 @@ use super::scenes::find_scene;
 use crate::learning::policy::{self, Mode};
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
 use crate::ssm::Machine;
-use crate::store::SceneRow;
+use crate::store::{QueueReason, RunOutcome, SceneRow};
 use crate::training::ROOT_REGION;
 use crate::trial::{Action, Pose};
 
@@ -405,7 +405,9 @@ pub struct RunView {
     pub finished_ms: i64,
     pub seconds: f64,
     pub items: i64,
-    pub outcome: String,
+    /// `ok` or `failed`.
+    #[schema(value_type = String)]
+    pub outcome: RunOutcome,
     pub model_version: Option<i64>,
     pub message: Option<String>,
 }
@@ -543,9 +545,9 @@ pub async fn retrain(
 ) -> Result<(StatusCode, Json<RetrainQueued>), ApiError> {
     let scene = find_scene(&state, &scene).await?;
     let reason = if body.from_scratch.unwrap_or(false) {
-        "rebuild"
+        QueueReason::Rebuild
     } else {
-        "retrain"
+        QueueReason::Retrain
     };
     let queue_id = state.store.enqueue(scene.id, ROOT_REGION, reason).await?;
     state.queue.notify_one();
@@ -553,7 +555,7 @@ pub async fn retrain(
         StatusCode::ACCEPTED,
         Json(RetrainQueued {
             queued: true,
-            reason: reason.to_owned(),
+            reason: reason.as_str().to_owned(),
             queue_id,
         }),
     ))

@@ -27,8 +27,8 @@ mod scenes;
 mod trials;
 
 pub use queue::{
-    BatchOutcome, ModelArtifact, ModelRow, PendingGroup, QueueItem, RunRecord, StoredModel,
-    TrainingRunRow,
+    BatchOutcome, ModelArtifact, ModelRow, PendingGroup, QueueItem, QueueReason, RunOutcome,
+    RunRecord, StoredModel, TrainingRunRow,
 };
 pub use scenes::{NewScene, SceneRow};
 pub use trials::{InsertOutcome, StoredTrial};

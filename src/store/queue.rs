@@ -6,12 +6,41 @@
 //! written together with the closing of the rows). A batch is "every pending row of one
 //! (scene, region) with id ≤ `max_id`", so rows that arrive while a job runs stay pending for
 //! the next batch.
-use sqlx::Row;
-
 use super::{Store, StoreError};
 
+/// Why a queue row exists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, sqlx::Type)]
+#[sqlx(rename_all = "lowercase")]
+pub enum QueueReason {
+    /// A trial arrived: learn it.
+    Trial,
+    /// Re-extract every machine from the trials learnt so far.
+    Retrain,
+    /// Relearn the scene from all its stored trials.
+    Rebuild,
+}
+
+impl QueueReason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            QueueReason::Trial => "trial",
+            QueueReason::Retrain => "retrain",
+            QueueReason::Rebuild => "rebuild",
+        }
+    }
+}
+
+/// How a training run ended (`training_runs.outcome`, and a closed queue row's).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, sqlx::Type, serde::Serialize, serde::Deserialize)]
+#[sqlx(rename_all = "lowercase")]
+#[serde(rename_all = "lowercase")]
+pub enum RunOutcome {
+    Ok,
+    Failed,
+}
+
 /// Pending work of one (scene, region), summarised for the worker's debounce decision.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, sqlx::FromRow)]
 pub struct PendingGroup {
     pub scene_id: i64,
     pub region: i64,
@@ -25,14 +54,12 @@ pub struct PendingGroup {
     pub attempts: i64,
 }
 
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, sqlx::FromRow)]
 pub struct QueueItem {
     pub id: i64,
     pub trial_id: Option<i64>,
     pub attempts: i64,
-    /// Why the row exists: `trial`, `retrain` (re-extract every machine) or `rebuild`
-    /// (relearn the scene from all its stored trials).
-    pub reason: String,
+    pub reason: QueueReason,
 }
 
 /// Rows kept per (scene, region): the newest only. A run's rows and the deletion of the rows
@@ -52,7 +79,7 @@ pub struct ModelArtifact {
 }
 
 /// A stored model row with its bytes.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct StoredModel {
     pub region: i64,
     pub version: i64,
@@ -61,7 +88,7 @@ pub struct StoredModel {
 }
 
 /// A model row without its blob.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, sqlx::FromRow)]
 pub struct ModelRow {
     pub scene_id: i64,
     pub region: i64,
@@ -101,7 +128,7 @@ pub enum BatchOutcome {
     },
 }
 
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, sqlx::FromRow)]
 pub struct TrainingRunRow {
     pub id: i64,
     pub scene_id: i64,
@@ -109,7 +136,7 @@ pub struct TrainingRunRow {
     pub items: i64,
     pub started_ms: i64,
     pub finished_ms: i64,
-    pub outcome: String,
+    pub outcome: RunOutcome,
     pub message: Option<String>,
     pub model_version: Option<i64>,
 }
@@ -117,29 +144,15 @@ pub struct TrainingRunRow {
 impl Store {
     /// Pending work grouped by (scene, region), oldest group first.
     pub async fn pending_groups(&self) -> Result<Vec<PendingGroup>, StoreError> {
-        let rows = sqlx::query(
-            "SELECT scene_id, region, COUNT(*) AS n, MIN(enqueued_ms) AS oldest,
-                    MAX(enqueued_ms) AS newest, MAX(not_before_ms) AS not_before,
+        Ok(sqlx::query_as(
+            "SELECT scene_id, region, COUNT(*) AS count, MIN(enqueued_ms) AS oldest_ms,
+                    MAX(enqueued_ms) AS newest_ms, MAX(not_before_ms) AS not_before_ms,
                     MAX(id) AS max_id, MAX(attempts) AS attempts
              FROM training_queue WHERE done_ms IS NULL
              GROUP BY scene_id, region ORDER BY MIN(id)",
         )
         .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(PendingGroup {
-                    scene_id: r.try_get("scene_id")?,
-                    region: r.try_get("region")?,
-                    count: r.try_get("n")?,
-                    oldest_ms: r.try_get("oldest")?,
-                    newest_ms: r.try_get("newest")?,
-                    not_before_ms: r.try_get("not_before")?,
-                    max_id: r.try_get("max_id")?,
-                    attempts: r.try_get("attempts")?,
-                })
-            })
-            .collect()
+        .await?)
     }
 
     /// The pending rows of a batch.
@@ -149,7 +162,7 @@ impl Store {
         region: i64,
         max_id: i64,
     ) -> Result<Vec<QueueItem>, StoreError> {
-        let rows = sqlx::query(
+        Ok(sqlx::query_as(
             "SELECT id, trial_id, attempts, reason FROM training_queue
              WHERE scene_id = ? AND region = ? AND done_ms IS NULL AND id <= ? ORDER BY id",
         )
@@ -157,17 +170,7 @@ impl Store {
         .bind(region)
         .bind(max_id)
         .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(QueueItem {
-                    id: r.try_get("id")?,
-                    trial_id: r.try_get("trial_id")?,
-                    attempts: r.try_get("attempts")?,
-                    reason: r.try_get("reason")?,
-                })
-            })
-            .collect()
+        .await?)
     }
 
     /// Queues work not tied to a trial (`retrain`, `rebuild`); returns the row id.
@@ -175,7 +178,7 @@ impl Store {
         &self,
         scene_id: i64,
         region: i64,
-        reason: &str,
+        reason: QueueReason,
     ) -> Result<i64, StoreError> {
         let mut tx = self.begin_write().await?;
         let id = sqlx::query_scalar(
@@ -222,8 +225,10 @@ impl Store {
         let (label, message, version) = match outcome {
             BatchOutcome::Done {
                 message, version, ..
-            } => ("ok", message.clone(), *version),
-            BatchOutcome::Failed { message, .. } => ("failed", Some(message.clone()), None),
+            } => (RunOutcome::Ok, message.clone(), *version),
+            BatchOutcome::Failed { message, .. } => {
+                (RunOutcome::Failed, Some(message.clone()), None)
+            }
         };
         let run_id: i64 = sqlx::query_scalar(
             "INSERT INTO training_runs
@@ -281,9 +286,10 @@ impl Store {
                     .await?;
                 }
                 sqlx::query(&format!(
-                    "UPDATE training_queue SET done_ms = ?, outcome = 'ok', run_id = ? WHERE {BATCH}"
+                    "UPDATE training_queue SET done_ms = ?, outcome = ?, run_id = ? WHERE {BATCH}"
                 ))
                 .bind(run.finished_ms)
+                .bind(RunOutcome::Ok)
                 .bind(run_id)
                 .bind(run.scene_id)
                 .bind(run.region)
@@ -308,10 +314,11 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
                 sqlx::query(&format!(
-                    "UPDATE training_queue SET done_ms = ?, outcome = 'failed'
+                    "UPDATE training_queue SET done_ms = ?, outcome = ?
                      WHERE {BATCH} AND attempts >= ?"
                 ))
                 .bind(run.finished_ms)
+                .bind(RunOutcome::Failed)
                 .bind(run.scene_id)
                 .bind(run.region)
                 .bind(run.max_id)
@@ -353,7 +360,7 @@ impl Store {
     /// version is at most the newest version of the scene's head row (every row if the scene
     /// has no head row, e.g. rows of an earlier format), by region.
     pub async fn scene_model_rows(&self, scene_id: i64) -> Result<Vec<StoredModel>, StoreError> {
-        let rows = sqlx::query(
+        Ok(sqlx::query_as(
             "SELECT m.region, m.version, m.format, m.blob FROM models m
              WHERE m.scene_id = ?1 AND m.version = (
                SELECT MAX(version) FROM models
@@ -364,26 +371,17 @@ impl Store {
         )
         .bind(scene_id)
         .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(StoredModel {
-                    region: r.try_get("region")?,
-                    version: r.try_get("version")?,
-                    format: r.try_get("format")?,
-                    blob: r.try_get("blob")?,
-                })
-            })
-            .collect()
+        .await?)
     }
 
     /// Whether a `rebuild` row of the scene is pending.
     pub async fn rebuild_pending(&self, scene_id: i64) -> Result<bool, StoreError> {
         let n: i64 = sqlx::query_scalar(
             "SELECT COUNT(*) FROM training_queue
-             WHERE scene_id = ? AND reason = 'rebuild' AND done_ms IS NULL",
+             WHERE scene_id = ? AND reason = ? AND done_ms IS NULL",
         )
         .bind(scene_id)
+        .bind(QueueReason::Rebuild)
         .fetch_one(&self.pool)
         .await?;
         Ok(n > 0)
@@ -401,7 +399,7 @@ impl Store {
 
     /// The newest model row of every region of a scene (without blobs), by region.
     pub async fn latest_models(&self, scene_id: i64) -> Result<Vec<ModelRow>, StoreError> {
-        let rows = sqlx::query(
+        Ok(sqlx::query_as(
             "SELECT m.scene_id, m.region, m.version, m.format, m.created_ms FROM models m
              WHERE m.scene_id = ? AND m.version =
                (SELECT MAX(version) FROM models WHERE scene_id = m.scene_id AND region = m.region)
@@ -409,18 +407,7 @@ impl Store {
         )
         .bind(scene_id)
         .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(ModelRow {
-                    scene_id: r.try_get("scene_id")?,
-                    region: r.try_get("region")?,
-                    version: r.try_get("version")?,
-                    format: r.try_get("format")?,
-                    created_ms: r.try_get("created_ms")?,
-                })
-            })
-            .collect()
+        .await?)
     }
 
     /// The bytes of one model row.
@@ -430,16 +417,14 @@ impl Store {
         region: i64,
         version: i64,
     ) -> Result<Option<(String, Vec<u8>)>, StoreError> {
-        let row = sqlx::query(
+        Ok(sqlx::query_as(
             "SELECT format, blob FROM models WHERE scene_id = ? AND region = ? AND version = ?",
         )
         .bind(scene_id)
         .bind(region)
         .bind(version)
         .fetch_optional(&self.pool)
-        .await?;
-        row.map(|r| Ok((r.try_get("format")?, r.try_get("blob")?)))
-            .transpose()
+        .await?)
     }
 
     /// The most recent training runs of a scene, newest first.
@@ -448,7 +433,7 @@ impl Store {
         scene_id: i64,
         limit: i64,
     ) -> Result<Vec<TrainingRunRow>, StoreError> {
-        let rows = sqlx::query(
+        Ok(sqlx::query_as(
             "SELECT id, scene_id, region, items, started_ms, finished_ms, outcome, message,
                     model_version
              FROM training_runs WHERE scene_id = ? ORDER BY id DESC LIMIT ?",
@@ -456,22 +441,7 @@ impl Store {
         .bind(scene_id)
         .bind(limit)
         .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(TrainingRunRow {
-                    id: r.try_get("id")?,
-                    scene_id: r.try_get("scene_id")?,
-                    region: r.try_get("region")?,
-                    items: r.try_get("items")?,
-                    started_ms: r.try_get("started_ms")?,
-                    finished_ms: r.try_get("finished_ms")?,
-                    outcome: r.try_get("outcome")?,
-                    message: r.try_get("message")?,
-                    model_version: r.try_get("model_version")?,
-                })
-            })
-            .collect()
+        .await?)
     }
 }
 
@@ -570,8 +540,8 @@ mod tests {
         );
         let runs = store.training_runs(scene, 10).await.unwrap();
         assert_eq!(
-            runs.iter().map(|r| r.outcome.as_str()).collect::<Vec<_>>(),
-            vec!["ok", "failed", "failed"]
+            runs.iter().map(|r| r.outcome).collect::<Vec<_>>(),
+            vec![RunOutcome::Ok, RunOutcome::Failed, RunOutcome::Failed]
         );
     }
 }

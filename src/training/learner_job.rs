@@ -41,7 +41,7 @@ use crate::learning::learner::{
 };
 use crate::metrics::{Metrics, RegionLabels, SceneLabels};
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
-use crate::store::{ModelArtifact, SceneRow};
+use crate::store::{ModelArtifact, QueueReason, SceneRow};
 use crate::trial::{Pose, Trial};
 
 /// The `format` of a scene's head row.
@@ -291,8 +291,8 @@ fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
 
 impl TrainingJob for LearnerJob {
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
-        let rebuild = input.items.iter().any(|i| i.reason == "rebuild");
-        let retrain = input.items.iter().any(|i| i.reason == "retrain");
+        let rebuild = input.items.iter().any(|i| i.reason == QueueReason::Rebuild);
+        let retrain = input.items.iter().any(|i| i.reason == QueueReason::Retrain);
         let published = SceneModel::of(&input.current, input.scene.id).filter(|_| !rebuild);
         let mut model = match published {
             Some(m) => m.clone(),

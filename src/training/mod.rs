@@ -29,8 +29,8 @@ use crate::config::TrainingConfig;
 use crate::metrics::{Metrics, OutcomeLabels, RegionLabels};
 pub use crate::store::StoredModel;
 use crate::store::{
-    BatchOutcome, ModelArtifact, PendingGroup, QueueItem, RunRecord, SceneRow, Store, StoreError,
-    StoredTrial, now_ms,
+    BatchOutcome, ModelArtifact, PendingGroup, QueueItem, QueueReason, RunRecord, SceneRow, Store,
+    StoreError, StoredTrial, now_ms,
 };
 
 pub mod learner_job;
@@ -177,7 +177,9 @@ pub async fn load_published(
                     "stored model does not load; relearning the scene from its trials");
                 metrics.model_load_failures.inc();
                 if !store.rebuild_pending(scene.id).await? {
-                    store.enqueue(scene.id, ROOT_REGION, "rebuild").await?;
+                    store
+                        .enqueue(scene.id, ROOT_REGION, QueueReason::Rebuild)
+                        .await?;
                 }
             }
         }
@@ -332,12 +334,12 @@ impl Worker {
         // rebuild row ends the batch it is in (it relearns everything before it anyway).
         let cap = items
             .iter()
-            .position(|i| i.reason == "rebuild")
+            .position(|i| i.reason == QueueReason::Rebuild)
             .map_or(items.len(), |k| k + 1)
             .min(self.config.max_batch as usize);
         items.truncate(cap);
         let max_id = items.last().map_or(g.max_id, |i| i.id);
-        let rebuild = items.iter().any(|i| i.reason == "rebuild");
+        let rebuild = items.iter().any(|i| i.reason == QueueReason::Rebuild);
         let Some(scene) = self.store.scene_by_id(g.scene_id).await? else {
             return Err(StoreError::Corrupt(format!(
                 "training queue refers to missing scene {}",

@@ -9,7 +9,7 @@ use crate::common::{TestService, error_of, test_config, trial};
 use pushlearn::config::{Role, TokenConfig};
 use pushlearn::learning::learner::LearnerParams;
 use pushlearn::service::{Service, StartError};
-use pushlearn::store::ModelArtifact;
+use pushlearn::store::{ModelArtifact, RunOutcome};
 use pushlearn::training::{JobError, JobInput, JobOutput, SceneModel, TrainedModel, TrainingJob};
 use serde_json::{Value, json};
 
@@ -668,8 +668,8 @@ async fn worker_debounces_trains_off_runtime_and_publishes() {
     assert_eq!(stored.len(), 1);
     assert_eq!(stored[0].blob, serde_json::to_vec(&batches[0].1).unwrap());
     let runs = svc.running.state.store.training_runs(1, 10).await.unwrap();
-    let outcomes: Vec<&str> = runs.iter().map(|r| r.outcome.as_str()).collect();
-    assert_eq!(outcomes, ["ok", "failed"]);
+    let outcomes: Vec<RunOutcome> = runs.iter().map(|r| r.outcome).collect();
+    assert_eq!(outcomes, [RunOutcome::Ok, RunOutcome::Failed]);
     let metrics = svc.get("/metrics").await.text().await.unwrap();
     assert!(
         metrics.contains("pushlearn_model_version{scene=\"default\",region=\"0\"} 1"),
