@@ -1,0 +1,295 @@
+//! The RobustGNG graph: prototypes, symmetric aged edges and each node's training state
+//! (restricting distances of Eqs. 14–15, the inverse-error windows of Eqs. 9–11, the window
+//! means of Eq. 17), with the operations Algorithm 2 applies to it: add, remove, connect,
+//! disconnect, push an error, re-initialise the restricting distances. The training loop is
+//! in `gng`.
+use super::Points;
+use super::learning::{self, harmonic_mean_error, learning_quality, rate_factor};
+use super::mdl;
+use serde::{Deserialize, Serialize};
+
+/// Points used for Eq. 15 (see `Graph::reinit_restrict`).
+pub(super) const RESTRICT_SAMPLE: usize = 1000;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub(super) struct Edge {
+    pub(super) to: u32,
+    pub(super) age: u32,
+}
+
+/// The node state: everything that changes while training, cloned as the minimal graph.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub(super) struct Graph {
+    pub(super) dim: usize,
+    /// Prototypes, row-major.
+    pub(super) w: Vec<f64>,
+    /// Symmetric adjacency lists (each edge stored at both ends with the same age).
+    pub(super) edges: Vec<Vec<Edge>>,
+    /// Restricting distances d_k (Eqs. 14–15).
+    pub(super) restrict: Vec<f64>,
+    /// Ring buffers of the last θ+τ+1 inverse errors of each node (Eq. 10).
+    pub(super) hist: Vec<f64>,
+    pub(super) hist_cap: usize,
+    pub(super) hist_pos: Vec<u32>,
+    pub(super) hist_len: Vec<u32>,
+    /// Running sums of the current (lags 0..=θ) and previous (lags τ..=τ+θ) windows,
+    /// recomputed exactly whenever a ring wraps around.
+    pub(super) sum_now: Vec<f64>,
+    pub(super) sum_before: Vec<f64>,
+    /// Cached factor of Eq. 11 (in [0.1, 1]) from each node's current history.
+    pub(super) rate: Vec<f64>,
+    /// Window means of 1/max(|x_k − w_k|, offset) and of x_k − w_k (Eq. 17), row-major.
+    pub(super) vec_inv: Vec<f64>,
+    pub(super) vec_signed: Vec<f64>,
+    pub(super) vec_count: Vec<u32>,
+    /// Wins since the last evaluation (a node left without edges is only deleted when it
+    /// has not won in the current window).
+    pub(super) recent_wins: Vec<u32>,
+}
+
+impl Graph {
+    /// `hist_cap` = θ + τ + 1.
+    pub(super) fn new(dim: usize, hist_cap: usize) -> Graph {
+        Graph {
+            dim,
+            w: Vec::new(),
+            edges: Vec::new(),
+            restrict: Vec::new(),
+            hist: Vec::new(),
+            hist_cap,
+            hist_pos: Vec::new(),
+            hist_len: Vec::new(),
+            sum_now: Vec::new(),
+            sum_before: Vec::new(),
+            rate: Vec::new(),
+            vec_inv: Vec::new(),
+            vec_signed: Vec::new(),
+            vec_count: Vec::new(),
+            recent_wins: Vec::new(),
+        }
+    }
+
+    pub(super) fn len(&self) -> usize {
+        self.restrict.len()
+    }
+
+    pub(super) fn proto(&self, i: usize) -> &[f64] {
+        &self.w[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// Append a node at `w`; its history is prefilled with `prefill` inverse errors or empty.
+    pub(super) fn push_node(&mut self, w: &[f64], prefill: Option<f64>) -> usize {
+        self.w.extend_from_slice(w);
+        self.edges.push(Vec::new());
+        self.restrict.push(1.0);
+        match prefill {
+            Some(v) => {
+                self.hist.extend(std::iter::repeat_n(v, self.hist_cap));
+                self.hist_len.push(self.hist_cap as u32);
+            }
+            None => {
+                self.hist.extend(std::iter::repeat_n(0.0, self.hist_cap));
+                self.hist_len.push(0);
+            }
+        }
+        self.sum_now.push(0.0);
+        self.sum_before.push(0.0);
+        self.hist_pos.push(0);
+        self.rate.push(1.0);
+        self.vec_inv.extend(std::iter::repeat_n(0.0, self.dim));
+        self.vec_signed.extend(std::iter::repeat_n(0.0, self.dim));
+        self.vec_count.push(0);
+        self.recent_wins.push(0);
+        self.len() - 1
+    }
+
+    /// Forget a node's error history (Algorithm 2: e_r = e_q = e_f = 0).
+    pub(super) fn clear_history(&mut self, i: usize) {
+        self.hist_len[i] = 0;
+        self.hist_pos[i] = 0;
+        self.sum_now[i] = 0.0;
+        self.sum_before[i] = 0.0;
+        self.rate[i] = 1.0;
+        self.vec_count[i] = 0;
+        self.vec_inv[i * self.dim..(i + 1) * self.dim].fill(0.0);
+        self.vec_signed[i * self.dim..(i + 1) * self.dim].fill(0.0);
+    }
+
+    /// Delete node `i`; the last node takes its index.
+    pub(super) fn remove_node(&mut self, i: usize) {
+        let last = self.len() - 1;
+        let nbrs: Vec<u32> = self.edges[i].iter().map(|e| e.to).collect();
+        for j in nbrs {
+            self.edges[j as usize].retain(|e| e.to as usize != i);
+        }
+        if i != last {
+            let moved: Vec<u32> = self.edges[last].iter().map(|e| e.to).collect();
+            for j in moved {
+                for e in self.edges[j as usize].iter_mut() {
+                    if e.to as usize == last {
+                        e.to = i as u32;
+                    }
+                }
+            }
+        }
+        let d = self.dim;
+        let c = self.hist_cap;
+        swap_remove_chunk(&mut self.w, i, d);
+        swap_remove_chunk(&mut self.hist, i, c);
+        swap_remove_chunk(&mut self.vec_inv, i, d);
+        swap_remove_chunk(&mut self.vec_signed, i, d);
+        self.edges.swap_remove(i);
+        self.restrict.swap_remove(i);
+        self.hist_pos.swap_remove(i);
+        self.hist_len.swap_remove(i);
+        self.sum_now.swap_remove(i);
+        self.sum_before.swap_remove(i);
+        self.rate.swap_remove(i);
+        self.vec_count.swap_remove(i);
+        self.recent_wins.swap_remove(i);
+    }
+
+    /// Create the edge a–b or reset its age to 0.
+    pub(super) fn connect(&mut self, a: usize, b: usize) {
+        for (x, y) in [(a, b), (b, a)] {
+            match self.edges[x].iter_mut().find(|e| e.to as usize == y) {
+                Some(e) => e.age = 0,
+                None => self.edges[x].push(Edge {
+                    to: y as u32,
+                    age: 0,
+                }),
+            }
+        }
+    }
+
+    pub(super) fn disconnect(&mut self, a: usize, b: usize) {
+        self.edges[a].retain(|e| e.to as usize != b);
+        self.edges[b].retain(|e| e.to as usize != a);
+    }
+
+    /// Recompute node `i`'s window sums exactly.
+    pub(super) fn resum(&mut self, i: usize, theta: usize, tau: usize) {
+        self.sum_now[i] = self.window_sum(i, 0, theta + 1).0;
+        self.sum_before[i] = self.window_sum(i, tau, tau + theta + 1).0;
+    }
+
+    /// Record a new inverse error of node `i` and update the two window sums.
+    pub(super) fn push_inverse_error(&mut self, i: usize, v: f64, theta: usize, tau: usize) {
+        let c = self.hist_cap;
+        let pos = self.hist_pos[i] as usize;
+        let len = self.hist_len[i] as usize;
+        let ring = &mut self.hist[i * c..(i + 1) * c];
+        // Before the push, lag L sits at (pos − 1 − L) mod c; every lag grows by one.
+        let at = |lag: usize| (pos + c - 1 - lag) % c;
+        let mut now = self.sum_now[i] + v;
+        if len > theta {
+            now -= ring[at(theta)];
+        }
+        let mut before = self.sum_before[i];
+        if len >= tau {
+            before += ring[at(tau - 1)];
+        }
+        if len > tau + theta {
+            before -= ring[at(tau + theta)];
+        }
+        ring[pos] = v;
+        let next = (pos + 1) % c;
+        self.hist_pos[i] = next as u32;
+        if len < c {
+            self.hist_len[i] += 1;
+        }
+        self.sum_now[i] = now;
+        self.sum_before[i] = before;
+        if next == 0 {
+            // Bound the rounding drift of the running sums.
+            self.resum(i, theta, tau);
+        }
+    }
+
+    /// Sum and count of the inverse errors at lags `from..to` (lag 0 = newest) that exist.
+    pub(super) fn window_sum(&self, i: usize, from: usize, to: usize) -> (f64, usize) {
+        let c = self.hist_cap;
+        let len = self.hist_len[i] as usize;
+        let to = to.min(len);
+        if from >= to {
+            return (0.0, 0);
+        }
+        let pos = self.hist_pos[i] as usize;
+        let ring = &self.hist[i * c..(i + 1) * c];
+        // Lag L sits at (pos − 1 − L) mod c: the window is one or two contiguous slices.
+        let newest = (pos + c - 1 - from) % c;
+        let count = to - from;
+        let s = if count <= newest + 1 {
+            ring[newest + 1 - count..=newest].iter().sum::<f64>()
+        } else {
+            let rest = count - (newest + 1);
+            ring[..=newest].iter().sum::<f64>() + ring[c - rest..].iter().sum::<f64>()
+        };
+        (s, count)
+    }
+
+    /// ⟨e_i(t)⟩ of Eq. 10 over the last θ+1 wins (0 without history).
+    pub(super) fn mean_error(&self, i: usize, theta: usize) -> f64 {
+        let n = (self.hist_len[i] as usize).min(theta + 1);
+        harmonic_mean_error(self.sum_now[i], n)
+    }
+
+    /// Eq. 11's factor from ⟨e(t)⟩ and ⟨e(t−τ)⟩.
+    pub(super) fn rate_from_history(&self, i: usize, theta: usize, tau: usize) -> f64 {
+        let len = self.hist_len[i] as usize;
+        let n = len.min(theta + 1);
+        let no = len.saturating_sub(tau).min(theta + 1);
+        let before = if no == 0 {
+            None
+        } else {
+            Some(harmonic_mean_error(self.sum_before[i], no))
+        };
+        rate_factor(learning_quality(
+            harmonic_mean_error(self.sum_now[i], n),
+            before,
+        ))
+    }
+
+    /// Eq. 15 for every node, over at most `RESTRICT_SAMPLE` points evenly strided through
+    /// the canonical (sorted) data: it runs after every insertion and deletion, and the
+    /// harmonic mean is an initial value that Eq. 14 adapts within a few wins anyway.
+    pub(super) fn reinit_restrict(&mut self, data: &Points, offset: f64) {
+        let n = data.len();
+        let sample: std::borrow::Cow<'_, [f64]> = if n <= RESTRICT_SAMPLE {
+            std::borrow::Cow::Borrowed(data.as_slice())
+        } else {
+            let mut v = Vec::with_capacity(RESTRICT_SAMPLE * self.dim);
+            for j in 0..RESTRICT_SAMPLE {
+                v.extend_from_slice(data.row(j * n / RESTRICT_SAMPLE));
+            }
+            std::borrow::Cow::Owned(v)
+        };
+        for i in 0..self.len() {
+            let d = learning::initial_restricting_distance(&sample, self.proto(i), offset);
+            self.restrict[i] = d;
+        }
+    }
+
+    /// Index of the nearest prototype and its squared distance.
+    #[inline]
+    pub(super) fn nearest(&self, x: &[f64]) -> (usize, f64) {
+        mdl::nearest(&self.w, self.dim, x)
+    }
+}
+
+/// w ← w + f·(x − w).
+#[inline]
+pub(super) fn move_towards(w: &mut [f64], x: &[f64], f: f64) {
+    for (wk, xk) in w.iter_mut().zip(x) {
+        *wk += f * (xk - *wk);
+    }
+}
+
+pub(super) fn swap_remove_chunk(v: &mut Vec<f64>, i: usize, width: usize) {
+    let n = v.len() / width;
+    if i + 1 != n {
+        let (head, tail) = v.split_at_mut((n - 1) * width);
+        head[i * width..(i + 1) * width].copy_from_slice(&tail[..width]);
+    }
+    v.truncate((n - 1) * width);
+}
