@@ -17,7 +17,7 @@
 //! nodes are added or deleted. At the end the minimal graph is restored and dislocated nodes
 //! are deleted by Eq. 21, one at a time (the most negative ΔMDL first) until none is left.
 //!
-//! Readings where the thesis is loose (see also `learning` and `params`):
+//! Readings where the thesis is loose (see also `formulas` and `params`):
 //! - Def. 12 ("the mean error of all nodes is not reduced after T_e epochs") is read on the
 //!   whole network: the harmonic mean of the (offset) distances of all data points to their
 //!   nearest prototypes, computed in the evaluation pass, has not reached a new minimum for
@@ -52,12 +52,12 @@
 //! plus O(degree) work (Eq. 10's windows are running sums); an evaluation pass uses an
 //! exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples does not
 //! dominate on 5000 points; Eq. 15 uses at most 1000 strided points.
-use super::graph::{Graph, move_towards};
-use super::index::ProjectionIndex;
-use super::learning::{
+use super::formulas::{
     harmonic_mean_error, insertion_offset, inverse_error, restricted_step, restricting_update,
     sq_dist,
 };
+use super::graph::{Graph, move_towards};
+use super::index::ProjectionIndex;
 use super::mdl::{self, model_length, point_bits, two_nearest, vector_bits};
 use super::{Error, Params, Points};
 use rand::{Rng, SeedableRng};
@@ -642,7 +642,7 @@ fn argmax(v: &[f64]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::quantize::learning::{self, learning_quality, rate_factor};
+    use crate::quantize::formulas::{self, learning_quality, rate_factor};
     use rand_distr::{Distribution, Normal};
 
     /// `k` Gaussian clusters of `per` points, σ = 0.05, centres on a circle of radius 1.
@@ -788,7 +788,7 @@ mod tests {
         let mut q = RobustGng::from_prototypes(&protos, &Params::synthetic(), 0).unwrap();
         let d_before = q.graph.restrict[0];
         q.present_sample(&[1.0, 1.0]);
-        let moved = learning::dist(q.prototype(0), &[0.0, 0.0]);
+        let moved = formulas::dist(q.prototype(0), &[0.0, 0.0]);
         // η·σ with σ = d(t) ≤ 2·d(t−1) (harmonic mean with a farther sample).
         assert!(
             moved <= 0.3 * 2.0 * d_before + 1e-12,
@@ -815,7 +815,7 @@ mod tests {
             w[0] >= 0.0 && w[0] <= x[0] + 1e-15,
             "winner at {w:?}, sample {x:?}"
         );
-        assert!(learning::dist(w, &x) <= 1e-4 + 1e-15);
+        assert!(formulas::dist(w, &x) <= 1e-4 + 1e-15);
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! disconnect, push an error, re-initialise the restricting distances. The training loop is
 //! in `gng`.
 use super::Points;
-use super::learning::{self, harmonic_mean_error, learning_quality, rate_factor};
+use super::formulas::{self, harmonic_mean_error, learning_quality, rate_factor};
 use super::mdl;
 use serde::{Deserialize, Serialize};
 
@@ -265,7 +265,7 @@ impl Graph {
             std::borrow::Cow::Owned(v)
         };
         for i in 0..self.len() {
-            let d = learning::initial_restricting_distance(&sample, self.proto(i), offset);
+            let d = formulas::initial_restricting_distance(&sample, self.proto(i), offset);
             self.restrict[i] = d;
         }
     }

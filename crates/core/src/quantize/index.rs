@@ -1,7 +1,7 @@
 //! `ProjectionIndex`: exact nearest-prototype queries for the evaluation passes of RobustGNG
 //! (MDL, Eqs. 19–20, every λ samples), so a pass over 5,000 points does not scan every node
 //! for every point.
-use super::learning::sq_dist;
+use super::formulas::sq_dist;
 
 /// Exact nearest-prototype search for a whole pass over the data. Prototypes are sorted by
 /// their projection on a fixed oblique unit direction u (oblique so that grid-like layouts

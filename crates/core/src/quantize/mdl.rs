@@ -17,7 +17,7 @@
 //! non-positive cost per node). A zero difference costs the floor of 1 bit (log2 0 = −∞ under
 //! the max).
 use super::Points;
-use super::learning::sq_dist;
+use super::formulas::sq_dist;
 
 /// K of Eq. 20: the bits to encode one data vector, d·⌈log2(ν/ε)⌉ (see the module docs).
 pub fn vector_bits(data: &Points, epsilon: f64) -> f64 {

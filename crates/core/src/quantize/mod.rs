@@ -7,16 +7,16 @@
 //! Module map:
 //! - [`points`]: the validated flat point set every routine takes.
 //! - [`params`]: the parameters with the thesis's presets and their validation.
-//! - [`learning`]: the per-sample formulas (Eqs. 9–15, 17) as small pure functions.
+//! - [`formulas`]: the per-sample formulas (Eqs. 9–15, 17) as small pure functions.
 //! - [`mdl`]: description lengths (Eqs. 19–22) and the dislocated-node test (Eq. 21).
 //! - `graph`: the graph and each node's training state, with the operations on them.
 //! - `index`: the exact nearest-prototype index of the evaluation passes.
 //! - [`gng`]: the training loop (Algorithm 2), warm start, queries.
 
+pub mod formulas;
 pub mod gng;
 mod graph;
 mod index;
-pub mod learning;
 pub mod mdl;
 pub mod params;
 pub mod points;
