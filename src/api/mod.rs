@@ -25,15 +25,18 @@ use crate::metrics::Metrics;
 use crate::store::Store;
 use crate::training::{Models, QueueNotifier, Snapshot};
 
+pub mod actions;
 pub mod auth;
 pub mod dashboard;
 pub mod error;
 pub mod extractors;
-pub mod learning;
+pub mod history;
 pub mod limits;
 pub mod openapi;
 pub mod ops;
 pub mod predict;
+pub mod regions;
+pub mod retrain;
 pub mod scenes;
 pub mod schemas;
 pub mod trials;
@@ -59,7 +62,10 @@ pub fn router(state: AppState) -> Router {
     let protected = Router::new()
         .merge(scenes::routes())
         .merge(trials::routes())
-        .merge(learning::routes())
+        .merge(actions::routes())
+        .merge(regions::routes())
+        .merge(history::routes())
+        .merge(retrain::routes())
         .merge(predict::routes())
         .merge(ops::routes())
         .route_layer(middleware::from_fn_with_state(state.clone(), auth::auth));

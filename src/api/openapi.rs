@@ -7,17 +7,16 @@
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
+use super::actions::{NextAction, NextActionRequest};
 use super::error::{ErrorBody, ErrorDetail};
-use super::learning::{
-    ActionPoint, History, MachineView, NextAction, NextActionRequest, RegionList, RegionView,
-    RetrainQueued, RetrainRequest, RewardSeries, RunView, SplitView, TransitionView,
-    ValidationView,
-};
+use super::history::{ActionPoint, History, RewardSeries, RunView, ValidationView};
 use super::ops::Status;
 use super::predict::{
     BehaviorProbabilities, ConceptReply, OutputProbView, StepReply, StepRequest, TrajectoryReply,
     TrajectoryRequest,
 };
+use super::regions::{MachineView, RegionList, RegionView, SplitView, TransitionView};
+use super::retrain::{RetrainQueued, RetrainRequest};
 use super::scenes::{ModelVersionView, NewSceneBody, SceneList, SceneView};
 use super::schemas::TrialDoc;
 use super::trials::{TrialCreated, TrialPage, TrialView};
@@ -43,14 +42,14 @@ use super::trials::{TrialCreated, TrialPage, TrialView};
         super::trials::post_trial,
         super::trials::list_trials,
         super::trials::get_trial,
-        super::learning::next_action,
+        super::actions::next_action,
         super::predict::predict_step,
         super::predict::predict_trajectory,
         super::predict::predict_concept,
-        super::learning::regions,
-        super::learning::machine,
-        super::learning::history,
-        super::learning::retrain,
+        super::regions::regions,
+        super::regions::machine,
+        super::history::history,
+        super::retrain::retrain,
     ),
     components(schemas(
         ErrorBody, ErrorDetail, Status, NewSceneBody, SceneView, SceneList, ModelVersionView,

@@ -132,6 +132,11 @@ impl RouteStats {
     }
 }
 
+/// The report's rows of predictions outside and during a retrain: each row's rate is over the
+/// time it covers.
+const PREDICT: &str = "POST predict/step";
+const PREDICT_DURING_RETRAIN: &str = "POST predict/step (during retrain)";
+
 /// Each task keeps its own stats (no lock on the hot path); they are merged at the end.
 #[derive(Default)]
 struct Stats {
@@ -282,9 +287,9 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                 let t0 = Instant::now();
                 let reply = client.post_body(&path, body).await;
                 let route = if retraining.load(Ordering::Relaxed) {
-                    "POST predict/step (during retrain)"
+                    PREDICT_DURING_RETRAIN
                 } else {
-                    "POST predict/step"
+                    PREDICT
                 };
                 stats.record(route, t0.elapsed(), &reply);
                 k += 1;
@@ -366,12 +371,10 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         .map(|(route, s)| {
             let ms = |q: f64| s.histogram.value_at_quantile(q) as f64 / 1000.0;
             // Rates over the time each row covers: predictions are split by the retrain.
-            let seconds = if route.ends_with("(during retrain)") {
-                retrain_window
-            } else if route == "POST predict/step" {
-                elapsed - retrain_window
-            } else {
-                elapsed
+            let seconds = match route.as_str() {
+                PREDICT_DURING_RETRAIN => retrain_window,
+                PREDICT => elapsed - retrain_window,
+                _ => elapsed,
             };
             RouteReport {
                 requests: s.histogram.len(),
