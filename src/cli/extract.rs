@@ -3,9 +3,14 @@
 //! one-line JSON summary.
 //!
 //! String symbols form an alphabet in order of first appearance. Vector inputs and outputs are
-//! quantized with RobustGNG (thesis presets: robot input space for inputs, robot output space
-//! for outputs, with the κ/ε options to override); the machine file stores the fitted
-//! prototypes, which is all that quantization (nearest prototype) and Λ⁻¹ need.
+//! quantized with RobustGNG. By default its parameters adapt to each column's data (κ = 1,
+//! ε = 10⁻⁴ × the data's spread, λ = min(|D|, 1,000); `ssm::quantizer::auto_params`), so the
+//! first try works in any units; `--preset robot` gives the thesis's robot presets (input κ 1,
+//! ε 10⁻³; output κ 10, ε 10⁻⁴, absolute), `--preset synthetic` its synthetic one, and the κ/ε
+//! options override either. The robot presets were measured to fail on a §6.1 automaton at
+//! unit scale (634 output symbols, one state) and at 10⁻³ scale (one input symbol). The machine
+//! file stores the fitted prototypes, which is all that quantization (nearest prototype) and
+//! Λ⁻¹ need.
 //! A sequence of m steps gives m − 1 events (the last step has no next state).
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -70,6 +75,18 @@ pub struct MachineFile {
     pub machine: Machine,
 }
 
+/// RobustGNG parameters of the vector alphabets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExtractPreset {
+    /// Adapted to the data: κ 1, ε 1e-4 × the data's spread (RMS of the per-dimension standard
+    /// deviations), the synthetic schedule, λ = min(points, 1000).
+    Auto,
+    /// The thesis's robot presets: inputs κ 1, ε 1e-3; outputs κ 10, ε 1e-4 (absolute units).
+    Robot,
+    /// The thesis's synthetic preset for both: κ 1, ε 1e-4 (absolute units).
+    Synthetic,
+}
+
 #[derive(Args, Debug, Clone)]
 pub struct ExtractArgs {
     /// Sequences file (JSON lines: {"steps": [{"input", "state", "output"}, …]}).
@@ -99,16 +116,22 @@ pub struct ExtractArgs {
     /// Seed of the RobustGNG quantizers.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// RobustGNG κ (MDL error weight) of the input quantizer (default: robot input preset, 1).
+    /// RobustGNG parameters of vector inputs and outputs: `auto` adapts κ and ε to each
+    /// column's data (its spread), so that the first try works in any units.
+    #[arg(long, value_enum, default_value_t = ExtractPreset::Auto)]
+    pub preset: ExtractPreset,
+    /// RobustGNG κ (MDL error weight) of the input quantizer [default: from --preset; auto: 1].
     #[arg(long)]
     pub input_kappa: Option<f64>,
-    /// RobustGNG ε (MDL precision) of the input quantizer (default: robot input preset, 1e-3).
+    /// RobustGNG ε (MDL precision, the inputs' units) of the input quantizer [default: from
+    /// --preset; auto: 1e-4 × the inputs' spread].
     #[arg(long)]
     pub input_epsilon: Option<f64>,
-    /// RobustGNG κ of the output quantizer (default: robot output preset, 10).
+    /// RobustGNG κ of the output quantizer [default: from --preset; auto: 1].
     #[arg(long)]
     pub output_kappa: Option<f64>,
-    /// RobustGNG ε of the output quantizer (default: robot output preset, 1e-4).
+    /// RobustGNG ε of the output quantizer (the outputs' units) [default: from --preset; auto:
+    /// 1e-4 × the outputs' spread].
     #[arg(long)]
     pub output_epsilon: Option<f64>,
 }
@@ -116,6 +139,7 @@ pub struct ExtractArgs {
 fn alphabet(
     file: &SequencesFile,
     outputs: bool,
+    preset: ExtractPreset,
     kappa: Option<f64>,
     epsilon: Option<f64>,
     seed: u64,
@@ -157,10 +181,11 @@ fn alphabet(
                     }
                 }
             }
-            let preset = if outputs {
-                GngPreset::RobotOutput
-            } else {
-                GngPreset::RobotInput
+            let preset = match (preset, outputs) {
+                (ExtractPreset::Auto, _) => GngPreset::Auto,
+                (ExtractPreset::Synthetic, _) => GngPreset::Synthetic,
+                (ExtractPreset::Robot, true) => GngPreset::RobotOutput,
+                (ExtractPreset::Robot, false) => GngPreset::RobotInput,
             };
             let quantizer = fit_robust_gng(&rows, dim, preset, kappa, epsilon, seed)?;
             Ok(Alphabet::Vectors { quantizer })
@@ -197,6 +222,7 @@ pub fn run_extract(args: &ExtractArgs) -> Result<()> {
     let inputs = alphabet(
         &file,
         false,
+        args.preset,
         args.input_kappa,
         args.input_epsilon,
         args.seed,
@@ -204,6 +230,7 @@ pub fn run_extract(args: &ExtractArgs) -> Result<()> {
     let outputs = alphabet(
         &file,
         true,
+        args.preset,
         args.output_kappa,
         args.output_epsilon,
         args.seed,

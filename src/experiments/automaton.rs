@@ -42,33 +42,145 @@ fn next_symbol(prev2: Option<usize>, prev1: usize, x: f64, rng: &mut ChaCha8Rng)
     }
 }
 
-/// `n` points of the automaton with parameter `x` and noise `sigma`.
-pub fn generate(n: usize, sigma: f64, x: f64, seed: u64) -> AutomatonData {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, sigma.max(0.0)).ok();
-    let mut symbols = Vec::with_capacity(n);
-    let mut points = Vec::with_capacity(2 * n);
-    for t in 0..n {
-        let s = if t == 0 {
-            0
-        } else {
-            next_symbol(
-                t.checked_sub(2).map(|i| symbols[i]),
-                symbols[t - 1],
-                x,
-                &mut rng,
-            )
-        };
-        symbols.push(s);
-        for m in MEANS[s] {
-            let e = match (&noise, sigma > 0.0) {
-                (Some(nz), true) => nz.sample(&mut rng),
-                _ => 0.0,
-            };
-            points.push(m + e);
+/// An automaton of the §6.1 family: the thesis's transition structure (see the module doc)
+/// over three Gaussian clusters placed anywhere, at any scale, with any x and σ. The thesis's
+/// own is [`Automaton::thesis`]; [`Automaton::random`] draws others, to check that defaults
+/// work whatever the data's units.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Automaton {
+    /// The cluster means a, b, c.
+    pub means: [[f64; 2]; 3],
+    /// Common standard deviation of the clusters.
+    pub sigma: f64,
+    /// P(b | ba) = P(c | ca).
+    pub x: f64,
+}
+
+impl Automaton {
+    /// The thesis's automaton: a = [0, 0], b = [1, 0], c = [0, 1].
+    pub fn thesis(sigma: f64, x: f64) -> Automaton {
+        Automaton {
+            means: MEANS,
+            sigma,
+            x,
         }
     }
-    AutomatonData { points, symbols }
+
+    /// A random member of the family, seeded: a length scale L = 10^u with u uniform in
+    /// [−3, 3], an offset of up to 100·L, three centres uniform in a square of side 2L (redrawn
+    /// until the closest two are ≥ 0.5·L apart), σ of 3–8% of the closest pair's distance (the
+    /// clusters stay apart: the test is of the defaults, not of overlapping clusters, §6.1's
+    /// σ = 0.3), and x in [0.1, 0.4] ∪ [0.6, 0.9] (x = 0.5 makes the two a-states one).
+    pub fn random(seed: u64) -> Automaton {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_a070);
+        let scale = 10f64.powf(rng.random_range(-3.0..3.0));
+        let offset = [
+            rng.random_range(-100.0..100.0) * scale,
+            rng.random_range(-100.0..100.0) * scale,
+        ];
+        let mut a = Automaton {
+            means: MEANS,
+            sigma: 0.0,
+            x: 0.0,
+        };
+        loop {
+            for m in a.means.iter_mut() {
+                *m = [
+                    offset[0] + rng.random_range(-1.0..1.0) * scale,
+                    offset[1] + rng.random_range(-1.0..1.0) * scale,
+                ];
+            }
+            if a.min_distance() >= 0.5 * scale {
+                break;
+            }
+        }
+        a.sigma = rng.random_range(0.03..0.08) * a.min_distance();
+        let x: f64 = rng.random_range(0.1..0.4);
+        a.x = if rng.random::<bool>() { x } else { 1.0 - x };
+        a
+    }
+
+    /// Distance between the closest two centres.
+    pub fn min_distance(&self) -> f64 {
+        let d = |i: usize, j: usize| {
+            let (p, q) = (self.means[i], self.means[j]);
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+        };
+        d(0, 1).min(d(0, 2)).min(d(1, 2))
+    }
+
+    /// The four transitions ab, ac, ba, ca as difference vectors (the outputs' true values).
+    pub fn transitions(&self) -> [[f64; 2]; 4] {
+        let [a, b, c] = self.means;
+        let diff = |p: [f64; 2], q: [f64; 2]| [q[0] - p[0], q[1] - p[1]];
+        [diff(a, b), diff(a, c), diff(b, a), diff(c, a)]
+    }
+
+    /// States of the minimal Mealy machine over (input cluster, output transition): the state
+    /// vector at an a-point must tell "after b" from "after c" unless x = 0.5 (or x = 1, where
+    /// "ca" never occurs); the b- and c-points can share either a-state, their inputs differ.
+    pub fn mealy_states(&self) -> usize {
+        if (self.x - 0.5).abs() < 1e-12 || self.x >= 1.0 {
+            1
+        } else {
+            2
+        }
+    }
+
+    /// `n` points of the automaton.
+    pub fn generate(&self, n: usize, seed: u64) -> AutomatonData {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let sigma = self.sigma;
+        let noise = Normal::new(0.0, sigma.max(0.0)).ok();
+        let mut symbols = Vec::with_capacity(n);
+        let mut points = Vec::with_capacity(2 * n);
+        for t in 0..n {
+            let s = if t == 0 {
+                0
+            } else {
+                next_symbol(
+                    t.checked_sub(2).map(|i| symbols[i]),
+                    symbols[t - 1],
+                    self.x,
+                    &mut rng,
+                )
+            };
+            symbols.push(s);
+            for m in self.means[s] {
+                let e = match (&noise, sigma > 0.0) {
+                    (Some(nz), true) => nz.sample(&mut rng),
+                    _ => 0.0,
+                };
+                points.push(m + e);
+            }
+        }
+        AutomatonData { points, symbols }
+    }
+}
+
+/// `n` points of the thesis's automaton with parameter `x` and noise `sigma`.
+pub fn generate(n: usize, sigma: f64, x: f64, seed: u64) -> AutomatonData {
+    Automaton::thesis(sigma, x).generate(n, seed)
+}
+
+/// The data as a `pushlearn extract` sequences file (one line): input and state are the point
+/// i(t), output the difference i(t+1) − i(t); the last step's output is a placeholder (a
+/// sequence of m steps gives m − 1 events).
+pub fn sequences_jsonl(data: &AutomatonData) -> String {
+    let p = &data.points;
+    let n = p.len() / 2;
+    let steps: Vec<serde_json::Value> = (0..n)
+        .map(|t| {
+            let i = [p[2 * t], p[2 * t + 1]];
+            let o = if t + 1 < n {
+                [p[2 * t + 2] - i[0], p[2 * t + 3] - i[1]]
+            } else {
+                [0.0, 0.0]
+            };
+            serde_json::json!({"input": i, "state": i, "output": o})
+        })
+        .collect();
+    format!("{}\n", serde_json::json!({ "steps": steps }))
 }
 
 use std::fmt::Write as _;
@@ -92,6 +204,9 @@ pub enum QuantizerChoice {
     /// Nearest of the known means and transition vectors: isolates CrySSMEx from the
     /// quantizer's errors.
     Oracle,
+    /// RobustGNG with the data-adapted parameters that `pushlearn extract` uses by default
+    /// (`ssm::quantizer::auto_params`).
+    Auto,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -119,9 +234,19 @@ pub struct AutomatonArgs {
     pub moore: bool,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Directory for the DOT file of σ = 0, x = 0.1.
+    /// Directory for the DOT file of σ = 0, x = 0.1 (and the sequences of `--random`).
     #[arg(long, default_value = "automaton-out")]
     pub out_dir: PathBuf,
+    /// Instead of the thesis's tables: this many random automata of the family (other
+    /// centres, scales from 10⁻³ to 10³, other x and σ; `Automaton::random`), each with the
+    /// first of `--points`, quantized with `--quantizer` (use `auto` for `pushlearn extract`'s
+    /// defaults). Each training sequence is also written to `--out-dir` as
+    /// `random_<i>.jsonl`, a `pushlearn extract` input.
+    #[arg(long)]
+    pub random: Option<usize>,
+    /// CrySSMEx parameters as JSON (any subset of the fields of `ExtractParams`).
+    #[arg(long, value_name = "FILE.json")]
+    pub extract_params: Option<PathBuf>,
 }
 
 /// Errors of the experiment.
@@ -220,7 +345,7 @@ fn names_by_reference(q: &NearestPrototype, refs: &[[f64; 2]], names: &[&str]) -
         .collect()
 }
 
-/// Runs one (points, σ, x) configuration.
+/// Runs one (points, σ, x) configuration of the thesis's automaton.
 pub fn run_one(
     points: usize,
     sigma: f64,
@@ -228,17 +353,61 @@ pub fn run_one(
     args: &AutomatonArgs,
 ) -> Result<RunResult, AutomatonError> {
     check_args(args)?;
-    let t0 = std::time::Instant::now();
     let seed = args
         .seed
         .wrapping_mul(1_000_003)
         .wrapping_add(points as u64 * 7919 + (sigma * 1000.0) as u64 * 31 + (x * 1000.0) as u64);
-    let train = generate(points, sigma, x, seed);
-    let test = generate(args.test_points, sigma, x, seed ^ 0x9e37_79b9_7f4a_7c15);
+    let params = ExtractParams {
+        moore: args.moore,
+        ..extract_params(args)?
+    };
+    run_automaton(
+        &Automaton::thesis(sigma, x),
+        points,
+        args.test_points,
+        args.quantizer,
+        &params,
+        seed,
+    )
+}
+
+/// The `--extract-params` file laid over the defaults.
+pub fn extract_params(args: &AutomatonArgs) -> Result<ExtractParams, AutomatonError> {
+    match &args.extract_params {
+        None => Ok(ExtractParams::default()),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| AutomatonError::Io(format!("{}: {e}", path.display())))?;
+            serde_json::from_str(&text)
+                .map_err(|e| AutomatonError::BadArgs(format!("{}: {e}", path.display())))
+        }
+    }
+}
+
+/// Trains on `points` points of `spec` and reads the transition probabilities off the
+/// parser's predictions on a fresh test sequence of `test_points` points.
+pub fn run_automaton(
+    spec: &Automaton,
+    points: usize,
+    test_points: usize,
+    quantizer: QuantizerChoice,
+    params: &ExtractParams,
+    seed: u64,
+) -> Result<RunResult, AutomatonError> {
+    if points < 3 || test_points < 3 {
+        return Err(AutomatonError::BadArgs(
+            "at least 3 training and 3 test points are needed".into(),
+        ));
+    }
+    let t0 = std::time::Instant::now();
+    let (sigma, x) = (spec.sigma, spec.x);
+    let train = spec.generate(points, seed);
+    let test = spec.generate(test_points, seed ^ 0x9e37_79b9_7f4a_7c15);
     let diffs = differences(&train.points);
-    let flat_means: Vec<f64> = MEANS.iter().flatten().copied().collect();
-    let flat_trans: Vec<f64> = TRANSITIONS.iter().flatten().copied().collect();
-    let (qi, qo) = match args.quantizer {
+    let trans = spec.transitions();
+    let flat_means: Vec<f64> = spec.means.iter().flatten().copied().collect();
+    let flat_trans: Vec<f64> = trans.iter().flatten().copied().collect();
+    let (qi, qo) = match quantizer {
         QuantizerChoice::Oracle => (
             NearestPrototype::new(2, flat_means).ok_or_else(|| QuantizerError("means".into()))?,
             NearestPrototype::new(2, flat_trans)
@@ -248,9 +417,13 @@ pub fn run_one(
             fit_robust_gng(&train.points, 2, GngPreset::Synthetic, None, None, seed)?,
             fit_robust_gng(&diffs, 2, GngPreset::Synthetic, None, None, seed + 1)?,
         ),
+        QuantizerChoice::Auto => (
+            fit_robust_gng(&train.points, 2, GngPreset::Auto, None, None, seed)?,
+            fit_robust_gng(&diffs, 2, GngPreset::Auto, None, None, seed + 1)?,
+        ),
     };
-    let input_names = names_by_reference(&qi, &MEANS, &NAMES);
-    let output_names = names_by_reference(&qo, &TRANSITIONS, &TRANSITION_NAMES);
+    let input_names = names_by_reference(&qi, &spec.means, &NAMES);
+    let output_names = names_by_reference(&qo, &trans, &TRANSITION_NAMES);
     let seq = Sequence {
         states: train.points.clone(),
         inputs: train.points[..2 * (points - 1)]
@@ -259,14 +432,10 @@ pub fn run_one(
             .collect(),
         outputs: diffs.chunks_exact(2).map(|d| qo.quantize(d)).collect(),
     };
-    let params = ExtractParams {
-        moore: args.moore,
-        ..ExtractParams::default()
-    };
-    let ex = extract(&[seq], 2, qi.len(), qo.len(), &params)?;
+    let ex = extract(&[seq], 2, qi.len(), qo.len(), params)?;
     let m = &ex.machine;
     // Parse the test sequence: every step's predicted output distribution.
-    let n = args.test_points - 1;
+    let n = test_points - 1;
     let t_inputs: Vec<usize> = test.points[..2 * n]
         .chunks_exact(2)
         .map(|p| qi.quantize(p))
@@ -385,17 +554,116 @@ pub fn format_table(rows: &[RunResult], tolerance: Option<f64>) -> String {
     s
 }
 
+/// One row of `--random`: the automaton and what was extracted from it.
+pub struct RandomRow {
+    pub index: usize,
+    pub automaton: Automaton,
+    pub result: RunResult,
+}
+
+impl RandomRow {
+    /// The right machine: the minimal state count and every probability within `tolerance`.
+    pub fn recovered(&self, tolerance: f64) -> bool {
+        self.result.states == self.automaton.mealy_states()
+            && self.result.probs.iter().all(Option::is_some)
+            && self.result.max_error() <= tolerance
+    }
+}
+
+/// The seed of random automaton `i` under the master seed.
+pub fn random_seed(master: u64, i: usize) -> u64 {
+    master.wrapping_mul(0x9e37_79b9).wrapping_add(i as u64)
+}
+
+/// Extracts machines from `n` random automata ([`Automaton::random`]).
+pub fn random_rows(n: usize, args: &AutomatonArgs) -> Result<Vec<RandomRow>, AutomatonError> {
+    check_args(args)?;
+    let points = args.points[0];
+    let params = ExtractParams {
+        moore: args.moore,
+        ..extract_params(args)?
+    };
+    (0..n)
+        .map(|i| {
+            let seed = random_seed(args.seed, i);
+            let automaton = Automaton::random(seed);
+            let result = run_automaton(
+                &automaton,
+                points,
+                args.test_points,
+                args.quantizer,
+                &params,
+                seed,
+            )?;
+            Ok(RandomRow {
+                index: i,
+                automaton,
+                result,
+            })
+        })
+        .collect()
+}
+
+fn run_random(n: usize, args: &AutomatonArgs) -> Result<(), AutomatonError> {
+    if args.moore {
+        return Err(AutomatonError::BadArgs(
+            "--random checks the minimal Mealy machine; drop --moore".into(),
+        ));
+    }
+    let rows = random_rows(n, args)?;
+    println!(
+        "{n} random automata of the §6.1 family, {} points each, {} quantizer, Mealy",
+        args.points[0],
+        match args.quantizer {
+            QuantizerChoice::Gng => "RobustGNG (synthetic preset)",
+            QuantizerChoice::Oracle => "oracle",
+            QuantizerChoice::Auto => "RobustGNG (extract's data-adapted defaults)",
+        }
+    );
+    println!(
+        "{:>3} {:>10} {:>6} {:>8} {:>7} {:>8} {:>9} {:>7}",
+        "#", "min dist", "x", "σ/dist", "states", "symb i/o", "|err|max", "seconds"
+    );
+    for r in &rows {
+        let a = &r.automaton;
+        let res = &r.result;
+        println!(
+            "{:>3} {:>10.3e} {:>6.3} {:>8.3} {:>4}/{:<2} {:>8} {:>9.3} {:>7.2}",
+            r.index,
+            a.min_distance(),
+            a.x,
+            a.sigma / a.min_distance(),
+            res.states,
+            a.mealy_states(),
+            format!("{}/{}", res.input_symbols, res.output_symbols),
+            res.max_error(),
+            res.seconds
+        );
+        let train = a.generate(args.points[0], random_seed(args.seed, r.index));
+        let path = args.out_dir.join(format!("random_{}.jsonl", r.index));
+        std::fs::write(&path, sequences_jsonl(&train))
+            .map_err(|e| AutomatonError::Io(format!("{}: {e}", path.display())))?;
+    }
+    let ok = rows.iter().filter(|r| r.recovered(0.05)).count();
+    println!("right machine (minimal states, every probability within 0.05): {ok}/{n}");
+    Ok(())
+}
+
 /// `pushlearn experiment automaton`.
 pub fn run(args: &AutomatonArgs) -> Result<(), AutomatonError> {
     check_args(args)?;
     std::fs::create_dir_all(&args.out_dir)
         .map_err(|e| AutomatonError::Io(format!("{}: {e}", args.out_dir.display())))?;
+    if let Some(n) = args.random {
+        return run_random(n, args);
+    }
     println!(
         "noisy automaton (thesis §6.1), {} machines, {} quantizer, test sequence of {} points",
         if args.moore { "Moore" } else { "Mealy" },
         match args.quantizer {
             QuantizerChoice::Gng => "RobustGNG",
             QuantizerChoice::Oracle => "oracle",
+            QuantizerChoice::Auto => "RobustGNG (data-adapted)",
         },
         args.test_points
     );
@@ -428,4 +696,80 @@ pub fn run(args: &AutomatonArgs) -> Result<(), AutomatonError> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(points: usize, quantizer: QuantizerChoice) -> AutomatonArgs {
+        AutomatonArgs {
+            points: vec![points],
+            sigmas: vec![0.0],
+            xs: vec![0.5],
+            test_points: 2000,
+            quantizer,
+            moore: false,
+            seed: 1,
+            out_dir: PathBuf::from("unused"),
+            random: None,
+            extract_params: None,
+        }
+    }
+
+    #[test]
+    fn random_automata_differ_in_scale_and_keep_their_clusters_apart() {
+        let a: Vec<Automaton> = (0..20)
+            .map(|i| Automaton::random(random_seed(1, i)))
+            .collect();
+        let scales: Vec<f64> = a.iter().map(Automaton::min_distance).collect();
+        let (lo, hi) = scales
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &s| (l.min(s), h.max(s)));
+        assert!(hi / lo > 1e3, "scales {lo:e}..{hi:e}");
+        for r in &a {
+            assert!(r.sigma <= 0.08 * r.min_distance() && r.sigma > 0.0);
+            assert!((0.1..=0.9).contains(&r.x) && (r.x - 0.5).abs() >= 0.1);
+            assert_eq!(r.mealy_states(), 2);
+        }
+        // The thesis's automaton is the family's member with its centres.
+        let t = Automaton::thesis(0.1, 0.3);
+        assert_eq!(t.generate(50, 4), generate(50, 0.1, 0.3, 4));
+        assert_eq!(t.transitions(), TRANSITIONS);
+        // The sequences file gives m − 1 outputs that are the differences.
+        let d = t.generate(5, 1);
+        let line = sequences_jsonl(&d);
+        let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+        let o = v["steps"][1]["output"].as_array().unwrap();
+        assert!((o[0].as_f64().unwrap() - (d.points[4] - d.points[2])).abs() < 1e-12);
+    }
+
+    /// The default quantizers of `pushlearn extract` (data-adapted κ and ε) and the default
+    /// CrySSMEx recover the minimal machine of automata at scales from 10⁻³ to 10³: two
+    /// states, and P(b|ba), P(c|ba), P(b|ca), P(c|ca) within 0.06 of the generating x (the
+    /// sampling error of ~500 "ba" contexts is ~0.02). The thesis's robot presets failed here
+    /// (one state and hundreds of output symbols at unit scale, one input symbol at 10⁻³).
+    #[test]
+    fn default_extraction_recovers_random_automata_at_any_scale() {
+        let a = args(2000, QuantizerChoice::Auto);
+        let rows = random_rows(4, &a).unwrap();
+        for r in &rows {
+            let res = &r.result;
+            assert_eq!(
+                (res.input_symbols, res.output_symbols),
+                (3, 4),
+                "automaton {}: {:?}",
+                r.index,
+                r.automaton
+            );
+            assert!(
+                r.recovered(0.06),
+                "automaton {} ({:?}): {} states, probabilities {:?}",
+                r.index,
+                r.automaton,
+                res.states,
+                res.probs
+            );
+        }
+    }
 }

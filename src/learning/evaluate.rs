@@ -343,6 +343,51 @@ mod tests {
     }
 
     #[test]
+    fn nrmse_of_the_baselines_on_a_fixed_scaling_by_hand() {
+        let (l, _) = trained(12);
+        let mut scaling = l.scaling().unwrap().clone();
+        // Positions in units of 5 cm, angles in radians: a scaling chosen by hand.
+        scaling.state.scale = vec![20.0, 20.0, 20.0, 1.0, 1.0, 1.0];
+        let val: Vec<Trial> = (30..33).map(sliding).collect();
+        let ev = evaluate_with(
+            &l,
+            &val,
+            &EvalOptions {
+                scaling: Some(&scaling),
+                ..EvalOptions::default()
+            },
+        )
+        .unwrap();
+        // The objects move along x only: the squared normalised error of a step is (20·Δx)²
+        // in one of six dimensions.
+        let (mut persist, mut cv, mut long, mut steps, mut long_steps) = (0.0, 0.0, 0.0, 0, 0);
+        for t in &val {
+            let x: Vec<f64> = t.steps.iter().map(|s| s.object[0]).collect();
+            for k in 1..x.len() - 1 {
+                persist += (20.0 * (x[k + 1] - x[k])).powi(2);
+                cv += (20.0 * (x[k + 1] - 2.0 * x[k] + x[k - 1])).powi(2);
+                steps += 1;
+            }
+            for xk in &x[1..] {
+                long += (20.0 * (xk - x[0])).powi(2);
+                long_steps += 1;
+            }
+        }
+        let nrmse = |sum: f64, n: usize| (sum / (6 * n) as f64).sqrt();
+        assert!((ev.persistence_step.nrmse() - nrmse(persist, steps)).abs() < 1e-12);
+        assert!((ev.velocity_step.nrmse() - nrmse(cv, steps)).abs() < 1e-12);
+        assert!((ev.persistence_long.nrmse() - nrmse(long, long_steps)).abs() < 1e-12);
+        // The learner, on the same scale, beats persistence on trials it has not seen.
+        assert!(
+            ev.step.nrmse() < 0.5 * ev.persistence_step.nrmse(),
+            "{} against {}",
+            ev.step.nrmse(),
+            ev.persistence_step.nrmse()
+        );
+        assert!(ev.long.nrmse() < 0.5 * ev.persistence_long.nrmse());
+    }
+
+    #[test]
     fn one_fixed_scaling_makes_runs_comparable() {
         let (l, _) = trained(12);
         let val: Vec<Trial> = (20..22).map(sliding).collect();

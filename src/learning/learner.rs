@@ -1101,3 +1101,128 @@ fn mix64(mut z: u64) -> u64 {
 
 /// Size of the concept alphabet: 3 behaviours × 5 motion symbols.
 pub const CONCEPT_SYMBOLS: usize = 15;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learning::predict::Anchoring;
+    use crate::learning::testdata::{STEPS, sliding};
+
+    fn learnt(params: LearnerParams, trials: impl Iterator<Item = usize>) -> Learner {
+        let mut l = Learner::new(params);
+        for k in trials {
+            l.learn(sliding(k)).unwrap();
+        }
+        l.rebuild_stale().unwrap();
+        l
+    }
+
+    /// Mean one-step position error (m) of a decoding on unseen trials, and persistence's, over
+    /// the steps at which the object is being pushed.
+    fn one_step_errors(l: &Learner, decoding: Decoding) -> (f64, f64, usize) {
+        let (mut model, mut persist, mut n) = (0.0, 0.0, 0);
+        for k in 40..46 {
+            let t = sliding(k);
+            for s in 2..STEPS - 1 {
+                let truth = t.steps[s + 1].object;
+                if truth[0] <= 0.0 {
+                    continue;
+                }
+                let f = l
+                    .predict_step_with(
+                        &t.motor_command,
+                        &t.steps[..=s],
+                        decoding,
+                        Anchoring::AfterObservedOutput,
+                    )
+                    .unwrap();
+                model += (f.object[0] - truth[0]).abs();
+                persist += (t.steps[s].object[0] - truth[0]).abs();
+                n += 1;
+            }
+        }
+        (model / n as f64, persist / n as f64, n)
+    }
+
+    #[test]
+    fn the_machines_of_a_handful_of_trials_predict_better_than_persistence() {
+        let l = learnt(
+            LearnerParams {
+                phi: 1000,
+                ..LearnerParams::default()
+            },
+            0..15,
+        );
+        assert_eq!(l.leaves().len(), 1);
+        let region = l.region(l.leaves()[0]).unwrap();
+        let traj = region.trajectory.as_ref().expect("a trajectory machine");
+        assert!(traj.n_states() >= 1);
+        // The machine's own decoding (output prototypes of the predicted symbols), not only the
+        // local maps: the machine must know that a pushed object keeps moving.
+        for decoding in [Decoding::OutputPrototypes, Decoding::LocalLinear] {
+            let (model, persist, n) = one_step_errors(&l, decoding);
+            assert!(n > 50, "{n} pushed steps");
+            // Persistence is off by the finger's speed, 4–6 mm per step.
+            assert!(persist > 0.004, "{persist}");
+            assert!(
+                model < 0.25 * persist,
+                "{decoding:?}: {:.3} mm against persistence {:.3} mm",
+                1000.0 * model,
+                1000.0 * persist
+            );
+        }
+        // The concept machine knows the behaviour from the action alone.
+        let t = sliding(41);
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let c = l
+            .predict_concept(&t.motor_command, &t.steps[0].object, &finger)
+            .unwrap();
+        assert_eq!(c.behavior, Behavior::Sliding);
+    }
+
+    #[test]
+    fn a_region_splits_at_phi_and_every_trial_lands_in_one_leaf() {
+        let n = 17;
+        let l = learnt(
+            LearnerParams {
+                phi: 6,
+                ..LearnerParams::default()
+            },
+            0..n,
+        );
+        let leaves = l.leaves();
+        assert!(leaves.len() >= 2, "φ = 6 must split 17 trials");
+        let mut seen = vec![0; n];
+        for &r in &leaves {
+            let m = l.region(r).unwrap();
+            assert!(m.trials.len() <= l.params().max_region_trials);
+            assert!(!m.stale && m.trajectory.is_some(), "leaf {r} has machines");
+            for &k in &m.trials {
+                seen[k as usize] += 1;
+                // A trial is learnt by the leaf its motor command routes to.
+                assert_eq!(l.tree().route(&sliding(k as usize).motor_command), r);
+            }
+        }
+        assert!(seen.iter().all(|&c| c == 1), "{seen:?}");
+        assert_eq!(l.trials_learnt(), n);
+        // Inner regions dropped their models: only leaves predict.
+        for (id, m) in l.regions().iter().enumerate() {
+            if !leaves.contains(&id) {
+                assert!(m.trajectory.is_none() && m.input_quantizer.is_none());
+            }
+        }
+    }
+
+    #[test]
+    fn learning_is_a_function_of_the_seed_and_the_trials() {
+        let p = LearnerParams {
+            phi: 6,
+            ..LearnerParams::default()
+        };
+        let a = learnt(p.clone(), 0..12);
+        let b = learnt(p.clone(), 0..12);
+        assert!(a == b, "same seed and trials, same learner");
+        let c = learnt(LearnerParams { seed: 9, ..p }, 0..12);
+        assert!(a != c, "the seed reaches the quantizers");
+    }
+}

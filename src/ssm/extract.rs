@@ -42,7 +42,7 @@ use std::time::Instant;
 
 use super::cvq::{Cvq, Label, choose};
 use super::machine::{Machine, Ssm};
-use super::undi::equivalence_sets;
+use super::undi::{UndiTest, equivalence_sets_with};
 use super::{Error, NO_OUTPUT, Sequence, entropy_of_counts};
 
 /// Parameters of the main loop.
@@ -78,6 +78,46 @@ pub struct ExtractParams {
     pub min_class_points: usize,
     /// … and at least this fraction of the split data.
     pub min_class_fraction: f64,
+    /// How the improvement measure scores the outputs (see [`Scoring`]).
+    pub scoring: Scoring,
+    /// Folds of [`Scoring::HeldOut`] (at most one per sequence; a single sequence is cut into
+    /// this many contiguous pieces).
+    pub folds: usize,
+    /// What the machine's own description costs in the improvement measure.
+    pub structure: StructureCost,
+    /// The UNDI merge's comparison of two states.
+    pub undi: UndiTest,
+}
+
+/// How the improvement measure of the main loop scores the training outputs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scoring {
+    /// The filtering parser's log-loss on the data the machine was counted from, started and
+    /// re-anchored on the training state (which the CVQ placed with the very output scored).
+    #[default]
+    InSample,
+    /// Cross-fitted: the sequences are dealt into folds; each fold's outputs are scored by the
+    /// machine counted from the other folds (the partition is shared), started and re-anchored
+    /// on the state placed from y(t−1) alone — as a predictor places it — with each (q, x)
+    /// distribution backed off to p(y | x) of the other folds (one pseudo-event). Mealy only;
+    /// Moore machines are scored in-sample.
+    HeldOut,
+}
+
+/// The model term of the improvement measure.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StructureCost {
+    /// ½·log2 N bits per free transition probability (transitions − observed (q, x) pairs): a
+    /// deterministic group costs nothing.
+    #[default]
+    Bic,
+    /// The BIC plus the bits naming every transition's output and next state,
+    /// log2 |Y| + log2 |Q| each: a state's transitions cost what writing them down costs.
+    Full,
+    /// No model term (with held-out scoring, over-fitting is paid in held-out bits).
+    None,
 }
 
 impl Default for ExtractParams {
@@ -95,6 +135,10 @@ impl Default for ExtractParams {
             geometric_separation: 0.1,
             min_class_points: 2,
             min_class_fraction: 0.02,
+            scoring: Scoring::InSample,
+            folds: 5,
+            structure: StructureCost::Bic,
+            undi: UndiTest::Support,
         }
     }
 }
@@ -582,7 +626,139 @@ const SCORE_FLOOR: f64 = 1e-6;
 /// label-constrained state is known, and the measure is about the transitions), plus ½·log2 N bits per free transition
 /// probability (transitions minus observed (q, x) pairs, N events; the BIC) for the model — the MDL principle of RobustGNG applied to the machine. Distributions are
 /// cut to their [`SCORE_SUPPORT`] most probable states to bound the cost.
-fn score(om: &Omega, work: &Work, ssm: &Ssm) -> f64 {
+fn score(om: &Omega, work: &Work, ssm: &Ssm, p: &ExtractParams) -> f64 {
+    let data = match p.scoring {
+        Scoring::HeldOut if !om.moore => held_out_bits(om, work, ssm, p.folds),
+        _ => in_sample_bits(om, work, ssm),
+    };
+    data + structure_bits(om, ssm, p.structure)
+}
+
+/// The model term of [`score`] (see [`StructureCost`]).
+fn structure_bits(om: &Omega, ssm: &Ssm, cost: StructureCost) -> f64 {
+    let n = om.events.len().max(2) as f64;
+    let bic = 0.5 * n.log2() * (ssm.n_transitions() - ssm.n_groups()) as f64;
+    match cost {
+        StructureCost::None => 0.0,
+        StructureCost::Bic => bic,
+        StructureCost::Full => {
+            let per_edge =
+                (ssm.n_outputs().max(2) as f64).log2() + (ssm.n_states().max(2) as f64).log2();
+            bic + per_edge * ssm.n_transitions() as f64
+        }
+    }
+}
+
+/// The fold pieces of held-out scoring: event ranges (whole sequences, or contiguous pieces of
+/// a single sequence), dealt round-robin into `k` folds.
+fn fold_pieces(om: &Omega, folds: usize) -> Vec<(u32, u32)> {
+    if om.seq_events.len() >= 2 {
+        return om.seq_events.clone();
+    }
+    let (a, b) = om.seq_events[0];
+    let k = folds.max(2) as u32;
+    let len = b - a;
+    (0..k)
+        .map(|i| (a + len * i / k, a + len * (i + 1) / k))
+        .filter(|(x, y)| y > x)
+        .collect()
+}
+
+/// Held-out bits of the training outputs (see [`Scoring::HeldOut`]).
+fn held_out_bits(om: &Omega, work: &Work, full: &Ssm, folds: usize) -> f64 {
+    let pieces = fold_pieces(om, folds);
+    let k = folds.max(2).min(pieces.len());
+    if k < 2 {
+        return in_sample_bits(om, work, full);
+    }
+    let n_states = full.n_states();
+    let n_out = om.n_outputs.max(1);
+    let mut bits = 0.0;
+    let mut d: Vec<(u32, f64)> = Vec::new();
+    let mut next: Vec<(u32, f64)> = Vec::new();
+    for f in 0..k {
+        let mut ev: Vec<[u32; 4]> = Vec::new();
+        let mut cxy: HashMap<(u32, u32), u64> = HashMap::new();
+        let mut cx: HashMap<u32, u64> = HashMap::new();
+        for (i, &(a, b)) in pieces.iter().enumerate() {
+            if i % k == f {
+                continue;
+            }
+            for e in &om.events[a as usize..b as usize] {
+                ev.push([
+                    work.state(e.from as usize),
+                    e.x,
+                    e.y,
+                    work.state(e.to as usize),
+                ]);
+                *cxy.entry((e.x, e.y)).or_insert(0) += 1;
+                *cx.entry(e.x).or_insert(0) += 1;
+            }
+        }
+        let ssm = Ssm::from_events(n_states, om.n_inputs, om.n_outputs, false, &mut ev);
+        // p(y | x) of the other folds, itself backed off to uniform by one pseudo-event.
+        let backoff = |x: u32, y: u32| {
+            let c = cxy.get(&(x, y)).copied().unwrap_or(0) as f64;
+            let n = cx.get(&x).copied().unwrap_or(0) as f64;
+            (c + 1.0 / n_out as f64) / (n + 1.0)
+        };
+        for (i, &(a, b)) in pieces.iter().enumerate() {
+            if i % k != f {
+                continue;
+            }
+            d.clear();
+            for e in &om.events[a as usize..b as usize] {
+                if d.is_empty() {
+                    let s = om.point(e.from as usize);
+                    let prev = om.labels[e.from as usize].0;
+                    d.push((work.cvq.winner_after(s, prev) as u32, 1.0));
+                }
+                let u = backoff(e.x, e.y);
+                let mut py = 0.0;
+                next.clear();
+                for &(q, pq) in &d {
+                    match ssm.group(q as usize, e.x as usize) {
+                        None => py += pq * u,
+                        Some(g) => {
+                            let n = g.count as f64;
+                            let mut c = 0.0;
+                            for edge in ssm.edges_of(g) {
+                                if edge.y == e.y {
+                                    c += edge.count as f64;
+                                    next.push((edge.next, pq * edge.count as f64 / n));
+                                }
+                            }
+                            py += pq * (c + u) / (n + 1.0);
+                        }
+                    }
+                }
+                bits -= py.max(SCORE_FLOOR).log2();
+                next.sort_unstable_by_key(|x| x.0);
+                d.clear();
+                for &(q, w) in &next {
+                    match d.last_mut() {
+                        Some(l) if l.0 == q => l.1 += w,
+                        _ => d.push((q, w)),
+                    }
+                }
+                if d.len() > SCORE_SUPPORT {
+                    d.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
+                    d.truncate(SCORE_SUPPORT);
+                }
+                let total: f64 = d.iter().map(|x| x.1).sum();
+                if total > 0.0 {
+                    d.iter_mut().for_each(|x| x.1 /= total);
+                } else {
+                    d.clear();
+                }
+            }
+        }
+    }
+    bits
+}
+
+/// In-sample bits of the training outputs (see [`Scoring::InSample`]).
+fn in_sample_bits(om: &Omega, work: &Work, ssm: &Ssm) -> f64 {
     let mut bits = 0.0;
     let mut d: Vec<(u32, f64)> = Vec::new();
     let mut next: Vec<(u32, f64)> = Vec::new();
@@ -646,8 +822,7 @@ fn score(om: &Omega, work: &Work, ssm: &Ssm) -> f64 {
             }
         }
     }
-    let n = om.events.len().max(2) as f64;
-    bits + 0.5 * n.log2() * (ssm.n_transitions() - ssm.n_groups()) as f64
+    bits
 }
 
 fn build_omega(
@@ -740,7 +915,7 @@ pub fn extract(
     let mut mark = vec![false; om.labels.len()];
     let mut ssm = work.build(&om);
     let mut best = (
-        score(&om, &work, &ssm),
+        score(&om, &work, &ssm, p),
         ssm.n_states(),
         0usize,
         work.clone(),
@@ -770,7 +945,7 @@ pub fn extract(
         let split_states = ssm.n_states();
         let mut merged = false;
         if p.merge {
-            let sets = equivalence_sets(&ssm);
+            let sets = equivalence_sets_with(&ssm, p.undi);
             if sets.len() < ssm.n_states() {
                 let mut trial = work.clone();
                 let resolve = trial.cvq.merge(&sets);
@@ -786,7 +961,7 @@ pub fn extract(
             }
         }
         let e = ssm.entropy();
-        let sc = score(&om, &work, &ssm);
+        let sc = score(&om, &work, &ssm, p);
         history.push(IterationStats {
             iteration: it,
             split_states,

@@ -53,10 +53,11 @@ pub mod quantizer;
 pub mod undi;
 
 pub use cvq::{Cvq, Label};
-pub use extract::{ExtractParams, Extraction, IterationStats, extract};
+pub use extract::{ExtractParams, Extraction, IterationStats, Scoring, StructureCost, extract};
 pub use machine::{Machine, Ssm};
 pub use parse::{ParsedStep, StateDist, StepPrediction, parse_sequence};
 pub use quantizer::{NearestPrototype, SymbolQuantizer};
+pub use undi::UndiTest;
 
 /// The output symbol standing for "no output" in a label (before the first or after the last step).
 pub const NO_OUTPUT: u32 = u32::MAX;

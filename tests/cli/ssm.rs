@@ -302,3 +302,40 @@ fn vectors_are_quantized_with_robust_gng() {
     let p = sum / n as f64;
     assert!((p - 0.2).abs() < 0.08, "P(b|ba) = {p} over {n} contexts");
 }
+
+/// `extract` with its defaults on §6.1 automata in other units: the thesis's centres times
+/// 10⁻³ and times 10³ (with an offset). The quantizers adapt κ and ε to the data's spread, so
+/// both give the 3 clusters, the 4 transitions and the two-state Mealy machine; the former
+/// robot presets (`--preset robot`) gave 1 input symbol at 10⁻³ and hundreds of output symbols
+/// (one state) at unit scale.
+#[test]
+fn extract_defaults_adapt_to_the_data_scale() {
+    use pushlearn::experiments::automaton::{Automaton, MEANS, sequences_jsonl};
+    let dir = tempfile::tempdir().unwrap();
+    for (scale, offset) in [(1e-3, 0.0), (1.0, 0.0), (1e3, 5e4)] {
+        let a = Automaton {
+            means: MEANS.map(|m| m.map(|v| offset + scale * v)),
+            sigma: 0.05 * scale,
+            x: 0.2,
+        };
+        let seqs = dir.path().join(format!("automaton_{scale}.jsonl"));
+        std::fs::write(&seqs, sequences_jsonl(&a.generate(1500, 7))).unwrap();
+        let machine = dir.path().join("machine.json");
+        let out = run(&[
+            "extract",
+            "--input",
+            seqs.to_str().unwrap(),
+            "--output",
+            machine.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["input_symbols"], 3, "scale {scale}: {v}");
+        assert_eq!(v["output_symbols"], 4, "scale {scale}: {v}");
+        assert_eq!(v["states"], 2, "scale {scale}: {v}");
+    }
+}
