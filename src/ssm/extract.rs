@@ -1133,6 +1133,62 @@ mod tests {
         }
     }
 
+    #[test]
+    fn held_out_scoring_and_the_hoeffding_merge_recover_deterministic_machines() {
+        let (delta, lambda) = five_state_mealy();
+        let variants = [
+            (Scoring::HeldOut, StructureCost::Bic, UndiTest::Support),
+            (Scoring::HeldOut, StructureCost::Full, UndiTest::Support),
+            (
+                Scoring::InSample,
+                StructureCost::Bic,
+                UndiTest::Hoeffding { alpha: 0.05 },
+            ),
+            (
+                Scoring::HeldOut,
+                StructureCost::None,
+                UndiTest::Hoeffding { alpha: 0.05 },
+            ),
+        ];
+        for (scoring, structure, undi) in variants {
+            let p = ExtractParams {
+                scoring,
+                structure,
+                undi,
+                ..ExtractParams::default()
+            };
+            let seqs = mealy_sequences(&delta, &lambda, 60, 30, 0.05, 2);
+            let ex = extract(&seqs, 3, 3, 2, &p).unwrap();
+            assert_eq!(ex.machine.n_states(), 5, "{p:?}: {:?}", ex.history);
+            assert!(ex.machine.is_deterministic(), "{p:?}");
+        }
+    }
+
+    #[test]
+    fn a_deterministic_transition_costs_bits_under_the_full_structure_cost() {
+        // Two states, one input, each transition deterministic: the BIC charges nothing.
+        let mut ev = vec![[0, 0, 0, 1], [1, 0, 1, 0], [0, 0, 0, 1]];
+        let ssm = Ssm::from_events(2, 1, 2, false, &mut ev);
+        let (om, _) = leaf_points(3, &[0.0, 1.0, 0.0]);
+        assert_eq!(structure_bits(&om, &ssm, StructureCost::Bic), 0.0);
+        assert_eq!(structure_bits(&om, &ssm, StructureCost::None), 0.0);
+        // log2 |Y| + log2 |Q| = 2 bits for each of the 2 transitions.
+        assert!((structure_bits(&om, &ssm, StructureCost::Full) - 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn one_sequence_is_cut_into_contiguous_folds() {
+        let (mut om, _) = leaf_points(1, &[0.0]);
+        om.seq_events = vec![(0, 103)];
+        let pieces = fold_pieces(&om, 5);
+        assert_eq!(pieces.len(), 5);
+        assert_eq!(pieces[0].0, 0);
+        assert_eq!(pieces[4].1, 103);
+        assert!(pieces.windows(2).all(|w| w[0].1 == w[1].0));
+        om.seq_events = vec![(0, 10), (10, 30), (30, 31)];
+        assert_eq!(fold_pieces(&om, 5), om.seq_events);
+    }
+
     /// Parameters that keep every class, for the hand-made split tests.
     fn tiny() -> ExtractParams {
         ExtractParams {

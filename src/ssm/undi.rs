@@ -74,19 +74,14 @@ fn entries(ssm: &Ssm) -> Vec<Vec<Entry>> {
 }
 
 /// How two states' transitions on a shared input are compared.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case", tag = "test")]
 pub enum UndiTest {
     /// Same output support and next-block support (Jacobsson's rule, extended to supports).
+    #[default]
     Support,
     /// ALERGIA's Hoeffding bound at significance `alpha` on every outcome's frequency.
     Hoeffding { alpha: f64 },
-}
-
-impl Default for UndiTest {
-    fn default() -> Self {
-        UndiTest::Support
-    }
 }
 
 /// Per state: per observed input x (Moore: plus u32::MAX for the state's own outputs), the
