@@ -26,7 +26,8 @@
 //!   mixed classes is split again with its own data, to [`ExtractParams::max_split_depth`].
 //!   Basic split (the thesis's default): no recursion.
 //! - Merging (Alg. 5 lines 9–12): the UNDI sets of the split machine (see `undi`) are merged
-//!   (`merge_cvq`) every iteration.
+//!   (`merge_cvq`) every iteration; [`ExtractParams::undi`] chooses the support rule (default)
+//!   or ALERGIA's Hoeffding test.
 //! - Improvement (Alg. 5 line 13; DESIGN §4 leaves it to us): a lower description length of
 //!   the training outputs (see `score`): the filtering parser's log-loss plus ½·log2 N bits
 //!   per free transition probability, or the same with fewer states. DESIGN's first
@@ -36,7 +37,10 @@
 //!   one state), and label-constrained splits make H(Y|q,x) zero by construction. The loop
 //!   stops when the machine is deterministic, after τ iterations without improvement, when
 //!   nothing could be split, or at the caps on states, iterations and time; the best machine is
-//!   returned.
+//!   returned. Options measured against this default ([`Scoring::HeldOut`]: cross-fitted
+//!   log-loss over folds of sequences, placed from y(t−1) alone as a predictor places states;
+//!   [`StructureCost::Full`]: every transition pays for naming its output and next state) are
+//!   kept off by default; the README's Machines section has the figures.
 use std::collections::HashMap;
 use std::time::Instant;
 
