@@ -3,8 +3,11 @@
 //! npm (issue 6, "Dashboard"; DESIGN §8).
 //!
 //! The page polls the learner's JSON endpoints (`/v1/scenes`, `…/regions`,
-//! `…/metrics/history`, `…/regions/{id}/machine`) about every 2 s and draws its charts as SVG
-//! with small hand-written helpers (`charts.js`): normErrorL per region over trials learnt and
+//! `…/metrics/history`, `…/metrics/action-map`, `…/regions/{id}/machine`) about every 2 s and
+//! draws its charts as SVG with small hand-written helpers (`charts.js`): the action space as
+//! a map (start pose × push angle, [`super::action_map`]) coloured by visits, reward or
+//! prequential error at a trial count chosen with a slider (issue 11), normErrorL per region
+//! over trials learnt and
 //! the share of the last k trials routed to each region (the thesis's Figs. 35–37, §6.2),
 //! prequential one-step NRMSE against persistence, the region tree, the training queue and
 //! runs, and one region's trajectory machine as a graph.
@@ -17,7 +20,10 @@
 //! as grey context; validation is drawn as running means of 10 over the raw points; the
 //! machine shown by default is the leaf with the most states; edges are labelled only while
 //! there are at most a dozen arrows (hover titles and a list of the likeliest transitions
-//! carry the rest).
+//! carry the rest); "recent visits" on the map are the last 50 trials learnt; a tree of more
+//! than 60 regions opens collapsed below depth 2 (the path to the selected region stays open)
+//! and what the user opens or closes is kept in the URL (`collapsed=`, like `color=` and `t=`
+//! of the map), so a view can be shared and reloaded.
 //!
 //! Auth reading: the page and its assets are public — they are static and hold no data —
 //! so a browser can open `/` without a header. With `[[auth.tokens]]` configured, the page is

@@ -30,6 +30,7 @@ use crate::metrics::Metrics;
 use crate::store::Store;
 use crate::training::{Models, QueueNotifier, Snapshot};
 
+pub mod action_map;
 pub mod dashboard;
 pub mod error;
 pub mod extract;
@@ -93,6 +94,10 @@ pub fn router(state: AppState) -> Router {
             get(learning::machine),
         )
         .route("/v1/scenes/{scene}/metrics/history", get(learning::history))
+        .route(
+            "/v1/scenes/{scene}/metrics/action-map",
+            get(action_map::action_map),
+        )
         .route("/v1/scenes/{scene}/retrain", post(learning::retrain))
         .route("/metrics", get(ops::metrics))
         .route("/openapi.json", get(ops::openapi))

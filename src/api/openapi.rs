@@ -11,6 +11,7 @@ use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::openapi::{RefOr, schema::Schema};
 use utoipa::{Modify, OpenApi, PartialSchema, ToSchema};
 
+use super::action_map::{ActionMap, MapRegion};
 use super::error::{ErrorBody, ErrorDetail};
 use super::learning::{
     ActionPoint, History, MachineView, NextAction, NextActionRequest, RegionList, RegionView,
@@ -54,6 +55,7 @@ use crate::trial::Trial;
         super::learning::regions,
         super::learning::machine,
         super::learning::history,
+        super::action_map::action_map,
         super::learning::retrain,
     ),
     components(schemas(
@@ -61,7 +63,7 @@ use crate::trial::Trial;
         Trial, TrialCreated, TrialView, TrialPage,
         NextActionRequest, NextAction, RegionList, RegionView, SplitView, MachineView,
         TransitionView, History, RewardSeries, ActionPoint, ValidationView, RunView,
-        RetrainRequest, RetrainQueued,
+        RetrainRequest, RetrainQueued, ActionMap, MapRegion,
         StepRequest, StepReply, OutputProbView, TrajectoryRequest, TrajectoryReply,
         ConceptReply, BehaviorProbabilities,
     )),

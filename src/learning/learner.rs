@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use super::decode::{self, LocalMapParams, LocalMaps};
 use super::policy::{Choice, Mode, PolicyParams};
-use super::progress::{self, RewardKind};
+use super::progress::{self, ProgressParams, RewardKind};
 use super::regions::{
     RegionId, RegionTree, STEP_VECTOR_DIM, Split, TrialSummary, best_split_where,
 };
@@ -259,6 +259,12 @@ pub struct RewardPoint {
     /// Number of trials learnt by the whole learner when this was recorded.
     pub iteration: usize,
     pub norm_error_l: f64,
+    /// Mean of the region's kept prequential errors at that time (the dashboard's action map).
+    #[serde(default)]
+    pub error: Option<f64>,
+    /// Its learning-progress reward at that time ([`progress::reward`]).
+    #[serde(default)]
+    pub progress: Option<f64>,
 }
 
 /// What [`Learner::extract_machines`] makes of a region, for [`Learner::set_machines`].
@@ -725,6 +731,7 @@ impl Learner {
             p_out: self.params.output_quantizer.clone(),
             cap: self.params.history_cap,
             iteration: self.learnt,
+            progress: self.params.policy.progress,
         }
     }
 
@@ -1060,6 +1067,7 @@ struct FitJob {
     p_out: quantize::Params,
     cap: usize,
     iteration: usize,
+    progress: ProgressParams,
 }
 
 impl FitJob {
@@ -1083,9 +1091,14 @@ impl FitJob {
             .as_ref()
             .map(|q| q.norm_error_l(inputs))
             .unwrap_or(f64::NAN);
+        let errors = &model.errors;
+        let error = (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64);
+        let progress = progress::reward(errors, model.trial_count, self.iteration, &self.progress);
         model.rewards.push(RewardPoint {
             iteration: self.iteration,
             norm_error_l: reward,
+            error,
+            progress,
         });
         compact(&mut model.rewards, self.cap);
         model.stale = true;

@@ -156,7 +156,8 @@ fn charts(dom: &str) -> Vec<ChartMark> {
     marks
 }
 
-const CHARTS: [&str; 7] = [
+const CHARTS: [&str; 8] = [
+    "action-map",
     "norm-error-l",
     "action-frequencies",
     "validation",
@@ -180,6 +181,29 @@ fn text_of(dom: &str, id: &str) -> String {
     let start = at + dom[at..].find('>').unwrap() + 1;
     let end = start + dom[start..].find('<').unwrap();
     dom[start..end].trim().to_owned()
+}
+
+/// The `<rect>` of the action map's cell (row, col): its fill and its value.
+fn map_cell(dom: &str, row: usize, col: usize) -> (String, Option<f64>) {
+    let map = &dom[dom
+        .find("data-chart=\"action-map\"")
+        .expect("an action map")..];
+    let needle = format!(" data-row=\"{row}\" data-col=\"{col}\"");
+    let at = map
+        .find(&needle)
+        .unwrap_or_else(|| panic!("no cell ({row}, {col})"));
+    let open = map[..at].rfind('<').unwrap();
+    let tag = &map[open..open + map[open..].find('>').unwrap() + 1];
+    (
+        attribute(tag, "fill").unwrap(),
+        attribute(tag, "data-value").map(|v| v.parse().unwrap()),
+    )
+}
+
+/// The region tree as drawn: the markup from its container to the end of its card.
+fn tree_of(dom: &str) -> &str {
+    let at = dom.find("id=\"region-tree\"").expect("a region tree");
+    &dom[at..at + dom[at..].find("</section>").unwrap()]
 }
 
 // ---- fixtures following /work/api-spec.md ---------------------------------------------------
@@ -260,6 +284,81 @@ fn fixture_history() -> Value {
     })
 }
 
+/// Three start poses × four angle bins over 60–120°: start pose 0 in region 1, the others in
+/// region 2. Trials 1–60 push from start pose 0, later ones alternate between 1 and 2.
+fn fixture_action_map() -> Value {
+    let trials: Vec<Value> = (1..=120)
+        .map(|t| {
+            let start = if t <= 60 { 0 } else { 1 + t % 2 };
+            json!([t, start, 60 + (t * 7) % 60])
+        })
+        .collect();
+    let history = |scale: f64| -> Vec<Value> {
+        (1..=12)
+            .map(|k| {
+                let n = 10 * k;
+                json!([n, scale / n as f64, 0.5 * scale / n as f64])
+            })
+            .collect()
+    };
+    json!({"model_version": 7, "trials_learnt": 120, "reward_kind": "learning_progress",
+           "start_poses": 3, "angle_min_deg": 60.0, "angle_max_deg": 120.0, "angle_bins": 4,
+           "cells": [[1, 1, 1, 1], [2, 2, 2, 2], [2, 2, 2, 2]],
+           "regions": [
+               {"id": 1, "trials": 70, "reward": 0.05, "error": 0.01, "history": history(1.0)},
+               {"id": 2, "trials": 50, "reward": 0.2, "error": 0.03, "history": history(3.0)},
+           ],
+           "trials": trials})
+}
+
+/// Scene `big`: a complete binary tree of 511 regions (256 leaves), as a long run grows.
+const BIG_DEPTH: usize = 8;
+
+fn big_regions() -> Value {
+    let n = (1usize << (BIG_DEPTH + 1)) - 1;
+    let regions: Vec<Value> = (0..n)
+        .map(|id| {
+            let depth = (usize::BITS - 1 - (id + 1).leading_zeros()) as usize;
+            let leaf = depth == BIG_DEPTH;
+            let children: Vec<usize> = if leaf {
+                vec![]
+            } else {
+                vec![2 * id + 1, 2 * id + 2]
+            };
+            json!({"id": id, "parent": if id == 0 { Value::Null } else { json!((id - 1) / 2) },
+                   "children": children, "leaf": leaf, "depth": depth, "trials": 10,
+                   "split": if leaf { Value::Null } else { json!({"dim": 0, "threshold": 0.0}) },
+                   "input_nodes": 3, "output_nodes": 3, "states": 0, "concept_states": 0,
+                   "norm_error_l": 0.1, "machine_version": null, "stale": false})
+        })
+        .collect();
+    json!({"model_version": 3, "trials_learnt": 2560, "regions": regions})
+}
+
+fn big_action_map() -> Value {
+    let first_leaf = (1usize << BIG_DEPTH) - 1;
+    let (rows, bins) = (18, 24);
+    let cells: Vec<Vec<usize>> = (0..rows)
+        .map(|s| {
+            (0..bins)
+                .map(|b| first_leaf + (s * bins + b) * 256 / (rows * bins))
+                .collect()
+        })
+        .collect();
+    let regions: Vec<Value> = (first_leaf..first_leaf + 256)
+        .map(|id| {
+            json!({"id": id, "trials": 10, "reward": 0.01 * (id % 7) as f64,
+                         "error": 0.02, "history": [[2560, 0.01 * (id % 7) as f64, 0.02]]})
+        })
+        .collect();
+    let trials: Vec<Value> = (1..=2560)
+        .map(|t| json!([t, t % rows, 60.0 + (t * 13 % 600) as f64 / 10.0]))
+        .collect();
+    json!({"model_version": 3, "trials_learnt": 2560, "reward_kind": "learning_progress",
+           "start_poses": rows, "angle_min_deg": 60.0, "angle_max_deg": 120.0,
+           "angle_bins": bins, "cells": cells, "regions": regions, "trials": trials})
+}
+
 fn fixture_scene(name: &str) -> Value {
     json!({"name": name, "object_kind": "box", "settings": {}, "normalisation": null,
            "created_ms": 1_765_540_000_000_i64, "trials": 121, "queue_pending": 2,
@@ -307,7 +406,8 @@ fn fixture_app() -> Router {
             get(|h: HeaderMap| async move {
                 authorised(&h)?;
                 Ok::<_, Response>(axum::Json(
-                    json!({"scenes": [fixture_scene("default"), fixture_scene("empty")]}),
+                    json!({"scenes": [fixture_scene("default"), fixture_scene("empty"),
+                                      fixture_scene("big")]}),
                 ))
             }),
         )
@@ -331,10 +431,10 @@ fn fixture_app() -> Router {
             "/v1/scenes/{scene}/regions",
             get(|h: HeaderMap, p: P| async move {
                 authorised(&h)?;
-                Ok::<_, Response>(axum::Json(if scene_of(&p) == "empty" {
-                    json!({"model_version": 0, "trials_learnt": 0, "regions": []})
-                } else {
-                    fixture_regions()
+                Ok::<_, Response>(axum::Json(match scene_of(&p).as_str() {
+                    "empty" => json!({"model_version": 0, "trials_learnt": 0, "regions": []}),
+                    "big" => big_regions(),
+                    _ => fixture_regions(),
                 }))
             }),
         )
@@ -348,6 +448,20 @@ fn fixture_app() -> Router {
                            "training_runs": []})
                 } else {
                     fixture_history()
+                }))
+            }),
+        )
+        .route(
+            "/v1/scenes/{scene}/metrics/action-map",
+            get(|h: HeaderMap, p: P| async move {
+                authorised(&h)?;
+                Ok::<_, Response>(axum::Json(match scene_of(&p).as_str() {
+                    "empty" => json!({"model_version": 0, "trials_learnt": 0,
+                        "reward_kind": "learning_progress", "start_poses": 18,
+                        "angle_min_deg": 60.0, "angle_max_deg": 120.0, "angle_bins": 24,
+                        "cells": [], "regions": [], "trials": []}),
+                    "big" => big_action_map(),
+                    _ => fixture_action_map(),
                 }))
             }),
         )
@@ -417,6 +531,91 @@ async fn page_draws_fixture_data_in_headless_chromium() {
         "no error shown"
     );
     assert!(!dom.contains("no data yet"), "every chart has data");
+
+    // The action map: 3 start poses × 4 angle bins, coloured by recent visits by default.
+    let map = chart(&marks, "action-map");
+    assert_eq!(map.points, 12, "{map:?}");
+    assert_eq!(attribute(&map.tag, "data-visits").as_deref(), Some("120"));
+    assert_eq!(attribute(&map.tag, "data-color").as_deref(), Some("recent"));
+    assert_eq!(text_of(&dom, "map-time-label"), "120 of 120 trials");
+    // The tree is small: every region shown, each parent with an open toggle.
+    let tree = tree_of(&dom);
+    assert_eq!(attribute(tree, "data-shown").as_deref(), Some("3"));
+    assert!(
+        tree.contains("data-toggle=\"0\" aria-expanded=\"true\""),
+        "{tree}"
+    );
+
+    // Visits at two trial counts: start pose 1 gets its first trials after trial 60, so its
+    // cells change colour between t = 30 and t = 120; start pose 0's stop changing at 60.
+    let at = |t: usize, color: &str| {
+        let url = format!("{base}/?token={FIXTURE_TOKEN}&color={color}&t={t}");
+        tokio::task::spawn_blocking(move || dump_dom(&url))
+    };
+    let (early, late) = (
+        at(30, "visits").await.unwrap(),
+        at(120, "visits").await.unwrap(),
+    );
+    let marks_early = charts(&early);
+    assert_eq!(
+        attribute(&chart(&marks_early, "action-map").tag, "data-visits").as_deref(),
+        Some("30")
+    );
+    assert_eq!(text_of(&early, "map-time-label"), "30 of 120 trials");
+    let (fill_early, visits_early) = map_cell(&early, 1, 0);
+    let (fill_late, visits_late) = map_cell(&late, 1, 0);
+    assert_eq!(visits_early, Some(0.0));
+    assert!(visits_late.unwrap() > 0.0, "{visits_late:?}");
+    assert_ne!(fill_early, fill_late, "the colour changes with the visits");
+    let total = |dom: &str| -> f64 {
+        (0..3)
+            .flat_map(|r| (0..4).map(move |c| (r, c)))
+            .map(|(r, c)| map_cell(dom, r, c).1.unwrap())
+            .sum()
+    };
+    assert_eq!(total(&early), 30.0);
+    assert_eq!(total(&late), 120.0);
+    // Reward by region as of its last trial up to t = 55: region 1's history at 50 is 1/50,
+    // region 2's 3/50; the two regions differ in colour.
+    let reward = at(55, "reward").await.unwrap();
+    let (fill1, r1) = map_cell(&reward, 0, 2);
+    let (fill2, r2) = map_cell(&reward, 2, 3);
+    assert!((r1.unwrap() - 0.02).abs() < 1e-9, "{r1:?}");
+    assert!((r2.unwrap() - 0.06).abs() < 1e-9, "{r2:?}");
+    assert_ne!(fill1, fill2);
+    let error = at(120, "error").await.unwrap();
+    assert!(
+        (map_cell(&error, 0, 0).1.unwrap() - 0.01).abs() < 1e-9,
+        "error now"
+    );
+
+    // Collapsing the root hides its children (the URL carries what the user collapsed).
+    let dom = run(format!("{base}/?token={FIXTURE_TOKEN}&collapsed=0"))
+        .await
+        .unwrap();
+    let tree = tree_of(&dom);
+    assert_eq!(attribute(tree, "data-shown").as_deref(), Some("1"));
+    assert!(tree.contains("data-region=\"0\""));
+    assert!(!tree.contains("data-region=\"1\"") && !tree.contains("data-region=\"2\""));
+    assert!(tree.contains("aria-expanded=\"false\"") && tree.contains("+2 regions"));
+
+    // Hundreds of regions: the map stays one cell per action bin, the tree opens to depth 2
+    // (1 + 2 + 4 regions, the 4 collapsed), the normErrorL legend names 8.
+    let dom = run(format!("{base}/?token={FIXTURE_TOKEN}&scene=big"))
+        .await
+        .unwrap();
+    let marks = charts(&dom);
+    let map = chart(&marks, "action-map");
+    assert_eq!(map.points, 18 * 24);
+    assert_eq!(attribute(&map.tag, "data-visits").as_deref(), Some("2560"));
+    let tree = tree_of(&dom);
+    assert_eq!(attribute(tree, "data-points").as_deref(), Some("511"));
+    assert_eq!(attribute(tree, "data-shown").as_deref(), Some("7"));
+    assert_eq!(
+        tree.matches("+126 regions").count(),
+        4,
+        "each depth-2 subtree collapsed"
+    );
 
     // A region given in the URL whose machine is not built yet says so.
     let dom = run(format!("{base}/?token={FIXTURE_TOKEN}&region=2"))
@@ -639,6 +838,43 @@ async fn dashboard_of_a_learning_service_in_headless_chromium() {
     assert_eq!(
         chart(&marks, "region-tree").points,
         len(&regions["regions"])
+    );
+    // The action map of the real endpoint: the default scene's 18 start poses × 24 bins,
+    // every learnt trial counted once, each leaf with its history.
+    let map = api("/v1/scenes/default/metrics/action-map".into()).await;
+    assert_eq!(len(&map["cells"]), 18);
+    assert!(
+        map["cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|r| len(r) == 24)
+    );
+    assert_eq!(len(&map["trials"]), TRIALS);
+    let leaves = regions["regions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["leaf"] == true)
+        .count();
+    assert_eq!(len(&map["regions"]), leaves);
+    assert!(
+        map["regions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r["history"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|p| p[2].is_f64())),
+        "prequential errors in the leaves' histories: {map}"
+    );
+    let drawn_map = chart(&marks, "action-map");
+    assert_eq!(drawn_map.points, 18 * 24);
+    assert_eq!(
+        attribute(&drawn_map.tag, "data-visits"),
+        Some(TRIALS.to_string())
     );
     let shown: i64 = text_of(&dom, "machine-region").parse().unwrap();
     let drawn = api(format!("/v1/scenes/default/regions/{shown}/machine")).await;

@@ -133,6 +133,7 @@ async fn trials_in_and_read_back() {
         ("/v1/scenes/{scene}/regions", "get"),
         ("/v1/scenes/{scene}/regions/{id}/machine", "get"),
         ("/v1/scenes/{scene}/metrics/history", "get"),
+        ("/v1/scenes/{scene}/metrics/action-map", "get"),
         ("/v1/scenes/{scene}/retrain", "post"),
     ] {
         assert!(
@@ -140,7 +141,7 @@ async fn trials_in_and_read_back() {
             "{method} {path}"
         );
     }
-    assert_eq!(paths.len(), 17);
+    assert_eq!(paths.len(), 18);
     svc.stop().await;
 }
 

@@ -9,6 +9,10 @@
   const POLL_MS = 2000;
   const WINDOW_K = 20; // action-frequency window, as in the thesis's Fig. 35
   const WINDOW_V = 10; // running mean of the prequential validation error
+  const WINDOW_MAP = 50; // "recent visits" on the action map: the last 50 trials learnt
+  // Beyond this many regions the tree opens collapsed below depth 2 (the path to the
+  // selected region stays open).
+  const TREE_OPEN_LIMIT = 60;
   const MAX_QUEUE_SAMPLES = 300;
   // Charts that are not per region use colours outside the region palette.
   const MODEL_COLOR = "#2b6cb0";
@@ -20,6 +24,15 @@
   let selectedRegion = parseRegion(params.get("region"));
   let machineKey = null;
   let queueSamples = [];
+  // The action map: colour by what, at which trial count (null: follow the latest), the last
+  // answer of the endpoint (so that the slider redraws without a request).
+  const MAP_COLORS = ["recent", "visits", "reward", "error"];
+  let mapColor = MAP_COLORS.includes(params.get("color")) ? params.get("color") : "recent";
+  let mapTime = parsePositive(params.get("t"));
+  let mapData = null;
+  let mapError = null;
+  // Collapsed regions of the tree; null until the user (or the URL) chose, then explicit.
+  let collapsed = params.has("collapsed") ? parseIds(params.get("collapsed")) : null;
   const started = Date.now();
 
   const $ = (id) => document.getElementById(id);
@@ -46,6 +59,15 @@
     if (v === null || v === "") return null;
     const n = Number(v);
     return Number.isInteger(n) ? n : null;
+  }
+
+  function parsePositive(v) {
+    const n = Number(v);
+    return v !== null && v !== "" && Number.isInteger(n) && n > 0 ? n : null;
+  }
+
+  function parseIds(v) {
+    return new Set((v || "").split(",").map(Number).filter((n) => Number.isInteger(n) && n >= 0));
   }
 
   function setParam(name, value) {
@@ -255,6 +277,130 @@
     }
   }
 
+
+  // ---- the action map -------------------------------------------------------------------
+
+  // Start pose × push angle, each cell coloured by what `mapColor` says at trial `t`:
+  // visits (all learnt trials up to t, or the last WINDOW_MAP of them), or the reward or
+  // prequential error of the region the cell lies in, as of that region's last trial ≤ t.
+  function mapState(data, t) {
+    const rows = data.start_poses, cols = data.angle_bins;
+    const lo = data.angle_min_deg, hi = data.angle_max_deg;
+    const bin = (angle) => {
+      const f = hi > lo ? (angle - lo) / (hi - lo) : 0;
+      return Math.max(0, Math.min(cols - 1, Math.floor(f * cols)));
+    };
+    const all = new Float64Array(rows * cols);
+    const recent = new Float64Array(rows * cols);
+    let previous = 0;
+    let total = 0;
+    // The log is thinned with age: a logged trial stands for the trials since the last one.
+    for (const [position, start, angle] of data.trials) {
+      const weight = Math.max(1, position - previous);
+      previous = position;
+      if (position > t || start < 0 || start >= rows) continue;
+      const k = start * cols + bin(angle);
+      all[k] += weight;
+      total += weight;
+      if (position > t - WINDOW_MAP) recent[k] += Math.min(weight, position - (t - WINDOW_MAP));
+    }
+    const regions = new Map(data.regions.map((r) => [r.id, r]));
+    const at = (region, field) => {
+      const r = regions.get(region);
+      if (!r) return null;
+      if (t >= data.trials_learnt) return r[field];
+      const k = field === "reward" ? 1 : 2;
+      let v = null;
+      for (const p of r.history) {
+        if (p[0] > t) break;
+        v = p[k];
+      }
+      return v;
+    };
+    return { rows, cols, all, recent, total, at, regions };
+  }
+
+  // The colour domain of reward and error: over every region's whole history, so that the
+  // colours compare along the slider (the 95th percentile as the top, against outliers).
+  function mapDomain(data, field) {
+    const k = field === "reward" ? 1 : 2;
+    const vs = [];
+    for (const r of data.regions) {
+      for (const p of r.history) if (Number.isFinite(p[k])) vs.push(p[k]);
+      if (Number.isFinite(r[field])) vs.push(r[field]);
+    }
+    if (!vs.length) return [0, 1];
+    vs.sort((a, b) => a - b);
+    return [Math.min(0, vs[0]), vs[Math.min(vs.length - 1, Math.floor(0.95 * (vs.length - 1)))]];
+  }
+
+  function renderActionMap() {
+    const box = $("chart-action-map");
+    const slider = $("map-time");
+    const data = mapData;
+    $("map-color").value = mapColor;
+    if (!data || !data.cells.length || !data.trials_learnt) {
+      Charts.heatMap(box, { name: "action-map", rows: 0, cols: 0, empty: mapError || "no data yet" });
+      slider.disabled = true;
+      $("map-time-label").textContent = "–";
+      return;
+    }
+    const n = data.trials_learnt;
+    const t = mapTime === null ? n : Math.min(mapTime, n);
+    slider.disabled = false;
+    slider.min = 1;
+    slider.max = n;
+    slider.value = t;
+    $("map-time-label").textContent = `${t} of ${n} trials`;
+    const st = mapState(data, t);
+    const region = (r, c) => data.cells[r][c];
+    let value, lo = 0, hi, legend;
+    if (mapColor === "visits" || mapColor === "recent") {
+      const v = mapColor === "visits" ? st.all : st.recent;
+      value = (r, c) => v[r * st.cols + c];
+      hi = Math.max(1, ...v);
+      legend = mapColor === "visits" ? "trials" : `of last ${WINDOW_MAP}`;
+    } else {
+      value = (r, c) => st.at(region(r, c), mapColor);
+      [lo, hi] = mapDomain(data, mapColor);
+      legend = mapColor === "reward" ? (data.reward_kind === "norm_error_l" ? "normErrorL" : "progress") : "NRMSE";
+    }
+    const angle = (c) => data.angle_min_deg + (c / st.cols) * (data.angle_max_deg - data.angle_min_deg);
+    const colTicks = [];
+    const every = Math.max(1, Math.round(st.cols / 6));
+    for (let c = 0; c <= st.cols; c += every) colTicks.push([c, `${Math.round(angle(c))}°`]);
+    const rowEvery = Math.max(1, Math.ceil(st.rows / 18));
+    const rowTicks = [];
+    for (let r = 0; r < st.rows; r += rowEvery) rowTicks.push([r, String(r)]);
+    const svg = Charts.heatMap(box, {
+      name: "action-map", rows: st.rows, cols: st.cols, value, region, lo, hi, legend,
+      rowTicks, colTicks, rowLabel: "start pose", colLabel: "push angle",
+      title: (r, c) => {
+        const id = region(r, c);
+        const k = r * st.cols + c;
+        return `start pose ${r}, ${Math.round(angle(c))}–${Math.round(angle(c + 1))}°: region ${id}\n` +
+          `visits ${st.all[k]} (last ${WINDOW_MAP}: ${st.recent[k]})\n` +
+          `reward ${fmt(st.at(id, "reward"), 3)}, error ${fmt(st.at(id, "error"), 4)}`;
+      },
+    });
+    svg.setAttribute("data-time", t);
+    svg.setAttribute("data-visits", st.total);
+    svg.setAttribute("data-color", mapColor);
+  }
+
+  $("map-color").addEventListener("change", (ev) => {
+    mapColor = ev.target.value;
+    setParam("color", mapColor);
+    renderActionMap();
+  });
+  $("map-time").addEventListener("input", (ev) => {
+    const v = Number(ev.target.value);
+    // At the right end the map follows new trials again.
+    mapTime = mapData && v >= mapData.trials_learnt ? null : v;
+    setParam("t", mapTime);
+    renderActionMap();
+  });
+
   // ---- region tree ----------------------------------------------------------------------
 
   function chooseRegion(regions) {
@@ -283,8 +429,36 @@
       return;
     }
     const byId = new Map(list.map((r) => [r.id, r]));
+    const shut = collapsedSet(list, byId, current);
+    let shown = 0;
+    const descendants = (r) => (r.children || []).reduce((n, c) => n + (byId.has(c) ? 1 + descendants(byId.get(c)) : 0), 0);
     const item = (r) => {
+      shown++;
       const li = document.createElement("li");
+      const row = document.createElement("div");
+      row.className = "row";
+      const kids = (r.children || []).map((c) => byId.get(c)).filter(Boolean);
+      const isShut = kids.length > 0 && shut.has(r.id);
+      if (kids.length) {
+        const t = document.createElement("button");
+        t.type = "button";
+        t.className = "toggle";
+        t.setAttribute("data-toggle", r.id);
+        t.setAttribute("aria-expanded", String(!isShut));
+        t.setAttribute("aria-label", `${isShut ? "expand" : "collapse"} region ${r.id}`);
+        t.textContent = isShut ? "▸" : "▾";
+        t.addEventListener("click", () => {
+          const set = new Set(shut);
+          if (set.has(r.id)) set.delete(r.id);
+          else set.add(r.id);
+          setCollapsed(set);
+        });
+        row.appendChild(t);
+      } else {
+        const pad = document.createElement("span");
+        pad.className = "toggle-pad";
+        row.appendChild(pad);
+      }
       const b = document.createElement("button");
       b.type = "button";
       b.className = r.id === current ? "region selected" : "region";
@@ -323,9 +497,15 @@
         machineKey = null;
         refresh();
       });
-      li.appendChild(b);
-      const kids = (r.children || []).map((c) => byId.get(c)).filter(Boolean);
-      if (kids.length) {
+      row.appendChild(b);
+      if (isShut) {
+        const more = document.createElement("span");
+        more.className = "hidden-count";
+        more.textContent = `+${descendants(r)} regions`;
+        row.appendChild(more);
+      }
+      li.appendChild(row);
+      if (kids.length && !isShut) {
         const ul = document.createElement("ul");
         for (const k of kids) ul.appendChild(item(k));
         li.appendChild(ul);
@@ -336,7 +516,35 @@
     ul.className = "tree-root";
     for (const r of list.filter((r) => r.parent === null || !byId.has(r.parent))) ul.appendChild(item(r));
     box.appendChild(ul);
+    box.setAttribute("data-shown", shown);
   }
+
+  // The collapsed regions: the user's choice, else (for a big tree) every inner region below
+  // depth 2 except those on the path to the selected region.
+  function collapsedSet(list, byId, current) {
+    if (collapsed !== null) return collapsed;
+    const set = new Set();
+    if (list.length <= TREE_OPEN_LIMIT) return set;
+    const open = new Set();
+    for (let r = byId.get(current); r; r = r.parent === null ? null : byId.get(r.parent)) open.add(r.id);
+    for (const r of list) {
+      if ((r.children || []).length && r.depth >= 2 && !open.has(r.id)) set.add(r.id);
+    }
+    return set;
+  }
+
+  let lastRegions = null;
+  function setCollapsed(set) {
+    collapsed = set;
+    setParam("collapsed", [...set].sort((a, b) => a - b).join(","));
+    renderTree(lastRegions, chooseRegion(lastRegions));
+  }
+
+  $("tree-expand").addEventListener("click", () => setCollapsed(new Set()));
+  $("tree-collapse").addEventListener("click", () => {
+    const list = (lastRegions && lastRegions.regions) || [];
+    setCollapsed(new Set(list.filter((r) => (r.children || []).length && r.parent !== null).map((r) => r.id)));
+  });
 
   // ---- the machine graph ----------------------------------------------------------------
 
@@ -389,6 +597,11 @@
     selectedRegion = null;
     machineKey = null;
     queueSamples = [];
+    mapData = null;
+    mapTime = null;
+    collapsed = null;
+    setParam("t", null);
+    setParam("collapsed", null);
     setParam("scene", scene);
     setParam("region", null);
     refresh();
@@ -413,14 +626,21 @@
   }
 
   async function poll() {
-    const [scenes, view, regions, history] = await Promise.allSettled([
+    const [scenes, view, regions, history, map] = await Promise.allSettled([
       api("/v1/scenes"),
       api(scenePath()),
       api(`${scenePath()}/regions`),
       api(`${scenePath()}/metrics/history`),
+      api(`${scenePath()}/metrics/action-map`),
     ]);
     const value = (r) => (r.status === "fulfilled" ? r.value : null);
-    const errors = [scenes, view, regions, history].filter((r) => r.status === "rejected").map((r) => r.reason);
+    // A scene without an action space (an object the simulator does not know) has no map;
+    // that is not an error of the page.
+    const noSpace = map.status === "rejected" && map.reason.code === "no_action_space";
+    const errors = [scenes, view, regions, history, map]
+      .filter((r) => r.status === "rejected" && !(r === map && noSpace)).map((r) => r.reason);
+    mapData = value(map);
+    mapError = noSpace ? "this scene has no action space to map" : null;
     renderScenes(value(scenes));
     const v = value(view);
     const rg = value(regions);
@@ -430,7 +650,9 @@
     renderActionFrequencies(h);
     renderValidation(h);
     renderTraining(h, v);
+    renderActionMap();
     const region = chooseRegion(rg);
+    lastRegions = rg;
     renderTree(rg, region);
     await renderMachine(rg, region);
     if (errors.length) {
@@ -453,6 +675,7 @@
 
   $("window-k").textContent = WINDOW_K;
   $("window-v").textContent = WINDOW_V;
+  $("window-map").textContent = WINDOW_MAP;
   if (token) $("footer-token").textContent = "Authenticated with the token given in the URL.";
   loop();
 })();

@@ -328,5 +328,104 @@ const Charts = (() => {
     return svg;
   }
 
-  return { el, regionColor, niceTicks, fmtTick, lineChart, machineGraph, clear };
+
+  // A sequential colour scale (light yellow → green → blue → dark purple, after viridis,
+  // reversed so that "more" is darker): t in [0, 1] to "rgb(…)".
+  const RAMP = [[253, 231, 37], [94, 201, 98], [33, 145, 140], [59, 82, 139], [68, 1, 84]];
+  function rampColor(t) {
+    const x = Math.max(0, Math.min(1, Number.isFinite(t) ? t : 0)) * (RAMP.length - 1);
+    const i = Math.min(RAMP.length - 2, Math.floor(x));
+    const f = x - i;
+    const c = RAMP[i].map((v, k) => Math.round(v + f * (RAMP[i + 1][k] - v)));
+    return `rgb(${c[0]}, ${c[1]}, ${c[2]})`;
+  }
+  const NO_DATA = "#d8dce1";
+
+  // A heat map of rows × cols cells. opts: {name, rows, cols, value(r, c) → number|null,
+  // region(r, c) → id (cells of one region are outlined together), title(r, c) → hover text,
+  // lo, hi (the colour domain), rowLabel, colLabel, rowTicks: [[row, label]…],
+  // colTicks: [[col (fractional), label]…], legend: text beside the colour bar, empty?}.
+  // Every cell is a <rect class="cell" data-row data-col data-value fill>.
+  function heatMap(container, opts) {
+    const width = opts.width || 1100;
+    const rows = opts.rows || 0;
+    const cols = opts.cols || 0;
+    const left = 62, right = 96, top = 14, bottom = 40;
+    const cellH = Math.max(8, Math.min(26, 520 / Math.max(1, rows)));
+    const height = top + bottom + rows * cellH;
+    if (rows === 0 || cols === 0) return emptySvg(container, opts.name, width, 280, opts.empty || "no data yet");
+    clear(container);
+    const pw = width - left - right;
+    const cw = pw / cols;
+    const lo = Number.isFinite(opts.lo) ? opts.lo : 0;
+    const hi = Number.isFinite(opts.hi) && opts.hi > lo ? opts.hi : lo + 1;
+    const svg = el("svg", {
+      viewBox: `0 0 ${width} ${height}`, class: "chart-svg", role: "img",
+      "data-chart": opts.name, "data-points": rows * cols, "aria-label": opts.name,
+    });
+    const cells = el("g", { class: "cells" });
+    for (let r = 0; r < rows; r++) {
+      for (let c = 0; c < cols; c++) {
+        const v = opts.value(r, c);
+        const ok = typeof v === "number" && Number.isFinite(v);
+        const rect = el("rect", {
+          x: (left + c * cw).toFixed(2), y: (top + r * cellH).toFixed(2),
+          width: (cw + 0.05).toFixed(2), height: (cellH + 0.05).toFixed(2),
+          fill: ok ? rampColor((v - lo) / (hi - lo)) : NO_DATA,
+          class: ok ? "cell" : "cell no-data", "data-row": r, "data-col": c,
+          "data-value": ok ? +v.toPrecision(6) : null,
+          "data-region": opts.region ? opts.region(r, c) : null,
+        });
+        if (opts.title) rect.appendChild(el("title", {}, opts.title(r, c)));
+        cells.appendChild(rect);
+      }
+    }
+    svg.appendChild(cells);
+    // Region outlines: a line wherever two neighbouring cells belong to different regions.
+    if (opts.region) {
+      let d = "";
+      for (let r = 0; r < rows; r++) {
+        for (let c = 0; c < cols; c++) {
+          const id = opts.region(r, c);
+          const x = left + c * cw, y = top + r * cellH;
+          if (c + 1 < cols && opts.region(r, c + 1) !== id) d += `M${(x + cw).toFixed(1)},${y.toFixed(1)}v${cellH.toFixed(1)}`;
+          if (r + 1 < rows && opts.region(r + 1, c) !== id) d += `M${x.toFixed(1)},${(y + cellH).toFixed(1)}h${cw.toFixed(1)}`;
+        }
+      }
+      if (d) svg.appendChild(el("path", { d, class: "region-outline", fill: "none" }));
+    }
+    const axes = el("g", { class: "axes" });
+    for (const [r, label] of opts.rowTicks || []) {
+      axes.appendChild(el("text", { x: left - 6, y: top + (r + 0.5) * cellH + 4, class: "tick", "text-anchor": "end" }, label));
+    }
+    for (const [c, label] of opts.colTicks || []) {
+      const x = left + c * cw;
+      axes.appendChild(el("line", { x1: x, y1: top + rows * cellH, x2: x, y2: top + rows * cellH + 5, class: "axis" }));
+      axes.appendChild(el("text", { x, y: top + rows * cellH + 17, class: "tick", "text-anchor": "middle" }, label));
+    }
+    if (opts.colLabel) axes.appendChild(el("text", { x: left + pw / 2, y: height - 4, class: "axis-label", "text-anchor": "middle" }, opts.colLabel));
+    if (opts.rowLabel) {
+      const cy = top + (rows * cellH) / 2;
+      axes.appendChild(el("text", { x: 12, y: cy, class: "axis-label", "text-anchor": "middle", transform: `rotate(-90 12 ${cy})` }, opts.rowLabel));
+    }
+    svg.appendChild(axes);
+    // The colour bar on the right, low at the bottom.
+    const barX = width - right + 18, barH = Math.min(200, rows * cellH), steps = 20;
+    const bar = el("g", { class: "color-bar" });
+    for (let k = 0; k < steps; k++) {
+      bar.appendChild(el("rect", {
+        x: barX, y: (top + barH - ((k + 1) * barH) / steps).toFixed(2), width: 14,
+        height: (barH / steps + 0.05).toFixed(2), fill: rampColor((k + 0.5) / steps),
+      }));
+    }
+    const fmt = (v) => (Math.abs(v) >= 100 || v === 0 ? String(Math.round(v)) : v.toPrecision(2));
+    bar.appendChild(el("text", { x: barX + 19, y: top + 9, class: "tick" }, fmt(hi)));
+    bar.appendChild(el("text", { x: barX + 19, y: top + barH, class: "tick" }, fmt(lo)));
+    if (opts.legend) bar.appendChild(el("text", { x: barX, y: top + barH + 16, class: "tick" }, opts.legend));
+    svg.appendChild(bar);
+    container.appendChild(svg);
+    return svg;
+  }
+
+  return { el, regionColor, niceTicks, fmtTick, lineChart, machineGraph, heatMap, rampColor, clear };
 })();
