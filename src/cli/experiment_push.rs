@@ -5,6 +5,7 @@ use anyhow::Context;
 
 use crate::experiments::push::{LearningMode, PushExperiment, format_table};
 use crate::learning::learner::LearnerParams;
+use crate::learning::policy::Within;
 use crate::learning::progress::RewardKind;
 use crate::sim::{ObjectKind, Physics};
 
@@ -12,6 +13,12 @@ use crate::sim::{ObjectKind, Physics};
 pub enum RewardArg {
     LearningProgress,
     NormErrorL,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum WithinArg {
+    Uniform,
+    Uncertain,
 }
 
 #[derive(Debug, clap::Args)]
@@ -40,6 +47,17 @@ pub struct Args {
     /// the `--params` file.
     #[arg(long, value_enum)]
     pub reward: Option<RewardArg>,
+    /// How active mode's greedy choice picks within its region: `uniform` (the thesis) or
+    /// `uncertain` (the candidate whose outcome the nearest learnt pushes predict worst).
+    /// Overrides the `--params` file.
+    #[arg(long, value_enum)]
+    pub within: Option<WithinArg>,
+    /// Window half of the learning-progress reward (errors per half, w). Overrides `--params`.
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// Weight of the reward's exploration term (c). Overrides `--params`.
+    #[arg(long)]
+    pub exploration: Option<f64>,
     /// Split a region when it holds this many trials (φ, the thesis: 10).
     #[arg(long, default_value_t = 10)]
     pub phi: usize,
@@ -112,6 +130,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             RewardArg::LearningProgress => RewardKind::LearningProgress,
             RewardArg::NormErrorL => RewardKind::NormErrorL,
         };
+    }
+    if let Some(w) = args.within {
+        params.policy.within = match w {
+            WithinArg::Uniform => Within::Uniform,
+            WithinArg::Uncertain => Within::Uncertain,
+        };
+    }
+    if let Some(w) = args.window {
+        anyhow::ensure!(w >= 1, "--window must be at least 1");
+        params.policy.progress.window = w;
+    }
+    if let Some(c) = args.exploration {
+        anyhow::ensure!(
+            c.is_finite() && c >= 0.0,
+            "--exploration must be a finite number ≥ 0"
+        );
+        params.policy.progress.exploration = c;
     }
     let experiment = PushExperiment {
         sizes: args.trials.clone(),

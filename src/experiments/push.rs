@@ -1,6 +1,8 @@
 //! The thesis's pushing experiment (§6.2.2–6.2.3, Fig. 38, Tables 7, 9, 11, 12): learn from
 //! simulated polyflap pushes, online (ε = 1, random actions) or active (ε-greedy on the
-//! regions' normErrorL), trial by trial as the service does (quantizers after every trial,
+//! regions' reward: learning progress by default, normErrorL as in the thesis; within the
+//! chosen region uniform, or with `policy.within = uncertain` where the learnt pushes' outcomes
+//! say least, [`crate::learning::uncertainty`]), trial by trial as the service does (quantizers after every trial,
 //! machines rebuilt for the regions that changed), and evaluate at given training-set sizes on
 //! fresh validation sets.
 //!
@@ -18,8 +20,9 @@ use crate::learning::evaluate::{
     EvalOptions, Evaluation, LONG_VARIANTS, References, STEP_VARIANTS, evaluate_with, variant_name,
 };
 use crate::learning::learner::{Learner, LearnerParams};
-use crate::learning::policy::{self};
+use crate::learning::policy::{self, Within};
 use crate::learning::stats::mean_ci;
+use crate::learning::uncertainty::OutcomeMemory;
 use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::{Pose, Trial};
 
@@ -221,6 +224,10 @@ impl PushExperiment {
                 let mut seconds = 0.0;
                 let mut next_size = 0;
                 let mut learnt: Vec<Trial> = Vec::with_capacity(max);
+                // What the learnt pushes did, for choosing within a region (`within`).
+                let mut outcomes = OutcomeMemory::new();
+                let within = learner.params().policy.within;
+                let neighbours = learner.params().policy.neighbours;
                 for i in 0..max {
                     let started = Instant::now();
                     let space = sim.action_space();
@@ -230,9 +237,11 @@ impl PushExperiment {
                     let motors: Vec<Pose> =
                         candidates.iter().map(|a| space.motor_command(a)).collect();
                     let regions = learner.route_all(&motors);
-                    let choice = policy::choose(
+                    let score = |k: usize| outcomes.score(&candidates[k], neighbours);
+                    let choice = policy::choose_scored(
                         &regions,
                         |r| learner.reward(r),
+                        (within == Within::Uncertain).then_some(&score as &dyn Fn(usize) -> f64),
                         learner.params().policy.epsilon,
                         &mut rng,
                     )
@@ -248,6 +257,7 @@ impl PushExperiment {
                         progress(&format!("trial {i} refused: {e}"));
                         continue;
                     }
+                    outcomes.add(&action, &trial);
                     learnt.push(trial);
                     if let Err(e) = learner.rebuild_stale() {
                         progress(&format!("machine rebuild failed after trial {i}: {e}"));

@@ -3,6 +3,10 @@
 //!   leaf region of the first run, each with the history inherited from its ancestors (Fig. 35a);
 //! - `actions_<mode>.svg`: frequency of each of the 18 start poses in a sliding window of 20
 //!   iterations (Figs. 35b–37): flat for online learning, shifting peaks for active learning;
+//! - `pushes_<mode>.svg`: where the learners pushed over time, pooled over the repeats: the
+//!   share of each start pose among the pushes of every 25 iterations, as a heat map, beside
+//!   the entropy of the behaviour (slide / flip / tilt) of the random validation pushes from
+//!   each start pose: how uncertain its outcome is (issue 11);
 //! - `rmse.svg`: one-step and long-term NRMSE against the training-set size with confidence
 //!   intervals, beside persistence (Fig. 38);
 //! - `trajectories.svg`: predicted against true object paths of a few validation pushes, top
@@ -165,6 +169,132 @@ fn action_frequencies(report: &PushReport, mode: LearningMode, path: &Path) -> D
     Ok(())
 }
 
+/// Iterations per column of the push maps.
+const MAP_BIN: usize = 25;
+
+/// Entropy (bits) of the behaviour of the validation pushes from each start pose.
+fn behaviour_entropy(report: &PushReport, poses: usize) -> Vec<f64> {
+    let mut counts = vec![[0usize; 3]; poses];
+    for t in &report.validation_example {
+        let (Some(a), Some(b)) = (t.action, t.behavior) else {
+            continue;
+        };
+        if a.start_pose < poses {
+            let k = crate::trial::Behavior::ALL
+                .iter()
+                .position(|x| *x == b)
+                .unwrap_or(0);
+            counts[a.start_pose][k] += 1;
+        }
+    }
+    counts
+        .iter()
+        .map(|c| {
+            let n: usize = c.iter().sum();
+            c.iter()
+                .filter(|&&k| k > 0)
+                .map(|&k| {
+                    let p = k as f64 / n as f64;
+                    -p * p.log2()
+                })
+                .sum()
+        })
+        .collect()
+}
+
+fn push_map(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult {
+    let traces: Vec<_> = report
+        .traces
+        .iter()
+        .filter(|t| t.mode == Some(mode))
+        .collect();
+    let poses = traces
+        .iter()
+        .flat_map(|t| t.actions.iter().map(|a| a.1))
+        .max()
+        .map_or(0, |m| m + 1);
+    let n = traces.iter().map(|t| t.actions.len()).max().unwrap_or(0);
+    if poses == 0 || n < MAP_BIN {
+        return Ok(());
+    }
+    let bins = n.div_ceil(MAP_BIN);
+    let mut counts = vec![vec![0usize; poses]; bins];
+    for t in &traces {
+        for &(i, pose) in &t.actions {
+            counts[(i / MAP_BIN).min(bins - 1)][pose] += 1;
+        }
+    }
+    let top = counts
+        .iter()
+        .flat_map(|c| {
+            let total: usize = c.iter().sum();
+            c.iter().map(move |&k| k as f64 / total.max(1) as f64)
+        })
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
+    let root = SVGBackend::new(path, (1000, 520)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (left, right) = root.split_horizontally(800);
+    let mut chart = ChartBuilder::on(&left)
+        .caption(
+            format!(
+                "{} learning: share of each start pose per {MAP_BIN} pushes ({} repeats; darkest {:.0}%)",
+                mode.as_str(),
+                traces.len(),
+                100.0 * top
+            ),
+            ("sans-serif", 16),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..(bins * MAP_BIN) as f64, 0.0..poses as f64)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("iteration")
+        .y_desc("start pose")
+        .y_labels(poses.min(18))
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .draw()?;
+    for (b, c) in counts.iter().enumerate() {
+        let total: usize = c.iter().sum();
+        for (pose, &k) in c.iter().enumerate() {
+            let share = k as f64 / total.max(1) as f64 / top;
+            // White (never) to dark blue (the most frequent share of the figure).
+            let mix = |lo: u8, hi: u8| (lo as f64 + share * (hi as f64 - lo as f64)).round() as u8;
+            let color = RGBColor(mix(255, 8), mix(255, 48), mix(255, 107));
+            let (x0, y0) = ((b * MAP_BIN) as f64, pose as f64);
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(x0, y0), (x0 + MAP_BIN as f64, y0 + 1.0)],
+                color.filled(),
+            )))?;
+        }
+    }
+    let entropy = behaviour_entropy(report, poses);
+    let mut side = ChartBuilder::on(&right)
+        .caption("behaviour entropy", ("sans-serif", 14))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(10)
+        .build_cartesian_2d(0.0..(3f64).log2(), 0.0..poses as f64)?;
+    side.configure_mesh()
+        .disable_mesh()
+        .x_desc("bits (validation pushes)")
+        .x_labels(3)
+        .y_labels(0)
+        .draw()?;
+    side.draw_series(entropy.iter().enumerate().map(|(pose, &h)| {
+        Rectangle::new(
+            [(0.0, pose as f64 + 0.15), (h, pose as f64 + 0.85)],
+            RGBColor(214, 39, 40).filled(),
+        )
+    }))?;
+    root.present()?;
+    Ok(())
+}
+
 fn rmse(report: &PushReport, path: &Path) -> DrawResult {
     if report.results.is_empty() {
         return Ok(());
@@ -320,6 +450,8 @@ pub fn write_all(report: &PushReport, dir: &Path) -> anyhow::Result<()> {
     for mode in [LearningMode::Online, LearningMode::Active] {
         let name = format!("actions_{}.svg", mode.as_str());
         wrap(action_frequencies(report, mode, &dir.join(&name)), &name)?;
+        let name = format!("pushes_{}.svg", mode.as_str());
+        wrap(push_map(report, mode, &dir.join(&name)), &name)?;
     }
     wrap(rmse(report, &dir.join("rmse.svg")), "rmse.svg")?;
     wrap(

@@ -18,6 +18,7 @@ pub mod progress;
 pub mod reference;
 pub mod regions;
 pub mod stats;
+pub mod uncertainty;
 
 /// Synthetic pushes for the unit tests: a finger moving along x at a speed set by the trial,
 /// and an object that rests until the finger reaches it, then is pushed along at the finger's

@@ -12,7 +12,9 @@
 //! - A region without a reward yet (no quantizer trained) counts as more rewarding than any
 //!   trained one: nothing is known there.
 //! - Among the candidates of the chosen region, the first drawn is returned; since the draws
-//!   are uniform, this is a uniform choice within the region.
+//!   are uniform, this is a uniform choice within the region. With `within = uncertain`
+//!   (issue 11) the caller scores the candidates ([`super::uncertainty`]) and the greedy
+//!   choice takes the region's highest-scored one instead; the random choice stays uniform.
 //! - Equal rewards go to the lowest region id, so that the choice is reproducible.
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -39,6 +41,18 @@ pub struct Choice {
     pub reward: Option<f64>,
 }
 
+/// How the greedy choice picks among the candidates of its region.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Within {
+    /// The first drawn: uniform within the region (the thesis).
+    #[default]
+    Uniform,
+    /// The one whose outcome the nearest learnt pushes predict worst ([`super::uncertainty`]),
+    /// where the caller can score candidates; uniform elsewhere.
+    Uncertain,
+}
+
 /// Parameters of the rule.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -50,6 +64,10 @@ pub struct PolicyParams {
     /// The reward the greedy choice maximises: learning progress (default) or normErrorL.
     pub reward: RewardKind,
     pub progress: ProgressParams,
+    /// How the greedy choice picks within its region.
+    pub within: Within,
+    /// Learnt pushes a candidate's score looks at (`within = uncertain`).
+    pub neighbours: usize,
 }
 
 impl Default for PolicyParams {
@@ -59,6 +77,8 @@ impl Default for PolicyParams {
             candidates: 1000,
             reward: RewardKind::default(),
             progress: ProgressParams::default(),
+            within: Within::default(),
+            neighbours: 5,
         }
     }
 }
@@ -69,6 +89,18 @@ impl Default for PolicyParams {
 pub fn choose(
     candidate_regions: &[RegionId],
     reward: impl Fn(RegionId) -> Option<f64>,
+    epsilon: f64,
+    rng: &mut impl Rng,
+) -> Option<Choice> {
+    choose_scored(candidate_regions, reward, None, epsilon, rng)
+}
+
+/// [`choose`], with the greedy choice taking the highest `score(k)` among its region's
+/// candidates (ties: the first drawn) when a score is given.
+pub fn choose_scored(
+    candidate_regions: &[RegionId],
+    reward: impl Fn(RegionId) -> Option<f64>,
+    score: Option<&dyn Fn(usize) -> f64>,
     epsilon: f64,
     rng: &mut impl Rng,
 ) -> Option<Choice> {
@@ -105,7 +137,19 @@ pub fn choose(
             best = Some((k, region, kr));
         }
     }
-    let (candidate, region, _) = best?;
+    let (mut candidate, region, _) = best?;
+    if let Some(score) = score {
+        let mut top = score(candidate);
+        for (k, &r) in candidate_regions.iter().enumerate().skip(candidate + 1) {
+            if r == region {
+                let s = score(k);
+                if s > top {
+                    top = s;
+                    candidate = k;
+                }
+            }
+        }
+    }
     Some(Choice {
         candidate,
         region,
@@ -143,6 +187,28 @@ mod tests {
         let regions = [0, 1, 2, 1];
         let c = choose(&regions, |r| (r != 2).then_some(9.0), 0.0, &mut rng).unwrap();
         assert_eq!((c.region, c.candidate, c.reward), (2, 2, None));
+    }
+
+    #[test]
+    fn a_score_picks_within_the_chosen_region_only() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let regions = [0, 1, 1, 0, 1, 0];
+        let score = |k: usize| [9.0, 1.0, 3.0, 99.0, 2.0, 7.0][k];
+        // Region 1 has the best reward; its candidates 1, 2, 4 score 1, 3, 2.
+        let c = choose_scored(&regions, |r| Some(r as f64), Some(&score), 0.0, &mut rng).unwrap();
+        assert_eq!((c.region, c.candidate), (1, 2));
+        // Without a score: the first drawn of the region.
+        let c = choose(&regions, |r| Some(r as f64), 0.0, &mut rng).unwrap();
+        assert_eq!((c.region, c.candidate), (1, 1));
+        // The random choice ignores the score.
+        let picks: Vec<usize> = (0..60)
+            .map(|_| {
+                choose_scored(&regions, |r| Some(r as f64), Some(&score), 1.0, &mut rng)
+                    .unwrap()
+                    .candidate
+            })
+            .collect();
+        assert!(picks.iter().any(|&k| k != 3), "{picks:?}");
     }
 
     #[test]
