@@ -25,6 +25,7 @@ use crate::metrics::Metrics;
 use crate::store::Store;
 use crate::training::{Models, QueueNotifier, Snapshot};
 
+pub mod action_map;
 pub mod actions;
 pub mod auth;
 pub mod dashboard;
@@ -65,6 +66,7 @@ pub fn router(state: AppState) -> Router {
         .merge(actions::routes())
         .merge(regions::routes())
         .merge(history::routes())
+        .merge(action_map::routes())
         .merge(retrain::routes())
         .merge(predict::routes())
         .merge(ops::routes())

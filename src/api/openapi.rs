@@ -7,6 +7,7 @@
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
+use super::action_map::{ActionMap, MapRegion};
 use super::actions::{NextAction, NextActionRequest};
 use super::error::{ErrorBody, ErrorDetail};
 use super::history::{ActionPoint, History, RewardSeries, RunView, ValidationView};
@@ -49,6 +50,7 @@ use super::trials::{TrialCreated, TrialPage, TrialView};
         super::regions::regions,
         super::regions::machine,
         super::history::history,
+        super::action_map::action_map,
         super::retrain::retrain,
     ),
     components(schemas(
@@ -56,7 +58,7 @@ use super::trials::{TrialCreated, TrialPage, TrialView};
         TrialDoc, TrialCreated, TrialView, TrialPage,
         NextActionRequest, NextAction, RegionList, RegionView, SplitView, MachineView,
         TransitionView, History, RewardSeries, ActionPoint, ValidationView, RunView,
-        RetrainRequest, RetrainQueued,
+        RetrainRequest, RetrainQueued, ActionMap, MapRegion,
         StepRequest, StepReply, OutputProbView, TrajectoryRequest, TrajectoryReply,
         ConceptReply, BehaviorProbabilities,
     )),
