@@ -196,13 +196,7 @@ fn hoeffding_sets(ssm: &Ssm, alpha: f64) -> Vec<Vec<usize>> {
             break;
         }
     }
-    let mut sets: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
-    for q in 0..n {
-        sets[block[q] as usize].push(q);
-    }
-    sets.retain(|s| !s.is_empty());
-    sets.sort_by_key(|s| s[0]);
-    sets
+    block_sets(&block, n_blocks)
 }
 
 /// The UNDI-equivalence sets under the chosen test.
@@ -278,9 +272,14 @@ pub fn equivalence_sets(ssm: &Ssm) -> Vec<Vec<usize>> {
             break;
         }
     }
+    block_sets(&block, n_blocks)
+}
+
+/// The states of each block, as sets ordered by their first state.
+fn block_sets(block: &[u32], n_blocks: usize) -> Vec<Vec<usize>> {
     let mut sets: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
-    for q in 0..n {
-        sets[block[q] as usize].push(q);
+    for (q, &b) in block.iter().enumerate() {
+        sets[b as usize].push(q);
     }
     sets.retain(|s| !s.is_empty());
     sets.sort_by_key(|s| s[0]);
