@@ -60,6 +60,10 @@ enum Check {
     /// The robot against the service for N trials; prints over time trials learnt/s, bytes
     /// written per learnt trial, store size, RSS and one-step prediction p99.
     Soak(pushlearn::cli::soak::SoakArgs),
+    /// Import N simulated trials into a fresh scene, wait until learnt, predict M others
+    /// through predict/step, predict/trajectory and predict/concept; prints the errors beside
+    /// persistence and the k-NN references on the same trials.
+    Predictions(pushlearn::cli::check_predictions::PredictionsArgs),
 }
 
 #[derive(Subcommand)]
@@ -102,6 +106,7 @@ fn main() -> anyhow::Result<()> {
         Command::Check { which } => match which {
             Check::Load(args) => pushlearn::cli::load::run(&args),
             Check::Soak(args) => pushlearn::cli::soak::run(&args),
+            Check::Predictions(args) => pushlearn::cli::check_predictions::run(&args),
         },
     }
 }

@@ -6,8 +6,8 @@
 //! machine yet (with `Retry-After`); 422 `invalid_field` for bodies the learner refuses
 //! (non-finite numbers, too few steps), naming the field.
 //!
-//! `next_finger` is accepted and ignored: the thesis's features use the last observed finger
-//! pose only, and no variant using the next one was measured to gain (DESIGN §8).
+//! `next_finger`, a(t+1), feeds the finger's step a(t+1) − a(t) to the local maps; without it
+//! the finger's last step is repeated.
 use std::sync::Arc;
 
 use axum::Json;
@@ -35,7 +35,7 @@ pub struct StepRequest {
     /// The observed steps 0..=t (at least two).
     #[schema(value_type = Vec<super::openapi::doc::StepDoc>)]
     pub steps: Vec<Step>,
-    /// The finger pose at t+1, if the controller knows it (accepted, not used).
+    /// The finger pose at t+1, if the controller knows it (else its last step is repeated).
     #[schema(value_type = Option<Vec<f64>>)]
     pub next_finger: Option<Pose>,
 }
@@ -161,7 +161,7 @@ pub async fn predict_step(
     let (model, version) = published(&models, scene.id)?;
     let f = model
         .learner
-        .predict_step(&body.motor_command, &body.steps)
+        .predict_step_next(&body.motor_command, &body.steps, body.next_finger.as_ref())
         .map_err(predict_error)?;
     Ok(Json(StepReply {
         object: f.object,

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use crate::experiments::push::random_trials;
 use crate::learning::learner::{Learner, LearnerParams};
-use crate::sim::{ObjectKind, SceneConfig, Simulator};
+use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::Pose;
 
 #[derive(Debug, clap::Args)]
@@ -21,6 +21,24 @@ pub struct Args {
     /// Seed of the simulated trials and of the learner.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The simulated scene (see `pushlearn sim`).
+    #[arg(long, default_value = "fixed")]
+    pub physics: Physics,
+    /// Tracker noise on the object poses (the learner then filters them, and every one-step
+    /// query's recent history too).
+    #[arg(long)]
+    pub noise: bool,
+}
+
+/// CPU seconds (user + system) of this process so far: on a machine shared with other jobs
+/// the wall clock overstates what the learner needs.
+fn cpu_seconds() -> f64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -33,10 +51,11 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.trials >= 20, "--trials must be at least 20");
-    let sim = Simulator::new(ObjectKind::Polyflap, SceneConfig::default());
+    let sim = Simulator::new(ObjectKind::Polyflap, args.physics.config());
+    let noise = args.noise.then(TrackerNoise::default);
     let started = Instant::now();
-    let trials = random_trials(&sim, args.trials, args.seed, None);
-    let validation = random_trials(&sim, 50, args.seed ^ 0xA5A5, None);
+    let trials = random_trials(&sim, args.trials, args.seed, noise.as_ref());
+    let validation = random_trials(&sim, 50, args.seed ^ 0xA5A5, noise.as_ref());
     let sim_seconds = started.elapsed().as_secs_f64();
 
     let mut learner = Learner::new(LearnerParams {
@@ -44,6 +63,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ..LearnerParams::default()
     });
     let started = Instant::now();
+    let cpu0 = cpu_seconds();
     let mut quantizer_s = 0.0;
     let mut machine_s = 0.0;
     let mut rebuilt = 0;
@@ -56,6 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         machine_s += m.elapsed().as_secs_f64();
     }
     let learn_seconds = started.elapsed().as_secs_f64();
+    let learn_cpu = cpu_seconds() - cpu0;
 
     // One-step queries: a validation trial observed up to a random step (history of 2..=40).
     let mut queries: Vec<(Pose, usize, usize)> = Vec::new();
@@ -69,7 +90,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for i in 0..args.predictions {
         let (m, k, end) = queries[i % queries.len()];
         let q = Instant::now();
-        let f = learner.predict_step(&m, &validation[k].steps[..end]);
+        let steps = &validation[k].steps;
+        let f = learner.predict_step_next(&m, &steps[..end], Some(&steps[end].finger));
         step_ns.push(q.elapsed().as_nanos() as f64);
         black_box(f.ok());
     }
@@ -105,11 +127,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         args.trials, sim_seconds
     );
     println!(
-        "learnt {} trials ({} steps, {:.1} per trial) in {:.2} s: quantizers {:.2} s, machines {:.2} s ({} rebuilds)",
+        "learnt {} trials ({} steps, {:.1} per trial) in {:.2} s ({:.2} s of CPU): quantizers {:.2} s, machines {:.2} s ({} rebuilds)",
         args.trials,
         steps,
         steps as f64 / args.trials as f64,
         learn_seconds,
+        learn_cpu,
         quantizer_s,
         machine_s,
         rebuilt

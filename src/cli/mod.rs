@@ -2,6 +2,7 @@
 //! runs them on files. Kept in the library so tests can call them directly.
 pub mod backup;
 pub mod bench_learning;
+pub mod check_predictions;
 pub mod client;
 pub mod demo;
 pub mod experiment_push;

@@ -81,6 +81,11 @@ pub struct PushResult {
     pub persistence_orientation_deg_step: f64,
     pub position_mm_step_ci: f64,
     pub position_mm_long_ci: f64,
+    pub orientation_deg_step_ci: f64,
+    pub orientation_deg_long_ci: f64,
+    /// One-step without the finger's next pose.
+    pub position_mm_step_without_next: f64,
+    pub orientation_deg_step_without_next: f64,
     pub persistence_position_mm_long: f64,
     pub persistence_orientation_deg_long: f64,
     pub velocity_position_mm_step: f64,
@@ -88,13 +93,16 @@ pub struct PushResult {
     /// The k-NN (k = 10) one-step reference on the same training trials.
     pub knn_step: f64,
     pub knn_position_mm_step: f64,
+    pub knn_position_mm_step_ci: f64,
     pub knn_orientation_deg_step: f64,
     /// The nearest-action (1 and 5 neighbours) long-term references.
     pub nearest_action_long: f64,
     pub nearest_action_position_mm_long: f64,
+    pub nearest_action_position_mm_long_ci: f64,
     pub nearest_action_orientation_deg_long: f64,
     pub nearest_actions5_long: f64,
     pub nearest_actions5_position_mm_long: f64,
+    pub nearest_actions5_position_mm_long_ci: f64,
     pub nearest_actions5_orientation_deg_long: f64,
     pub misclass_fine: f64,
     pub misclass_fine_ci: f64,
@@ -314,6 +322,8 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
     let long = mean_ci(&col(&|e| e.long.nrmse()));
     let step_mm = mean_ci(&col(&|e| e.step.position_mm()));
     let long_mm = mean_ci(&col(&|e| e.long.position_mm()));
+    let step_deg = mean_ci(&col(&|e| e.step.orientation_deg()));
+    let long_deg = mean_ci(&col(&|e| e.long.orientation_deg()));
     let fine = mean_ci(&col(&|e| e.fine_step.rate()));
     let coarse = mean_ci(&col(&|e| e.coarse_step.rate()));
     let n = cps.len().max(1) as f64;
@@ -330,22 +340,33 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         position_mm_step: step_mm.mean,
         position_mm_step_ci: step_mm.ci,
         position_mm_long_ci: long_mm.ci,
+        orientation_deg_step_ci: step_deg.ci,
+        orientation_deg_long_ci: long_deg.ci,
+        position_mm_step_without_next: mean(&|e| e.step_without_next.position_mm()),
+        orientation_deg_step_without_next: mean(&|e| e.step_without_next.orientation_deg()),
         persistence_position_mm_long: mean(&|e| e.persistence_long.position_mm()),
         persistence_orientation_deg_long: mean(&|e| e.persistence_long.orientation_deg()),
         velocity_position_mm_step: mean(&|e| e.velocity_step.position_mm()),
         velocity_orientation_deg_step: mean(&|e| e.velocity_step.orientation_deg()),
         knn_step: mean(&|e| e.knn_step.nrmse()),
         knn_position_mm_step: mean(&|e| e.knn_step.position_mm()),
+        knn_position_mm_step_ci: mean_ci(&col(&|e| e.knn_step.position_mm())).ci,
         knn_orientation_deg_step: mean(&|e| e.knn_step.orientation_deg()),
         nearest_action_long: mean(&|e| e.nearest_action_long.nrmse()),
         nearest_action_position_mm_long: mean(&|e| e.nearest_action_long.position_mm()),
+        nearest_action_position_mm_long_ci: mean_ci(&col(&|e| e.nearest_action_long.position_mm()))
+            .ci,
         nearest_action_orientation_deg_long: mean(&|e| e.nearest_action_long.orientation_deg()),
         nearest_actions5_long: mean(&|e| e.nearest_actions5_long.nrmse()),
         nearest_actions5_position_mm_long: mean(&|e| e.nearest_actions5_long.position_mm()),
+        nearest_actions5_position_mm_long_ci: mean_ci(&col(&|e| {
+            e.nearest_actions5_long.position_mm()
+        }))
+        .ci,
         nearest_actions5_orientation_deg_long: mean(&|e| e.nearest_actions5_long.orientation_deg()),
-        orientation_deg_step: mean(&|e| e.step.orientation_deg()),
+        orientation_deg_step: step_deg.mean,
         position_mm_long: long_mm.mean,
-        orientation_deg_long: mean(&|e| e.long.orientation_deg()),
+        orientation_deg_long: long_deg.mean,
         persistence_position_mm_step: mean(&|e| e.persistence_step.position_mm()),
         persistence_orientation_deg_step: mean(&|e| e.persistence_step.orientation_deg()),
         misclass_fine: fine.mean,
@@ -413,16 +434,19 @@ pub fn format_table(results: &[PushResult]) -> String {
         "\nphysical units, beside the references on the same trials (mm / degrees per predicted step; NRMSE on the run's one fixed scaling):\n",
     );
     s.push_str(
-        "trials  mode    one-step mm (±CI)  deg    persist mm/deg  const-vel mm/deg  k-NN(10) mm/deg   | long mm (±CI)      deg    persist mm/deg   1-NN-actions mm/deg  5-NN-actions mm/deg | NRMSE step/k-NN  long/1-NN   behaviour wrong (trials)\n",
+        "trials  mode    one-step mm (±CI)   deg (±CI)        no a(t+1) mm/deg  persist mm/deg  const-vel mm/deg  k-NN(10) mm/deg   | long mm (±CI)      deg (±CI)      persist mm/deg   1-NN-actions mm/deg  5-NN-actions mm/deg | NRMSE step/k-NN  long/1-NN   behaviour wrong (trials)\n",
     );
     for r in results {
         s.push_str(&format!(
-            "{:>6}  {:<6}  {:>7.4} ± {:.4}  {:>5.3}  {:>6.3}/{:<6.3}  {:>6.3}/{:<6.3}     {:>6.4}/{:<6.3}   | {:>6.3} ± {:.3}    {:>5.2}  {:>6.2}/{:<6.2}   {:>6.3}/{:<6.3}        {:>6.3}/{:<6.3}      | {:.4}/{:.4}    {:.4}/{:.4}   {:.3}\n",
+            "{:>6}  {:<6}  {:>7.4} ± {:.4}  {:>5.3} ± {:.3}    {:>7.4}/{:<6.3}   {:>6.3}/{:<6.3}  {:>6.3}/{:<6.3}     {:>6.4}/{:<6.3}   | {:>6.3} ± {:.3}    {:>5.2} ± {:.2}    {:>6.2}/{:<6.2}   {:>6.3}/{:<6.3}        {:>6.3}/{:<6.3}      | {:.4}/{:.4}    {:.4}/{:.4}   {:.4}\n",
             r.trials,
             r.mode.as_str(),
             r.position_mm_step,
             r.position_mm_step_ci,
             r.orientation_deg_step,
+            r.orientation_deg_step_ci,
+            r.position_mm_step_without_next,
+            r.orientation_deg_step_without_next,
             r.persistence_position_mm_step,
             r.persistence_orientation_deg_step,
             r.velocity_position_mm_step,
@@ -432,6 +456,7 @@ pub fn format_table(results: &[PushResult]) -> String {
             r.position_mm_long,
             r.position_mm_long_ci,
             r.orientation_deg_long,
+            r.orientation_deg_long_ci,
             r.persistence_position_mm_long,
             r.persistence_orientation_deg_long,
             r.nearest_action_position_mm_long,

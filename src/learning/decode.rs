@@ -27,8 +27,11 @@ use serde::{Deserialize, Serialize};
 use crate::features::{INPUT_DIM, OUTPUT_DIM, STATE_DIM};
 use crate::quantize::RobustGng;
 
-/// Dimension of the regressor z = [i(t), s(t), o(t−1)].
-pub const REGRESSOR_DIM: usize = INPUT_DIM + STATE_DIM + OUTPUT_DIM;
+/// Dimension of the finger's step δa(t) = a(t+1) − a(t) (positions) in the regressor.
+pub const FINGER_STEP_DIM: usize = 3;
+
+/// Dimension of the regressor z = [i(t), s(t), o(t−1), δa(t)].
+pub const REGRESSOR_DIM: usize = INPUT_DIM + STATE_DIM + OUTPUT_DIM + FINGER_STEP_DIM;
 
 /// Ridge weights of the fits, in the normalised feature space (where every dimension has a
 /// spread of about 0.8 over the scene).
@@ -43,6 +46,14 @@ pub struct LocalMapParams {
     /// side by this fraction of the region's range: a linear map extrapolates without bound, and
     /// fed back in a long-term rollout (Eq. 38) an unclamped map can run away.
     pub clamp_margin: f64,
+    /// Bandwidth h of the event correction (see [`LocalMaps::bandwidth`]), in normalised
+    /// regressor units; 0 turns it off.
+    pub bandwidth: f64,
+    /// Also fit on each trial's first step t = 0 (b(0) standing in for b(−1), Eq. 39), the
+    /// step every long-term prediction starts with and no event of Def. 6 covers.
+    pub first_steps: bool,
+    /// Let the event correction weigh the events of the winner's graph neighbours too.
+    pub neighbour_cells: bool,
 }
 
 impl Default for LocalMapParams {
@@ -55,6 +66,9 @@ impl Default for LocalMapParams {
             node_ridge: 1e-3,
             region_ridge: 3e-3,
             clamp_margin: 0.0,
+            bandwidth: 0.02,
+            first_steps: true,
+            neighbour_cells: false,
         }
     }
 }
@@ -73,10 +87,68 @@ pub struct LocalMap {
     pub lo: Vec<f64>,
     #[serde(default)]
     pub hi: Vec<f64>,
+    /// The cell's events z_e (row-major, REGRESSOR_DIM each) and their residuals
+    /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction.
+    #[serde(default)]
+    pub events: Vec<f64>,
+    #[serde(default)]
+    pub residuals: Vec<f64>,
+}
+
+/// Σ w_e r_e / Σ w_e with w_e = exp(−‖z − z_e‖² / 2h²); zero without events (or h = 0).
+fn event_correction(events: &[f64], residuals: &[f64], z: &[f64], h: f64) -> [f64; OUTPUT_DIM] {
+    let mut out = [0.0; OUTPUT_DIM];
+    if h <= 0.0 || events.is_empty() {
+        return out;
+    }
+    let n = events.len() / REGRESSOR_DIM;
+    let mut d2 = [0.0f64; 64];
+    let mut dists: Vec<f64>;
+    let d2: &mut [f64] = if n <= 64 {
+        &mut d2[..n]
+    } else {
+        dists = vec![0.0; n];
+        &mut dists
+    };
+    let mut min = f64::INFINITY;
+    for (e, d) in d2.iter_mut().enumerate() {
+        let ze = &events[e * REGRESSOR_DIM..(e + 1) * REGRESSOR_DIM];
+        *d = ze.iter().zip(z).map(|(a, b)| (a - b) * (a - b)).sum();
+        min = min.min(*d);
+    }
+    if !min.is_finite() {
+        return out;
+    }
+    let inv = 1.0 / (2.0 * h * h);
+    let mut total = 0.0;
+    for (e, d) in d2.iter().enumerate() {
+        if !d.is_finite() {
+            continue;
+        }
+        let w = (-(d - min) * inv).exp();
+        total += w;
+        for (o, r) in out
+            .iter_mut()
+            .zip(&residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM])
+        {
+            *o += w * r;
+        }
+    }
+    out.iter_mut().for_each(|o| *o /= total);
+    out
 }
 
 impl LocalMap {
-    fn apply(&self, z: &[f64]) -> [f64; OUTPUT_DIM] {
+    fn apply(&self, z: &[f64], h: f64) -> [f64; OUTPUT_DIM] {
+        let mut o = self.affine(z);
+        let c = event_correction(&self.events, &self.residuals, z, h);
+        for (ok, ck) in o.iter_mut().zip(c) {
+            *ok += ck;
+        }
+        self.finish(o)
+    }
+
+    fn affine(&self, z: &[f64]) -> [f64; OUTPUT_DIM] {
         let mut o = [0.0; OUTPUT_DIM];
         o.copy_from_slice(&self.offset);
         for (k, (zk, ck)) in z.iter().zip(&self.centre).enumerate() {
@@ -89,6 +161,10 @@ impl LocalMap {
                 *ok += a * d;
             }
         }
+        o
+    }
+
+    fn finish(&self, mut o: [f64; OUTPUT_DIM]) -> [f64; OUTPUT_DIM] {
         // A query far outside anything seen (a pose of 1e308 m reaches the API as a finite
         // number) overflows the affine part to ±inf or NaN: fall back to the cell's mean motion.
         for (ok, ck) in o.iter_mut().zip(&self.offset) {
@@ -110,14 +186,32 @@ impl LocalMap {
 pub struct LocalMaps {
     pub nodes: Vec<Option<LocalMap>>,
     pub region: LocalMap,
+    /// Bandwidth h of the event correction: a node's affine prediction plus the kernel-weighted
+    /// mean of its events' residuals, Σ w_e r_e / Σ w_e, w_e = exp(−‖z − z_e‖²/2h²). As
+    /// h → ∞ this is the affine map (its residuals average to zero); as h → 0 it is the nearest
+    /// event of the cell moved along the cell's slope. 0: off.
+    #[serde(default)]
+    pub bandwidth: f64,
+    /// Per node, its neighbours in the input quantizer's graph: with
+    /// [`LocalMapParams::neighbour_cells`] the event correction also weighs their events (each
+    /// with its own node's map), as Fritzke's network adapts the winner and its neighbours.
+    #[serde(default)]
+    pub neighbours: Vec<Vec<u32>>,
 }
 
-/// Builds z(t) = [i(t), s(t), o(t−1)] (normalised parts) into `z`.
-pub fn regressor(input: &[f64], state: &[f64], prev_output: &[f64]) -> [f64; REGRESSOR_DIM] {
+/// Builds z(t) = [i(t), s(t), o(t−1), δa(t)] (normalised parts; δa in the units of the
+/// output's positions).
+pub fn regressor(
+    input: &[f64],
+    state: &[f64],
+    prev_output: &[f64],
+    finger_step: &[f64; FINGER_STEP_DIM],
+) -> [f64; REGRESSOR_DIM] {
     let mut z = [0.0; REGRESSOR_DIM];
     z[..INPUT_DIM].copy_from_slice(input);
     z[INPUT_DIM..INPUT_DIM + STATE_DIM].copy_from_slice(state);
-    z[INPUT_DIM + STATE_DIM..].copy_from_slice(prev_output);
+    z[INPUT_DIM + STATE_DIM..INPUT_DIM + STATE_DIM + OUTPUT_DIM].copy_from_slice(prev_output);
+    z[INPUT_DIM + STATE_DIM + OUTPUT_DIM..].copy_from_slice(finger_step);
     z
 }
 
@@ -205,6 +299,8 @@ impl Moments {
             slope: flat,
             lo: self.lo.iter().zip(margin).map(|(l, m)| l - m).collect(),
             hi: self.hi.iter().zip(margin).map(|(h, m)| h + m).collect(),
+            events: Vec::new(),
+            residuals: Vec::new(),
         })
     }
 }
@@ -220,6 +316,7 @@ impl LocalMaps {
     ) -> Option<LocalMaps> {
         let mut all = Moments::new();
         let mut per_node: Vec<Moments> = (0..q_in.len()).map(|_| Moments::new()).collect();
+        let events_again = events.clone();
         for (z, o) in events {
             all.add(z, o);
             per_node[q_in.quantize(&z[..INPUT_DIM])].add(z, o);
@@ -233,19 +330,105 @@ impl LocalMaps {
             .collect();
         let region = all.fit(params.region_ridge, &zero, &margin)?;
         let prior = DMatrix::from_row_slice(REGRESSOR_DIM, OUTPUT_DIM, &region.slope);
-        let nodes = per_node
+        let mut nodes: Vec<Option<LocalMap>> = per_node
             .iter()
             .map(|m| m.fit(params.node_ridge, &prior, &margin))
             .collect();
-        Some(LocalMaps { nodes, region })
+        // The events and residuals of each cell, for the event correction.
+        let bandwidth = params.bandwidth.max(0.0);
+        if bandwidth > 0.0 {
+            for (z, o) in events_again {
+                let x = q_in.quantize(&z[..INPUT_DIM]);
+                if let Some(Some(m)) = nodes.get_mut(x) {
+                    let p = m.affine(z);
+                    m.events.extend_from_slice(z);
+                    m.residuals.extend(p.iter().zip(o).map(|(p, o)| o - p));
+                }
+            }
+        }
+        let mut neighbours = Vec::new();
+        if params.neighbour_cells {
+            neighbours = vec![Vec::new(); q_in.len()];
+            for (a, b) in q_in.edges() {
+                neighbours[a].push(b as u32);
+                neighbours[b].push(a as u32);
+            }
+        }
+        Some(LocalMaps {
+            nodes,
+            region,
+            bandwidth,
+            neighbours,
+        })
     }
 
     /// ô(t) (normalised) for an event whose input falls in node `x`.
     pub fn predict(&self, x: usize, z: &[f64]) -> [f64; OUTPUT_DIM] {
-        match self.nodes.get(x) {
-            Some(Some(m)) => m.apply(z),
-            _ => self.region.apply(z),
+        let Some(Some(own)) = self.nodes.get(x) else {
+            return self.region.apply(z, 0.0);
+        };
+        let Some(around) = self.neighbours.get(x).filter(|_| self.bandwidth > 0.0) else {
+            return own.apply(z, self.bandwidth);
+        };
+        // The events of the node and of its neighbours, each from its own node's map:
+        // Σ w_e (c_{x_e} + A_{x_e}(z − z̄_{x_e}) + r_e) / Σ w_e, clamped to the range of the cells
+        // that contributed.
+        let cells: Vec<&LocalMap> = std::iter::once(own)
+            .chain(
+                around
+                    .iter()
+                    .filter_map(|&c| self.nodes.get(c as usize).and_then(|m| m.as_ref())),
+            )
+            .filter(|m| !m.events.is_empty())
+            .collect();
+        if cells.is_empty() {
+            return own.apply(z, self.bandwidth);
         }
+        let mut d2: Vec<(usize, usize, f64)> = Vec::with_capacity(16);
+        let mut min = f64::INFINITY;
+        for (c, m) in cells.iter().enumerate() {
+            for (e, ze) in m.events.chunks_exact(REGRESSOR_DIM).enumerate() {
+                let d: f64 = ze.iter().zip(z).map(|(a, b)| (a - b) * (a - b)).sum();
+                min = min.min(d);
+                d2.push((c, e, d));
+            }
+        }
+        if !min.is_finite() {
+            return own.apply(z, self.bandwidth);
+        }
+        let inv = 1.0 / (2.0 * self.bandwidth * self.bandwidth);
+        let affine: Vec<[f64; OUTPUT_DIM]> = cells.iter().map(|m| m.affine(z)).collect();
+        let mut o = [0.0; OUTPUT_DIM];
+        let mut total = 0.0;
+        let mut lo = [f64::INFINITY; OUTPUT_DIM];
+        let mut hi = [f64::NEG_INFINITY; OUTPUT_DIM];
+        for &(c, e, d) in &d2 {
+            let w = (-(d - min) * inv).exp();
+            if w < 1e-12 {
+                continue;
+            }
+            total += w;
+            let r = &cells[c].residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM];
+            for j in 0..OUTPUT_DIM {
+                o[j] += w * (affine[c][j] + r[j]);
+            }
+            if cells[c].lo.len() == OUTPUT_DIM && cells[c].hi.len() == OUTPUT_DIM {
+                for j in 0..OUTPUT_DIM {
+                    lo[j] = lo[j].min(cells[c].lo[j]);
+                    hi[j] = hi[j].max(cells[c].hi[j]);
+                }
+            }
+        }
+        for j in 0..OUTPUT_DIM {
+            o[j] /= total;
+            if !o[j].is_finite() {
+                o[j] = own.offset[j];
+            }
+            if lo[j] <= hi[j] {
+                o[j] = o[j].clamp(lo[j], hi[j]);
+            }
+        }
+        o
     }
 }
 
@@ -303,6 +486,8 @@ mod tests {
                 node_ridge: 1e-6,
                 region_ridge: 1e-6,
                 clamp_margin: 0.1,
+                bandwidth: 0.0,
+                ..LocalMapParams::default()
             },
         )
         .unwrap();
@@ -313,12 +498,15 @@ mod tests {
                 assert!((p[j] - o[j]).abs() < 1e-3, "{p:?} vs {o:?}");
             }
         }
-        // A single region-wide map cannot fit both laws.
+        // A single region-wide map cannot fit both laws (without the event correction).
         let one = quantizer(&[a]);
         let pooled = LocalMaps::fit(
             &one,
             data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
-            &LocalMapParams::default(),
+            &LocalMapParams {
+                bandwidth: 0.0,
+                ..LocalMapParams::default()
+            },
         )
         .unwrap();
         let worst = data
@@ -336,14 +524,16 @@ mod tests {
             slope: vec![1.0; REGRESSOR_DIM * OUTPUT_DIM],
             lo: Vec::new(),
             hi: Vec::new(),
+            events: Vec::new(),
+            residuals: Vec::new(),
         };
         let mut z = vec![0.0; REGRESSOR_DIM];
         z[0] = f64::MAX;
         z[1] = f64::MAX;
-        assert_eq!(map.apply(&z), [0.5; OUTPUT_DIM]);
+        assert_eq!(map.apply(&z, 0.0), [0.5; OUTPUT_DIM]);
         z[0] = -f64::MAX;
         z[1] = -f64::MAX;
-        assert_eq!(map.apply(&z), [0.5; OUTPUT_DIM]);
+        assert_eq!(map.apply(&z, 0.0), [0.5; OUTPUT_DIM]);
     }
 
     #[test]
@@ -373,6 +563,7 @@ mod tests {
             data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
             &LocalMapParams {
                 clamp_margin: 1.0,
+                bandwidth: 0.0,
                 ..LocalMapParams::default()
             },
         )
@@ -386,10 +577,64 @@ mod tests {
             data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
             &LocalMapParams {
                 clamp_margin: 0.0,
+                bandwidth: 0.0,
                 ..LocalMapParams::default()
             },
         )
         .unwrap();
         assert_eq!(tight.predict(1, &z)[0], 0.3);
+    }
+
+    #[test]
+    fn the_event_correction_finds_a_hinge_inside_one_cell() {
+        // One cell whose output is a hinge of z[1] (0 before a contact at z[1] = 0, then
+        // proportional): an affine map blends the two sides; with a small bandwidth each query
+        // takes the residual of its nearest events, so it is right on both sides; a huge
+        // bandwidth gives back the affine map.
+        let mut a = [0.0; INPUT_DIM];
+        a[0] = 1.0;
+        let q = quantizer(&[a]);
+        let data: Vec<(Vec<f64>, Vec<f64>)> = (0..41)
+            .map(|i| {
+                let mut z = vec![0.0; REGRESSOR_DIM];
+                z[0] = 1.0;
+                z[1] = (i as f64 - 20.0) / 20.0;
+                let mut o = vec![0.0; OUTPUT_DIM];
+                o[0] = z[1].max(0.0);
+                (z, o)
+            })
+            .collect();
+        let fit = |bandwidth: f64| {
+            LocalMaps::fit(
+                &q,
+                data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
+                &LocalMapParams {
+                    bandwidth,
+                    clamp_margin: 1.0,
+                    ..LocalMapParams::default()
+                },
+            )
+            .unwrap()
+        };
+        let worst = |maps: &LocalMaps| {
+            (0..40)
+                .map(|i| {
+                    // Queries halfway between the events.
+                    let mut z = vec![0.0; REGRESSOR_DIM];
+                    z[0] = 1.0;
+                    z[1] = (i as f64 - 19.5) / 20.0;
+                    (maps.predict(0, &z)[0] - z[1].max(0.0)).abs()
+                })
+                .fold(0.0, f64::max)
+        };
+        let affine = fit(0.0);
+        let sharp = fit(0.02);
+        let wide = fit(1e6);
+        assert!(worst(&affine) > 0.1, "{}", worst(&affine));
+        assert!(worst(&sharp) < 0.03, "{}", worst(&sharp));
+        let mut z = vec![0.0; REGRESSOR_DIM];
+        z[0] = 1.0;
+        z[1] = 0.3;
+        assert!((wide.predict(0, &z)[0] - affine.predict(0, &z)[0]).abs() < 1e-9);
     }
 }

@@ -3,7 +3,8 @@
 //! the misclassification of fine (15-symbol) and coarse (behaviour) concepts.
 //!
 //! Steps compared:
-//! - one-step: b̂(t+1) from steps 0..=t for t = 1..n−1 (the transition events of Def. 6);
+//! - one-step: b̂(t+1) from steps 0..=t for t = 1..n−1 (the transition events of Def. 6), with
+//!   the finger's next pose a(t+1) given (`step`) and without (`step_without_next`);
 //! - long-term: b̂(1..=n) from b(0) and the whole finger path.
 //!
 //! The normalised error of a pose is taken on the state normalisation of the learner, with
@@ -24,7 +25,11 @@ use crate::trial::{Pose, Trial};
 /// Errors of a learner and of the baselines on one set of validation trials.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
+    /// One-step with the finger's next pose a(t+1) given (as a controller knows it).
     pub step: PoseErrors,
+    /// One-step without a(t+1) (the finger's last step repeated).
+    #[serde(default)]
+    pub step_without_next: PoseErrors,
     pub long: PoseErrors,
     pub persistence_step: PoseErrors,
     pub persistence_long: PoseErrors,
@@ -194,7 +199,7 @@ pub fn evaluate_with(
         let mut skipped = false;
         for t in 1..n {
             let truth = &steps[t + 1].object;
-            match learner.predict_step(m, &steps[..=t]) {
+            match learner.predict_step_next(m, &steps[..=t], Some(&steps[t + 1].finger)) {
                 Ok(f) => add(&mut ev.step, scaling, &f.object, truth),
                 Err(PredictError::NoModel { .. }) => {
                     skipped = true;
@@ -202,9 +207,11 @@ pub fn evaluate_with(
                 }
                 Err(e) => return Err(e),
             }
+            let f = learner.predict_step(m, &steps[..=t])?;
+            add(&mut ev.step_without_next, scaling, &f.object, truth);
             if opts.variants {
                 for (k, &(d, a)) in STEP_VARIANTS.iter().enumerate() {
-                    let f = learner.predict_step_with(m, &steps[..=t], d, a)?;
+                    let f = learner.predict_step_with(m, &steps[..=t], None, d, a)?;
                     add(&mut ev.step_variants[k], scaling, &f.object, truth);
                 }
             }

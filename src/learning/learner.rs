@@ -75,6 +75,10 @@ pub struct LearnerParams {
     pub local_maps: LocalMapParams,
     /// Filtering of tracked object poses, for training and for queries.
     pub filter: FilterParams,
+    /// Which leaf's model answers a prediction.
+    pub region_choice: RegionChoice,
+    /// How a push's behaviour is read from the concept machine.
+    pub concept_decoding: ConceptDecoding,
     pub seed: u64,
     /// Trials a region learns from at most (a reservoir sample beyond that).
     pub max_region_trials: usize,
@@ -108,6 +112,8 @@ impl Default for LearnerParams {
             decoding: Decoding::default(),
             local_maps: LocalMapParams::default(),
             filter: FilterParams::default(),
+            region_choice: RegionChoice::default(),
+            concept_decoding: ConceptDecoding::default(),
             seed: 0,
             max_region_trials: 30,
             min_region_share: 1.0 / 512.0,
@@ -129,6 +135,33 @@ pub enum Decoding {
     /// ([`super::decode`]); the default: measured best, see the experiment notes in README.
     #[default]
     LocalLinear,
+}
+
+/// Which leaf's model answers a prediction for a motor command.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RegionChoice {
+    /// The leaf the motor command routes to (thesis).
+    Routed,
+    /// The leaf with current machines whose trials hold the motor command nearest to it
+    /// ([`Learner::predicting_region`]).
+    #[default]
+    NearestData,
+}
+
+/// How `predict_concept` reads a push's behaviour from the concept machine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConceptDecoding {
+    /// The mean over steps of each step's marginal behaviour probabilities, and each step's
+    /// most probable concept (the default).
+    #[default]
+    MeanMarginal,
+    /// The behaviour whose concepts most probably accompany the predicted trajectory's motions
+    /// step by step (the push as one mode; see `predict::most_likely_behavior`); measured in
+    /// README ("Precision, noise and references"): per-step symbols better on clean pushes,
+    /// worse with tracker noise.
+    MostLikelyBehavior,
 }
 
 /// Why the learner refused a trial or a request.
@@ -158,6 +191,14 @@ pub(crate) struct Prepared {
     pub outputs: Vec<f64>,
     /// Concept symbol per event (the symbol of o(t)).
     pub concepts: Vec<usize>,
+    /// Per event, the finger's step δa(t) = a(t+1) − a(t) (positions, in the output's
+    /// normalised units), a regressor of the local maps.
+    #[serde(default)]
+    pub finger_steps: Vec<[f64; 3]>,
+    /// The regressor z(0) of the first step, with b(0) standing in for b(−1) as in a long-term
+    /// prediction's first step (Eq. 39); its output is o(0). Empty for a trial without events.
+    #[serde(default)]
+    pub first_regressor: Vec<f64>,
     pub behavior: Behavior,
 }
 
@@ -170,21 +211,42 @@ impl Prepared {
     ) -> Prepared {
         // Features come from the filtered poses when the scene's tracker is noisy; the raw
         // trial is kept as it came (it is what is stored and exported).
-        let raw_features = || features::trial_features(&trial);
+        let smoothed = scaling
+            .noise
+            .as_ref()
+            .filter(|_| filter.active(scaling.noise.as_ref()))
+            .map(|noise| features::filter::smooth_trial(&trial, noise, filter));
+        let source = smoothed.as_ref().unwrap_or(&trial);
         let TrialFeatures {
             mut inputs,
             mut states,
             mut outputs,
-        } = match scaling
-            .noise
-            .as_ref()
-            .filter(|_| filter.active(scaling.noise.as_ref()))
-        {
-            Some(noise) => {
-                features::trial_features(&features::filter::smooth_trial(&trial, noise, filter))
-            }
-            None => raw_features(),
+        } = features::trial_features(source);
+        let first_regressor = if inputs.is_empty() {
+            Vec::new()
+        } else {
+            let (a0, b0) = (&source.steps[0].finger, &source.steps[0].object);
+            let mut i = [0.0; INPUT_DIM];
+            i[..6].copy_from_slice(&trial.motor_command);
+            i[6..12].copy_from_slice(a0);
+            i[12..].copy_from_slice(b0);
+            scaling.input.apply_in_place(&mut i);
+            let st = scaling.state.apply(b0);
+            let mut o = [0.0; OUTPUT_DIM];
+            scaling.output.apply_in_place(&mut o);
+            let da = finger_step(scaling, a0, &source.steps[1].finger);
+            decode::regressor(&i, &st, &o, &da).to_vec()
         };
+        // Event e is t = e + 1.
+        let finger_steps = (0..inputs.len() / INPUT_DIM)
+            .map(|e| {
+                finger_step(
+                    scaling,
+                    &trial.steps[e + 1].finger,
+                    &trial.steps[e + 2].finger,
+                )
+            })
+            .collect();
         scaling.input.apply_in_place(&mut inputs);
         scaling.state.apply_in_place(&mut states);
         scaling.output.apply_in_place(&mut outputs);
@@ -207,6 +269,8 @@ impl Prepared {
             states,
             outputs,
             concepts,
+            finger_steps,
+            first_regressor,
             behavior,
         }
     }
@@ -214,6 +278,12 @@ impl Prepared {
     pub fn events(&self) -> usize {
         self.inputs.len() / INPUT_DIM
     }
+}
+
+/// δa(t) = a(t+1) − a(t) of the positions, scaled like the output's positions (the finger's
+/// own step; no mean removed).
+pub(crate) fn finger_step(scaling: &FeatureScaling, a: &Pose, next: &Pose) -> [f64; 3] {
+    std::array::from_fn(|k| (next[k] - a[k]) * scaling.output.scale[k])
 }
 
 /// The [a(t) b(t)] vectors Γ measures, normalised like the inputs (finger) and states.
@@ -267,6 +337,8 @@ pub struct RegionMachines {
     pub trajectory: Machine,
     pub concept: Machine,
     pub local_maps: Option<LocalMaps>,
+    /// The motor commands of the trials the machines were extracted from.
+    pub motors: Vec<Pose>,
 }
 
 /// What a region owns.
@@ -284,6 +356,10 @@ pub struct RegionModel {
     /// Local linear maps of the output per input node (refitted with the machines).
     #[serde(default)]
     pub local_maps: Option<LocalMaps>,
+    /// The motor commands of the trials the machines were extracted from: where in the action
+    /// space the model has data ([`Learner::predicting_region`]).
+    #[serde(default)]
+    pub motors: Vec<Pose>,
     /// The machines no longer reflect the quantizers and trials.
     pub stale: bool,
     /// Bumped each time the machines are rebuilt.
@@ -297,6 +373,15 @@ pub struct RegionModel {
 }
 
 impl RegionModel {
+    /// Whether the region has current machines to predict with.
+    pub fn predicts(&self) -> bool {
+        !self.stale
+            && self.input_quantizer.is_some()
+            && self.output_quantizer.is_some()
+            && self.trajectory.is_some()
+            && self.concept.is_some()
+    }
+
     pub fn reward(&self) -> Option<f64> {
         self.rewards.last().map(|r| r.norm_error_l)
     }
@@ -485,6 +570,14 @@ impl Learner {
     /// they were prepared with), for experiments.
     pub fn set_filter(&mut self, filter: FilterParams) {
         self.params.filter = filter;
+    }
+    /// Changes how behaviours are decoded, for experiments.
+    pub fn set_concept_decoding(&mut self, c: ConceptDecoding) {
+        self.params.concept_decoding = c;
+    }
+    /// Changes which leaf answers predictions, for experiments.
+    pub fn set_region_choice(&mut self, choice: RegionChoice) {
+        self.params.region_choice = choice;
     }
     pub fn scaling(&self) -> Option<&FeatureScaling> {
         self.scaling.as_ref()
@@ -850,8 +943,10 @@ impl Learner {
         };
         let mut trajectory = Vec::with_capacity(model.trials.len());
         let mut concept = Vec::with_capacity(model.trials.len());
+        let mut motors = Vec::with_capacity(model.trials.len());
         for &k in &model.trials {
             let p = self.prepared(region, k)?;
+            motors.push(p.motor);
             let events = p.events();
             if events == 0 {
                 continue;
@@ -885,6 +980,7 @@ impl Learner {
             trajectory: traj.machine,
             concept: conc.machine,
             local_maps: maps,
+            motors,
         }))
     }
 
@@ -898,6 +994,7 @@ impl Learner {
         model.trajectory = Some(m.trajectory);
         model.concept = Some(m.concept);
         model.local_maps = m.local_maps;
+        model.motors = m.motors;
         model.stale = false;
         model.version += 1;
     }
@@ -920,6 +1017,11 @@ impl Learner {
             .iter()
             .map(|&k| self.prepared(region, k))
             .collect::<Result<Vec<_>, _>>()?;
+        // Every event t = 1..n−1, and the first step t = 0 as a long-term prediction poses it.
+        let firsts = prepared.iter().filter_map(|p| {
+            let z: [f64; decode::REGRESSOR_DIM] = p.first_regressor.as_slice().try_into().ok()?;
+            Some((z, &p.outputs[..OUTPUT_DIM]))
+        });
         let events: Vec<([f64; decode::REGRESSOR_DIM], &[f64])> = prepared
             .iter()
             .flat_map(|p| {
@@ -928,10 +1030,20 @@ impl Learner {
                         &p.inputs[e * INPUT_DIM..(e + 1) * INPUT_DIM],
                         &p.states[e * STATE_DIM..(e + 1) * STATE_DIM],
                         &p.outputs[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM],
+                        &p.finger_steps.get(e).copied().unwrap_or([0.0; 3]),
                     );
                     (z, &p.outputs[(e + 1) * OUTPUT_DIM..(e + 2) * OUTPUT_DIM])
                 })
             })
+            .chain(
+                if self.params.local_maps.first_steps {
+                    Some(firsts)
+                } else {
+                    None
+                }
+                .into_iter()
+                .flatten(),
+            )
             .collect();
         Ok(LocalMaps::fit(
             q_in,
@@ -949,7 +1061,14 @@ impl Learner {
                 Some(q) => self.fit_local_maps(r, q)?,
                 None => None,
             };
-            Arc::make_mut(&mut self.regions[r]).local_maps = maps;
+            let motors = self.regions[r]
+                .trials
+                .iter()
+                .map(|&k| self.prepared(r, k).map(|p| p.motor))
+                .collect::<Result<Vec<_>, _>>()?;
+            let model = Arc::make_mut(&mut self.regions[r]);
+            model.local_maps = maps;
+            model.motors = motors;
             self.changed.insert(r);
         }
         Ok(())
@@ -1041,6 +1160,52 @@ impl Learner {
                 self.learnt,
                 &policy.progress,
             ),
+        }
+    }
+
+    /// The leaf whose model predicts for motor command `m`: among the leaves with current
+    /// machines, the one that learnt from the trial whose motor command is nearest to `m` (in
+    /// the normalised input space the quantizers see), found with the region tree as a k-d tree
+    /// (its cuts are axis-aligned). The leaf `m` routes to can hold no trial near `m` — its box
+    /// of the motor space reaches beyond its trials, e.g. over a start pose it never saw — and
+    /// its quantizers then place the query among unrelated events. When no leaf has a model
+    /// (or the models predate the stored motor commands) this is the routed leaf.
+    pub fn predicting_region(&self, m: &Pose) -> RegionId {
+        let routed = self.tree.route(m);
+        let Some(scaling) = &self.scaling else {
+            return routed;
+        };
+        let scale = &scaling.input.scale[..6];
+        let mut best = (f64::INFINITY, routed);
+        self.nearest_data(0, m, scale, &mut best);
+        best.1
+    }
+
+    fn nearest_data(&self, id: RegionId, m: &Pose, scale: &[f64], best: &mut (f64, RegionId)) {
+        let Some(region) = self.tree.region(id) else {
+            return;
+        };
+        match &region.split {
+            None => {
+                let model = &self.regions[id];
+                if !model.predicts() {
+                    return;
+                }
+                for q in &model.motors {
+                    let d: f64 = (0..6).map(|k| ((q[k] - m[k]) * scale[k]).powi(2)).sum();
+                    if d < best.0 {
+                        *best = (d, id);
+                    }
+                }
+            }
+            Some((split, children)) => {
+                let side = split.side(m);
+                self.nearest_data(children[side], m, scale, best);
+                let gap = (m[split.component] - split.value) * scale[split.component];
+                if gap * gap < best.0 {
+                    self.nearest_data(children[1 - side], m, scale, best);
+                }
+            }
         }
     }
 

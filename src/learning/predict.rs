@@ -26,13 +26,15 @@
 use serde::{Deserialize, Serialize};
 
 use super::decode::{self, LocalMaps, REGRESSOR_DIM};
-use super::learner::{CONCEPT_SYMBOLS, Decoding, Learner, RegionModel};
+use super::learner::{
+    CONCEPT_SYMBOLS, ConceptDecoding, Decoding, Learner, RegionChoice, RegionModel, finger_step,
+};
 use super::regions::RegionId;
-use crate::features::{FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
+use crate::features::{self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
 use crate::geometry::{apply_motion, motion};
 use crate::quantize::RobustGng;
 use crate::ssm::{Machine, StateDist, StepPrediction};
-use crate::trial::{Behavior, Pose, Step};
+use crate::trial::{Behavior, Pose, Step, Trial};
 
 /// Why a prediction could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -133,7 +135,10 @@ fn model<'a>(
     motor: &Pose,
 ) -> Result<(Model<'a>, &'a FeatureScaling), PredictError> {
     let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
-    let region = l.tree().route(motor);
+    let region = match l.params().region_choice {
+        RegionChoice::Routed => l.tree().route(motor),
+        RegionChoice::NearestData => l.predicting_region(motor),
+    };
     let m: &RegionModel = l.region(region).ok_or(PredictError::NoModel { region })?;
     // Stale machines were extracted with the quantizers as they were: their input and output
     // symbols need not mean the same (or even exist) in the refitted quantizers.
@@ -205,6 +210,7 @@ fn step_context(
     q_in: &RobustGng,
     motor: &Pose,
     finger: &Pose,
+    next_finger: &Pose,
     prev_object: &Pose,
     object: &Pose,
 ) -> StepContext {
@@ -212,10 +218,18 @@ fn step_context(
     let s = normalised_state(scaling, object);
     let mut o = motion(prev_object, object);
     scaling.output.apply_in_place(&mut o);
+    let da = finger_step(scaling, finger, next_finger);
     StepContext {
         x: q_in.quantize(&i),
-        z: decode::regressor(&i, &s, &o),
+        z: decode::regressor(&i, &s, &o, &da),
     }
+}
+
+/// a(t+1) when it is not given: the finger's last step repeated (its path is straight).
+fn extrapolated_finger(steps: &[Step]) -> Pose {
+    let t = steps.len() - 1;
+    let (a, b) = (&steps[t].finger, &steps[t - 1].finger);
+    std::array::from_fn(|k| if k < 3 { 2.0 * a[k] - b[k] } else { a[k] })
 }
 
 /// Refuses an observed history that cannot be predicted from: fewer than two steps (b(t−1)
@@ -392,6 +406,7 @@ fn filtered_history(
             m.q_in,
             motor,
             &out[t - 1].finger,
+            &out[t].finger,
             &out[t - 2].object,
             &out[t - 1].object,
         );
@@ -428,29 +443,61 @@ fn filtered_history(
 
 impl Learner {
     /// One-step prediction after the observed `steps` (at least two: b(t−1) and b(t)).
+    /// The finger's next pose a(t+1) is taken as its last step repeated.
     pub fn predict_step(&self, motor: &Pose, steps: &[Step]) -> Result<StepForecast, PredictError> {
-        self.predict_step_with(motor, steps, self.params().decoding, Anchoring::default())
+        self.predict_step_with(
+            motor,
+            steps,
+            None,
+            self.params().decoding,
+            Anchoring::default(),
+        )
+    }
+
+    /// [`Self::predict_step`] with the finger's next pose a(t+1) when the controller knows it
+    /// (the local maps regress on the finger's step a(t+1) − a(t)).
+    pub fn predict_step_next(
+        &self,
+        motor: &Pose,
+        steps: &[Step],
+        next_finger: Option<&Pose>,
+    ) -> Result<StepForecast, PredictError> {
+        self.predict_step_with(
+            motor,
+            steps,
+            next_finger,
+            self.params().decoding,
+            Anchoring::default(),
+        )
     }
 
     pub fn predict_step_with(
         &self,
         motor: &Pose,
         steps: &[Step],
+        next_finger: Option<&Pose>,
         decoding: Decoding,
         anchoring: Anchoring,
     ) -> Result<StepForecast, PredictError> {
         check_history(motor, steps)?;
+        if let Some(a) = next_finger {
+            check_pose("next_finger", a)?;
+        }
         let (m, scaling) = model(self, motor)?;
         let filtered = filtered_history(self, &m, scaling, motor, steps);
         let steps = filtered.as_deref().unwrap_or(steps);
         let t = steps.len() - 1;
         let (x, s) = last_input(scaling, &m, motor, steps);
         let current = steps[t].object;
+        let next_finger = next_finger
+            .copied()
+            .unwrap_or_else(|| extrapolated_finger(steps));
         let ctx = step_context(
             scaling,
             m.q_in,
             motor,
             &steps[t].finger,
+            &next_finger,
             &steps[t - 1].object,
             &current,
         );
@@ -572,8 +619,8 @@ impl Learner {
         let mut current = *initial_object;
         let mut d = m.trajectory.start(&normalised_state(scaling, &current));
         let mut reanchored = 0;
-        for a in &finger[..finger.len() - 1] {
-            let ctx = step_context(scaling, m.q_in, motor, a, &prev, &current);
+        for (k, a) in finger[..finger.len() - 1].iter().enumerate() {
+            let ctx = step_context(scaling, m.q_in, motor, a, &finger[k + 1], &prev, &current);
             let x = ctx.x;
             inputs.push(x);
             let s = normalised_state(scaling, &current);
@@ -611,34 +658,30 @@ impl Learner {
     ) -> Result<ConceptForecast, PredictError> {
         let traj = self.predict_trajectory(motor, initial_object, finger)?;
         let (m, scaling) = model(self, motor)?;
-        let mut d = m.concept.start(&normalised_state(scaling, initial_object));
-        let mut probabilities = [0.0; 3];
-        let mut concepts = Vec::with_capacity(traj.inputs.len());
-        for (t, &x) in traj.inputs.iter().enumerate() {
-            let s = normalised_state(scaling, &traj.objects[t]);
-            let (pred, _) = step_or_reanchor(m.concept, &d, &s, x);
-            match pred {
-                Some(p) => {
-                    for &(y, py) in &p.outputs {
-                        probabilities[y / SYMBOLS.len()] += py;
-                    }
-                    concepts.push(argmax(&p.outputs));
-                    d = p.next;
-                }
-                None => {
-                    concepts.push(still_concept());
-                    probabilities[Behavior::Sliding.index()] += 1.0;
-                }
+        let states: Vec<[f64; STATE_DIM]> = traj
+            .objects
+            .iter()
+            .map(|b| normalised_state(scaling, b))
+            .collect();
+        let (behavior, probabilities, concepts) = match self.params().concept_decoding {
+            ConceptDecoding::MeanMarginal => mean_marginal(m.concept, &states, &traj.inputs),
+            ConceptDecoding::MostLikelyBehavior => {
+                let predicted = Trial {
+                    motor_command: *motor,
+                    action: None,
+                    steps: traj
+                        .objects
+                        .iter()
+                        .zip(finger)
+                        .map(|(&object, &finger)| Step { finger, object })
+                        .collect(),
+                    behavior: None,
+                    symbols: None,
+                };
+                let motions = features::motion_symbols(&predicted, &self.params().labels);
+                most_likely_behavior(m.concept, &states, &traj.inputs, &motions)
             }
-        }
-        let total: f64 = probabilities.iter().sum();
-        if total > 0.0 {
-            probabilities.iter_mut().for_each(|p| *p /= total);
-        }
-        let behavior = Behavior::ALL
-            .into_iter()
-            .max_by(|a, b| probabilities[a.index()].total_cmp(&probabilities[b.index()]))
-            .unwrap_or(Behavior::Sliding);
+        };
         Ok(ConceptForecast {
             behavior,
             probabilities,
@@ -651,6 +694,91 @@ impl Learner {
             model_version: m.version,
         })
     }
+}
+
+/// The behaviour whose probabilities are the largest.
+fn most_probable(probabilities: &[f64; 3]) -> Behavior {
+    Behavior::ALL
+        .into_iter()
+        .max_by(|a, b| probabilities[a.index()].total_cmp(&probabilities[b.index()]))
+        .unwrap_or(Behavior::Sliding)
+}
+
+/// The mean over steps of each step's marginal behaviour probabilities, and each step's most
+/// probable concept.
+fn mean_marginal(
+    machine: &Machine,
+    states: &[[f64; STATE_DIM]],
+    inputs: &[usize],
+) -> (Behavior, [f64; 3], Vec<usize>) {
+    let mut d = machine.start(&states[0]);
+    let mut probabilities = [0.0; 3];
+    let mut concepts = Vec::with_capacity(inputs.len());
+    for (t, &x) in inputs.iter().enumerate() {
+        let (pred, _) = step_or_reanchor(machine, &d, &states[t], x);
+        match pred {
+            Some(p) => {
+                for &(y, py) in &p.outputs {
+                    probabilities[y / SYMBOLS.len()] += py;
+                }
+                concepts.push(argmax(&p.outputs));
+                d = p.next;
+            }
+            None => {
+                concepts.push(still_concept());
+                probabilities[Behavior::Sliding.index()] += 1.0;
+            }
+        }
+    }
+    let total: f64 = probabilities.iter().sum();
+    if total > 0.0 {
+        probabilities.iter_mut().for_each(|p| *p /= total);
+    }
+    (most_probable(&probabilities), probabilities, concepts)
+}
+
+/// Floor of a step's probability, so that one event the machine never saw does not rule a
+/// behaviour out.
+const MODE_FLOOR: f64 = 1e-3;
+
+/// The behaviour of a whole push as one mode, read with the motions the trajectory predicts.
+/// A trial has one behaviour B, and the motion symbol m(t) of each predicted step is known from
+/// the long-term prediction (labelled as trials are, [`features::motion_symbols`]); the concept
+/// machine is parsed once per behaviour, each step conditioned on having emitted the concept
+/// (B, m(t)), and scores B by the per-step geometric mean of those emission probabilities
+/// (floored at [`MODE_FLOOR`]): the probabilities are these, normalised. The per-step concepts
+/// are (B, m(t)) of the winning behaviour, so they name the predicted motions by construction.
+fn most_likely_behavior(
+    machine: &Machine,
+    states: &[[f64; STATE_DIM]],
+    inputs: &[usize],
+    motions: &[f64],
+) -> (Behavior, [f64; 3], Vec<usize>) {
+    let mut log_p = [0.0f64; 3];
+    for b in Behavior::ALL {
+        let bi = b.index();
+        let mut d = machine.start(&states[0]);
+        for (t, &x) in inputs.iter().enumerate() {
+            let y = features::concept_symbol(b, motions.get(t).copied().unwrap_or(0.0));
+            let (pred, _) = step_or_reanchor(machine, &d, &states[t], x);
+            let Some(p) = pred else {
+                continue;
+            };
+            log_p[bi] += p.output_prob(y).max(MODE_FLOOR).ln();
+            let next = machine.observe(&d, x, y);
+            d = if next.is_empty() { p.next } else { next };
+        }
+    }
+    let steps = inputs.len().max(1) as f64;
+    let max = log_p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut probabilities = log_p.map(|l| ((l - max) / steps).exp());
+    let total: f64 = probabilities.iter().sum();
+    probabilities.iter_mut().for_each(|p| *p /= total);
+    let behavior = most_probable(&probabilities);
+    let concepts = (0..inputs.len())
+        .map(|t| features::concept_symbol(behavior, motions.get(t).copied().unwrap_or(0.0)))
+        .collect();
+    (behavior, probabilities, concepts)
 }
 
 fn argmax(outputs: &[(usize, f64)]) -> usize {
@@ -669,6 +797,7 @@ fn still_concept() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learning::decode::LocalMapParams;
     use crate::learning::learner::LearnerParams;
     use crate::learning::testdata::{STEPS, sliding, speed};
 
@@ -705,18 +834,21 @@ mod tests {
         assert_eq!(traj.objects.len(), STEPS);
         assert_eq!(traj.objects[0], b0);
         // Eq. 39: the first step takes b(0) for b(−1); it is the one-step prediction from the
-        // history [b(0), b(0)] with the finger at a(0).
+        // history [b(0), b(0)] with the finger at a(0) and its next pose a(1).
         let first = l
-            .predict_step(
+            .predict_step_next(
                 &t.motor_command,
                 &history(&[b0, b0], &[finger[0], finger[0]]),
+                Some(&finger[1]),
             )
             .unwrap();
         assert_eq!(traj.objects[1], first.object);
         // Eq. 38: every later step is the one-step prediction from the *predicted* poses.
         for k in 1..STEPS - 1 {
             let steps = history(&traj.objects[k - 1..=k], &finger[k - 1..=k]);
-            let p = l.predict_step(&t.motor_command, &steps).unwrap();
+            let p = l
+                .predict_step_next(&t.motor_command, &steps, Some(&finger[k + 1]))
+                .unwrap();
             assert_eq!(traj.objects[k + 1], p.object, "step {k}");
         }
         // And it tracks the truth: the object ends where the push took it.
@@ -739,7 +871,7 @@ mod tests {
                     (Decoding::OutputPrototypes, &mut err_proto),
                 ] {
                     let f = l
-                        .predict_step_with(&t.motor_command, steps, d, Anchoring::default())
+                        .predict_step_with(&t.motor_command, steps, None, d, Anchoring::default())
                         .unwrap();
                     *acc += (f.object[0] - truth).abs();
                 }
@@ -761,6 +893,7 @@ mod tests {
             m.q_in,
             &t.motor_command,
             &t.steps[10].finger,
+            &t.steps[11].finger,
             &t.steps[9].object,
             &current,
         );
@@ -811,5 +944,210 @@ mod tests {
             "{} vs {truth}",
             got[0]
         );
+    }
+
+    /// A learner of `n` trials made by `make`, with the given local-map parameters.
+    fn trained_with(n: usize, make: fn(usize) -> Trial, maps: LocalMapParams) -> Learner {
+        let mut l = Learner::new(LearnerParams {
+            phi: 1000,
+            local_maps: maps,
+            ..LearnerParams::default()
+        });
+        for k in 0..n {
+            l.learn(make(k)).unwrap();
+        }
+        l.rebuild_stale().unwrap();
+        l
+    }
+
+    /// A push whose object first settles: it sinks 0.5 mm between b(0) and b(1) (as a
+    /// simulated object settles on the table), then behaves as in [`sliding`].
+    fn settling(k: usize) -> Trial {
+        let mut t = sliding(k);
+        t.steps[0].object[2] += 5e-4;
+        t
+    }
+
+    #[test]
+    fn the_first_step_of_a_rollout_is_learnt_as_eq_39_poses_it() {
+        // The first long-term step has no observed b(−1): b(0) stands in, so o(−1) reads 0.
+        // Events of Def. 6 (t ≥ 1, o(t−1) observed) never show the settling with o(t−1) = 0;
+        // fitting the maps on the first steps as well is what makes the rollout start right.
+        let err = |first_steps: bool| {
+            let l = trained_with(
+                20,
+                settling,
+                LocalMapParams {
+                    first_steps,
+                    ..LocalMapParams::default()
+                },
+            );
+            let mut e = 0.0;
+            // Pushes like trials 0..6 (the 140th trial repeats the first): each has its twin
+            // among the training trials, so only the first step's event can be missing.
+            for k in 140..146 {
+                let t = settling(k);
+                let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+                let traj = l
+                    .predict_trajectory(&t.motor_command, &t.steps[0].object, &finger)
+                    .unwrap();
+                e += (traj.objects[1][2] - t.steps[1].object[2]).abs();
+            }
+            e / 6.0
+        };
+        let (with, without) = (err(true), err(false));
+        assert!(
+            without > 2e-4,
+            "{without} m: the settling is missed without them"
+        );
+        assert!(with < 0.1 * without, "{with} vs {without} m");
+    }
+
+    #[test]
+    fn the_predicting_region_holds_the_nearest_trial() {
+        // Several regions (φ = 4), then queries anywhere: the answering leaf is the one whose
+        // trials hold the motor command nearest to the query (brute force over all leaves, in
+        // the normalised input metric), not merely the leaf the query routes to.
+        let mut l = Learner::new(LearnerParams {
+            phi: 4,
+            ..LearnerParams::default()
+        });
+        for k in 0..24 {
+            l.learn(sliding(k)).unwrap();
+            l.rebuild_stale().unwrap();
+        }
+        assert!(l.leaves().len() >= 3, "{} leaves", l.leaves().len());
+        let scale = l.scaling().unwrap().input.scale[..6].to_vec();
+        let dist = |a: &Pose, b: &Pose| -> f64 {
+            (0..6).map(|k| ((a[k] - b[k]) * scale[k]).powi(2)).sum()
+        };
+        let mut differs = 0;
+        for q in 0..200 {
+            let f = q as f64 / 200.0;
+            let m: Pose = [
+                -0.03 + 0.25 * f,
+                0.07 * ((q * 7) % 13) as f64 / 13.0,
+                0.01,
+                0.0,
+                0.0,
+                0.0,
+            ];
+            let best = l
+                .leaves()
+                .into_iter()
+                .filter(|&r| l.region(r).unwrap().predicts())
+                .flat_map(|r| l.region(r).unwrap().motors.iter().map(move |p| (r, p)))
+                .min_by(|a, b| dist(a.1, &m).total_cmp(&dist(b.1, &m)))
+                .unwrap();
+            let chosen = l.predicting_region(&m);
+            let nearest_in_chosen = l
+                .region(chosen)
+                .unwrap()
+                .motors
+                .iter()
+                .map(|p| dist(p, &m))
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                (nearest_in_chosen - dist(best.1, &m)).abs() < 1e-12,
+                "query {q}: leaf {chosen} against {}",
+                best.0
+            );
+            differs += usize::from(chosen != l.tree().route(&m));
+        }
+        // Boxes of the motor space reach beyond their trials: some queries are answered elsewhere.
+        assert!(differs > 0);
+        // A trial's own motor command is answered by the leaf that learnt it.
+        for k in 0..24 {
+            let m = sliding(k).motor_command;
+            let r = l.predicting_region(&m);
+            assert!(l.region(r).unwrap().motors.contains(&m), "trial {k}");
+        }
+    }
+
+    #[test]
+    fn one_step_beats_both_baselines_most_where_the_object_starts_moving() {
+        // Persistence predicts b(t), constant velocity b(t) ⊕ o(t−1). At the contact the object
+        // starts to move: persistence and constant velocity both miss the whole first motion;
+        // the local maps know from the finger's pose (and its next step) when it comes. (On
+        // these pushes, at constant speed once moving, constant velocity is exact elsewhere.)
+        let l = trained(20);
+        let (mut ours, mut persist) = (0.0, 0.0);
+        let (mut ours_onset, mut velocity_onset) = (0.0, 0.0);
+        for k in 20..26 {
+            let t = sliding(k);
+            let x: Vec<f64> = t.steps.iter().map(|s| s.object[0]).collect();
+            for end in 2..STEPS {
+                let steps = &t.steps[..end];
+                let truth = x[end];
+                let f = l
+                    .predict_step_next(&t.motor_command, steps, Some(&t.steps[end].finger))
+                    .unwrap();
+                let e = (f.object[0] - truth).abs();
+                let cv = (2.0 * x[end - 1] - x[end - 2] - truth).abs();
+                ours += e;
+                persist += (x[end - 1] - truth).abs();
+                // The onset: at rest before, moving after.
+                if x[end - 1] == x[end - 2] && truth > x[end - 1] {
+                    ours_onset += e;
+                    velocity_onset += cv;
+                }
+            }
+        }
+        assert!(velocity_onset > 0.0, "the validation pushes have an onset");
+        assert!(ours < 0.2 * persist, "{ours} vs persistence {persist}");
+        assert!(
+            ours_onset < 0.5 * velocity_onset,
+            "{ours_onset} vs {velocity_onset}"
+        );
+    }
+
+    #[test]
+    fn concepts_line_up_with_the_motions_they_name() {
+        // predict_concept's symbol t names the motion from b(t) to b(t+1) (as the labels do):
+        // "not moving" while the finger approaches, "forwards" once it pushes; the behaviour is
+        // the trials' (sliding). Pushes with one onset (same start and speed, other lateral
+        // offsets).
+        let same = |k: usize| sliding(20 * k);
+        let mut l = Learner::new(LearnerParams {
+            phi: 1000,
+            ..LearnerParams::default()
+        });
+        for k in 0..14 {
+            l.learn(same(k)).unwrap();
+        }
+        l.rebuild_stale().unwrap();
+        let labels = l.params().labels.clone();
+        for decoding in [
+            ConceptDecoding::MeanMarginal,
+            ConceptDecoding::MostLikelyBehavior,
+        ] {
+            l.set_concept_decoding(decoding);
+            let mut wrong = 0;
+            for k in 14..20 {
+                let t = same(k);
+                let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+                let c = l
+                    .predict_concept(&t.motor_command, &t.steps[0].object, &finger)
+                    .unwrap();
+                assert_eq!(c.behavior, Behavior::Sliding, "{decoding:?}");
+                assert!(c.probabilities[Behavior::Sliding.index()] > 0.9);
+                assert_eq!(c.concepts.len(), STEPS - 1);
+                assert_eq!(c.symbols.len(), STEPS - 1);
+                let truth = features::motion_symbols(&t, &labels);
+                let w = c.symbols.iter().zip(&truth).filter(|(a, b)| a != b).count();
+                if decoding == ConceptDecoding::MostLikelyBehavior {
+                    // Read off the predicted trajectory: right but for the onset step.
+                    assert!(w <= 2, "trial {k}: {:?} vs {:?}", c.symbols, truth);
+                }
+                wrong += w;
+            }
+            // The machine's own symbols: its input nodes are coarser than a step near the
+            // contact, so the onset may be off by a few steps, not the rest.
+            assert!(
+                wrong <= 6 * 4,
+                "{decoding:?}: {wrong} of {} wrong",
+                6 * (STEPS - 1)
+            );
+        }
     }
 }

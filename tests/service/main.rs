@@ -12,4 +12,5 @@ mod fuzz_api;
 mod http;
 mod learning;
 mod load_check;
+mod predictions_check;
 mod rate_limits;
