@@ -64,6 +64,14 @@ pub struct ValidationView {
     pub persistence_step: f64,
     pub nrmse_long: f64,
     pub persistence_long: f64,
+    /// Constant velocity's one-step NRMSE.
+    pub velocity_step: Option<f64>,
+    /// The k-NN (k = 10) one-step reference, fitted on the scene's newest 500 trials before
+    /// this one (a yardstick; the service predicts with its machines).
+    pub knn_step: Option<f64>,
+    /// The nearest-action long-term reference (the trajectory of the trial with the nearest
+    /// finger start and motor command), fitted likewise.
+    pub nearest_action_long: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
@@ -175,6 +183,9 @@ pub async fn history(
                 persistence_step: v.persistence_step,
                 nrmse_long: v.nrmse_long,
                 persistence_long: v.persistence_long,
+                velocity_step: v.velocity_step,
+                knn_step: v.knn_step,
+                nearest_action_long: v.nearest_action_long,
             })
             .collect();
     }

@@ -197,6 +197,30 @@ impl Store {
         rows.iter().map(trial_from_row).collect()
     }
 
+    /// The newest `limit` trials of a scene with an id below `before`, in id order.
+    pub async fn trials_before(
+        &self,
+        scene_id: i64,
+        before: i64,
+        limit: i64,
+    ) -> Result<Vec<StoredTrial>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT id, scene_id, region, created_ms, body FROM trials
+             WHERE scene_id = ? AND id < ? ORDER BY id DESC LIMIT ?",
+        )
+        .bind(scene_id)
+        .bind(before)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut out = rows
+            .iter()
+            .map(trial_from_row)
+            .collect::<Result<Vec<_>, _>>()?;
+        out.reverse();
+        Ok(out)
+    }
+
     /// The trials with the given ids (any scene), in id order; missing ids are skipped.
     pub async fn trials_by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, StoreError> {
         let mut out = Vec::with_capacity(ids.len());

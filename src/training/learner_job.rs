@@ -32,10 +32,11 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::references::{RECENT_TRIALS, RecentReferences};
 use super::{
     JobError, JobInput, JobOutput, Models, StoredModel, TrainedModel, TrainingJob, TrialSource,
 };
-use crate::learning::evaluate::evaluate;
+use crate::learning::evaluate::{EvalOptions, References, evaluate_with};
 use crate::learning::learner::{
     Learner, LearnerHead, LearnerParams, RegionModel, TrialKey, compact,
 };
@@ -74,16 +75,27 @@ pub struct ValidationPoint {
     pub persistence_long: f64,
     /// Share of the long-term prediction's steps that were re-anchored.
     pub reanchor_rate: f64,
+    /// Constant velocity's one-step NRMSE (b(t) ⊕ o(t−1)).
+    #[serde(default)]
+    pub velocity_step: Option<f64>,
+    /// The k-NN one-step and the nearest-action long-term references, fitted on the scene's
+    /// newest trials before this one ([`RecentReferences`]); none before there are enough.
+    #[serde(default)]
+    pub knn_step: Option<f64>,
+    #[serde(default)]
+    pub nearest_action_long: Option<f64>,
 }
 
 /// What the service publishes for a scene.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct SceneModel {
     pub learner: Learner,
     /// Compacted past the learner's `history_cap`.
     pub validation: Vec<ValidationPoint>,
     /// The stored version of each region's row.
     pub region_versions: BTreeMap<usize, i64>,
+    /// The yardsticks validation is compared with (not stored).
+    pub references: RecentReferences,
 }
 
 /// The head row.
@@ -99,6 +111,7 @@ impl SceneModel {
             learner: Learner::new(params),
             validation: Vec::new(),
             region_versions: BTreeMap::new(),
+            references: RecentReferences::default(),
         }
     }
 
@@ -150,6 +163,7 @@ impl SceneModel {
             learner: Learner::from_parts(head_row.learner, regions),
             validation: head_row.validation,
             region_versions,
+            references: RecentReferences::default(),
         })
     }
 
@@ -158,9 +172,22 @@ impl SceneModel {
         models.scene(scene_id).map(|s| s.model.as_ref())
     }
 
-    /// The errors of this model's predictions of `trial`, if it can predict it.
-    fn validation_point(&self, trial: &Trial) -> Option<ValidationPoint> {
-        let ev = evaluate(&self.learner, std::slice::from_ref(trial)).ok()?;
+    /// The errors of this model's predictions of `trial`, if it can predict it, and of the
+    /// references (fitted on the trials before it) on the same steps.
+    fn validation_point(
+        &self,
+        trial: &Trial,
+        references: Option<&References>,
+    ) -> Option<ValidationPoint> {
+        let ev = evaluate_with(
+            &self.learner,
+            std::slice::from_ref(trial),
+            &EvalOptions {
+                references,
+                ..EvalOptions::default()
+            },
+        )
+        .ok()?;
         if ev.skipped > 0 || ev.step.steps() == 0 || ev.long_steps == 0 {
             return None;
         }
@@ -171,6 +198,9 @@ impl SceneModel {
             nrmse_long: ev.long.nrmse(),
             persistence_long: ev.persistence_long.nrmse(),
             reanchor_rate: ev.reanchored as f64 / ev.long_steps as f64,
+            velocity_step: Some(ev.velocity_step.nrmse()),
+            knn_step: references.map(|_| ev.knn_step.nrmse()),
+            nearest_action_long: references.map(|_| ev.nearest_action_long.nrmse()),
         })
     }
 
@@ -307,9 +337,20 @@ impl TrainingJob for LearnerJob {
         let clock = std::time::Instant::now();
         // Validated against the model the service was serving when the trials arrived, not
         // the one half-way through this batch (whose machines are stale).
+        // After a start the yardsticks are refilled from the trials stored before this batch.
+        if model.references.is_empty()
+            && model.learner.trials_learnt() > 0
+            && let (Some(first), Some(scaling)) = (input.trials.first(), model.learner.scaling())
+        {
+            let recent = source.before(first.id, RECENT_TRIALS as i64)?;
+            model
+                .references
+                .extend(recent.into_iter().map(|t| t.trial), scaling);
+        }
         if let Some(p) = published {
+            let references = model.references.fitted();
             let points = par_map(&input.trials, self.threads(), |t| {
-                p.validation_point(&t.trial)
+                p.validation_point(&t.trial, references)
             });
             model.validation.extend(points.into_iter().flatten());
             compact(&mut model.validation, model.learner.params().history_cap);
@@ -344,8 +385,13 @@ impl TrainingJob for LearnerJob {
                 // a region is touched again.
                 model.learner.drop_resident();
             }
+            model.references = RecentReferences::default();
         } else {
+            let arrived: Vec<Trial> = input.trials.iter().map(|t| t.trial.clone()).collect();
             learn(&mut model, input.trials)?;
+            if let Some(scaling) = model.learner.scaling().cloned() {
+                model.references.extend(arrived, &scaling);
+            }
         }
         if retrain {
             model.learner.mark_all_stale();

@@ -34,6 +34,7 @@ use crate::store::{
 };
 
 pub mod learner_job;
+pub mod references;
 pub mod snapshot;
 
 pub use learner_job::{LearnerJob, SceneModel};
@@ -70,6 +71,8 @@ pub trait TrialSource: Send + Sync {
     /// For a rebuild: up to `limit` trials with id > `after` that the batch's queue covers,
     /// in id order.
     fn queued_page(&self, after: i64, limit: i64) -> Result<Vec<StoredTrial>, JobError>;
+    /// The newest `limit` trials of the scene with an id below `before`, in id order.
+    fn before(&self, before: i64, limit: i64) -> Result<Vec<StoredTrial>, JobError>;
 }
 
 /// A [`TrialSource`] over the store, blocking on the runtime it was made on.
@@ -92,6 +95,12 @@ impl TrialSource for StoreSource {
             after,
             limit,
         ))?)
+    }
+
+    fn before(&self, before: i64, limit: i64) -> Result<Vec<StoredTrial>, JobError> {
+        Ok(self
+            .runtime
+            .block_on(self.store.trials_before(self.scene_id, before, limit))?)
     }
 }
 

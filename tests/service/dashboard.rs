@@ -257,8 +257,10 @@ fn fixture_history() -> Value {
         };
         actions.push(json!({"trial": t, "region": region, "mode": mode}));
         if t > 10 {
+            // The references appear only after trial 60 (an older service reported none).
+            let knn = if t > 60 { json!(0.05) } else { Value::Null };
             validation.push(json!({"trial": t, "nrmse_step": 0.2 / (t as f64).sqrt(),
-                                   "persistence_step": 0.09}));
+                                   "persistence_step": 0.09, "knn_step": knn}));
         }
     }
     let pts = |from: i64, to: i64, scale: f64| -> Vec<Value> {
@@ -500,8 +502,8 @@ async fn page_draws_fixture_data_in_headless_chromium() {
     assert!(freq.tag.contains("data-series=\"4\""), "{freq:?}");
     assert_eq!(
         chart(&marks, "validation").points,
-        2 * 110,
-        "running means of both series"
+        2 * 110 + 60,
+        "running means of the model, persistence and the k-NN reference where reported"
     );
     assert_eq!(chart(&marks, "training-runs").points, 8);
     let runs = &dom[dom.find("id=\"runs-table\"").unwrap()..];
@@ -828,8 +830,11 @@ async fn dashboard_of_a_learning_service_in_headless_chromium() {
     };
     assert_eq!(
         chart(&marks, "validation").points,
-        finite("nrmse_step") + finite("persistence_step"),
-        "running means of the model and of persistence"
+        finite("nrmse_step")
+            + finite("persistence_step")
+            + finite("velocity_step")
+            + finite("knn_step"),
+        "running means of the model, persistence, constant velocity and the k-NN reference"
     );
     assert_eq!(
         chart(&marks, "training-runs").points,

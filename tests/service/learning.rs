@@ -212,6 +212,19 @@ async fn learns_from_posted_trials_and_serves_predictions() {
     assert!(!history["norm_error_l"].as_array().unwrap().is_empty());
     let validation = history["validation"].as_array().unwrap();
     assert!(validation.len() >= 10, "{history}");
+    // Beside persistence, constant velocity and the references fitted on the trials before
+    // (all but the first validated batch have them), each a real NRMSE.
+    let with_refs: Vec<&Value> = validation
+        .iter()
+        .filter(|v| v["knn_step"].is_f64())
+        .collect();
+    assert!(with_refs.len() >= validation.len() / 2, "{history}");
+    for v in &with_refs {
+        for field in ["knn_step", "nearest_action_long", "velocity_step"] {
+            let x = v[field].as_f64().unwrap_or(-1.0);
+            assert!(x > 0.0 && x < 10.0, "{field}: {v}");
+        }
+    }
     // Greedy choice goes to a region that exists in the tree.
     let next: Value = svc
         .post(&format!("{SCENE}/actions/next"), &json!({"epsilon": 0.0}))

@@ -17,6 +17,9 @@
   // Charts that are not per region use colours outside the region palette.
   const MODEL_COLOR = "#2b6cb0";
   const BASELINE_COLOR = "#8a8f98";
+  // The yardsticks: what an off-the-shelf regressor does on the same trials.
+  const KNN_COLOR = "#c05621";
+  const VELOCITY_COLOR = "#6b46c1";
 
   const params = new URLSearchParams(location.search);
   const token = takeToken();
@@ -212,9 +215,13 @@
     const v = (history && history.validation) || [];
     const model = [];
     const persistence = [];
+    const knn = [];
+    const velocity = [];
     v.forEach((e, i) => {
       if (Number.isFinite(e.nrmse_step)) model.push([i + 1, e.nrmse_step]);
       if (Number.isFinite(e.persistence_step)) persistence.push([i + 1, e.persistence_step]);
+      if (Number.isFinite(e.knn_step)) knn.push([i + 1, e.knn_step]);
+      if (Number.isFinite(e.velocity_step)) velocity.push([i + 1, e.velocity_step]);
     });
     const series = [
       { label: "model (raw)", color: MODEL_COLOR, points: model, faint: true, dotsOnly: true },
@@ -222,6 +229,13 @@
       { label: `model, mean of ${WINDOW_V}`, color: MODEL_COLOR, points: runningMean(model, WINDOW_V) },
       { label: `persistence, mean of ${WINDOW_V}`, color: BASELINE_COLOR, points: runningMean(persistence, WINDOW_V), dashed: true },
     ];
+    // Drawn only once the service reports them (older histories do not).
+    if (velocity.length) {
+      series.push({ label: `constant velocity, mean of ${WINDOW_V}`, color: VELOCITY_COLOR, points: runningMean(velocity, WINDOW_V), dashed: true });
+    }
+    if (knn.length) {
+      series.push({ label: `k-NN reference (k = 10, newest 500 trials), mean of ${WINDOW_V}`, color: KNN_COLOR, points: runningMean(knn, WINDOW_V), dashed: true });
+    }
     Charts.lineChart($("chart-validation"), {
       name: "validation", series, xLabel: "trials validated (arrival order)",
       yLabel: "one-step NRMSE", yMin: 0,
