@@ -13,6 +13,31 @@ use anyhow::Context;
 use reqwest::StatusCode;
 use serde_json::Value;
 
+/// Where a client command finds the service: its URL, the scene and the bearer token.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ServiceArgs {
+    /// Base URL of the service, e.g. http://127.0.0.1:8080.
+    #[arg(long, value_name = "URL")]
+    pub server: String,
+    #[arg(long, default_value = "default")]
+    pub scene: String,
+    /// Bearer token, when the service has tokens: role `write` to post trials, `read` to read.
+    #[arg(long, env = "PUSHLEARN_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+impl ServiceArgs {
+    /// A client of the service.
+    pub fn client(&self) -> anyhow::Result<ApiClient> {
+        ApiClient::new(&self.server, self.token.clone())
+    }
+
+    /// `/v1/scenes/{scene}`, the scene's path segment escaped.
+    pub fn scene_path(&self) -> String {
+        format!("/v1/scenes/{}", path_segment(&self.scene))
+    }
+}
+
 /// How a tool reaches the service.
 #[derive(Clone, Debug)]
 pub struct ApiClient {

@@ -13,6 +13,7 @@ use anyhow::Context;
 use clap::Args;
 use tokio::sync::watch;
 
+use super::client::ServiceArgs;
 use super::robot::{RobotArgs, run_robot};
 use super::serve::{ShutdownSignals, init_logging};
 use crate::config::Config;
@@ -87,10 +88,12 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
             let _ = rx.wait_for(|s| *s).await;
         };
         let robot = RobotArgs {
-            server: url.clone(),
-            scene: crate::store::DEFAULT_SCENE.to_owned(),
+            service: ServiceArgs {
+                server: url.clone(),
+                scene: crate::store::DEFAULT_SCENE.to_owned(),
+                token: None,
+            },
             trials: args.trials,
-            token: None,
             noise: args.noise,
             physics: args.physics,
             epsilon: args.epsilon,

@@ -31,17 +31,14 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use serde_json::json;
 
-use super::client::{ApiClient, path_segment};
+use super::client::ServiceArgs;
 use crate::sim::{ObjectKind, SceneConfig, Simulator};
 use crate::trial::Trial;
 
 #[derive(Args, Debug, Clone)]
 pub struct LoadArgs {
-    /// Base URL of the service, e.g. http://127.0.0.1:8080 (loopback: this is a load test).
-    #[arg(long, value_name = "URL")]
-    pub server: String,
-    #[arg(long, default_value = "default")]
-    pub scene: String,
+    #[command(flatten)]
+    pub service: ServiceArgs,
     /// How long to send requests.
     #[arg(long, default_value_t = 10)]
     pub seconds: u64,
@@ -51,9 +48,6 @@ pub struct LoadArgs {
     /// Tasks posting one-step predictions.
     #[arg(long, default_value_t = 4)]
     pub readers: usize,
-    /// Bearer token (role `write`, since writers post trials).
-    #[arg(long, env = "PUSHLEARN_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
     /// Simulated trials to cycle through.
     #[arg(long, default_value_t = 32)]
     pub pool: usize,
@@ -227,8 +221,8 @@ pub async fn run_load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         args.writers + args.readers > 0,
         "nothing to do: --writers and --readers are both 0"
     );
-    let client = ApiClient::new(&args.server, args.token.clone())?;
-    let scene_path = format!("/v1/scenes/{}", path_segment(&args.scene));
+    let client = args.service.client()?;
+    let scene_path = args.service.scene_path();
     let scene = client
         .get(&scene_path)
         .await

@@ -20,23 +20,17 @@ use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use super::client::{ApiClient, Reply, path_segment};
+use super::client::{Reply, ServiceArgs};
 use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::{Action, Pose};
 
 #[derive(Args, Debug, Clone)]
 pub struct RobotArgs {
-    /// Base URL of the service, e.g. http://127.0.0.1:8080.
-    #[arg(long)]
-    pub server: String,
-    #[arg(long, default_value = "default")]
-    pub scene: String,
+    #[command(flatten)]
+    pub service: ServiceArgs,
     /// Trials to perform; 0 runs until stopped.
     #[arg(long, default_value_t = 100)]
     pub trials: u64,
-    /// Bearer token (a `write` token when the service has tokens).
-    #[arg(long, env = "PUSHLEARN_TOKEN")]
-    pub token: Option<String>,
     /// Add tracker noise (jitter and rare outliers) to the object poses.
     #[arg(long)]
     pub noise: bool,
@@ -90,14 +84,14 @@ pub async fn run_robot(
     args: &RobotArgs,
     stop: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<RobotSummary> {
-    let client = ApiClient::new(&args.server, args.token.clone())?;
-    let scene_path = format!("/v1/scenes/{}", path_segment(&args.scene));
+    let client = args.service.client()?;
+    let scene_path = args.service.scene_path();
     let scene = success("GET scene", client.get(&scene_path).await?)?;
     let kind: ObjectKind = scene["object_kind"]
         .as_str()
         .unwrap_or_default()
         .parse()
-        .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.scene))?;
+        .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.service.scene))?;
     let sim = Simulator::new(kind, args.physics.config());
     let noise = args.noise.then(TrackerNoise::default);
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
@@ -208,7 +202,7 @@ pub fn run(args: &RobotArgs) -> anyhow::Result<()> {
     }))?;
     println!(
         "{} trials posted to {} (scene {}); the last choice used model v{}",
-        summary.trials, args.server, args.scene, summary.last_model_version
+        summary.trials, args.service.server, args.service.scene, summary.last_model_version
     );
     Ok(())
 }

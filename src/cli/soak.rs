@@ -33,17 +33,14 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
-use super::client::{ApiClient, path_segment};
+use super::client::{ApiClient, ServiceArgs};
 use crate::sim::{ObjectKind, SceneConfig, Simulator};
 use crate::trial::{Action, Trial};
 
 #[derive(Args, Debug, Clone)]
 pub struct SoakArgs {
-    /// Base URL of the service, e.g. http://127.0.0.1:8080.
-    #[arg(long, value_name = "URL")]
-    pub server: String,
-    #[arg(long, default_value = "default")]
-    pub scene: String,
+    #[command(flatten)]
+    pub service: ServiceArgs,
     /// Trials to have learnt (beyond those learnt at the start).
     #[arg(long, default_value_t = 2000)]
     pub trials: u64,
@@ -71,9 +68,6 @@ pub struct SoakArgs {
     /// The server's data directory: the store's size.
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
-    /// Bearer token (role `write`).
-    #[arg(long, env = "PUSHLEARN_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print the rows and the summary as JSON lines instead of a table.
@@ -146,16 +140,16 @@ async fn scene_json(client: &ApiClient, path: &str) -> anyhow::Result<Value> {
 pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
     anyhow::ensure!(args.robots > 0, "--robots must be at least 1");
     anyhow::ensure!(args.every > 0, "--every must be positive");
-    let client = Arc::new(ApiClient::new(&args.server, args.token.clone())?);
-    let scene_path = format!("/v1/scenes/{}", path_segment(&args.scene));
+    let client = Arc::new(args.service.client()?);
+    let scene_path = args.service.scene_path();
     let scene = scene_json(&client, &scene_path)
         .await
-        .with_context(|| format!("is the service at {} running?", args.server))?;
+        .with_context(|| format!("is the service at {} running?", args.service.server))?;
     let kind: ObjectKind = scene["object_kind"]
         .as_str()
         .unwrap_or_default()
         .parse()
-        .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.scene))?;
+        .map_err(|e: String| anyhow::anyhow!("scene {:?}: {e}", args.service.scene))?;
     let start_learnt = scene["trials_learnt"].as_i64().unwrap_or(0);
     let start_stored = scene["trials"].as_i64().unwrap_or(0) as u64;
     let target = start_learnt + args.trials as i64;

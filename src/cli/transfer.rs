@@ -18,19 +18,13 @@ use anyhow::Context;
 use clap::Args;
 use sha2::{Digest, Sha256};
 
-use super::client::{ApiClient, path_segment};
+use super::client::{ApiClient, ServiceArgs, path_segment};
 use crate::trial::Trial;
 
 #[derive(Args, Debug, Clone)]
 pub struct ExportArgs {
-    /// Base URL of the service, e.g. http://127.0.0.1:8080.
-    #[arg(long, value_name = "URL")]
-    pub server: String,
-    #[arg(long, default_value = "default")]
-    pub scene: String,
-    /// Bearer token (a `read` token suffices).
-    #[arg(long, env = "PUSHLEARN_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
+    #[command(flatten)]
+    pub service: ServiceArgs,
     /// Write here instead of stdout.
     #[arg(long, short, value_name = "FILE")]
     pub output: Option<PathBuf>,
@@ -38,14 +32,8 @@ pub struct ExportArgs {
 
 #[derive(Args, Debug, Clone)]
 pub struct ImportArgs {
-    /// Base URL of the service, e.g. http://127.0.0.1:8080.
-    #[arg(long, value_name = "URL")]
-    pub server: String,
-    #[arg(long, default_value = "default")]
-    pub scene: String,
-    /// Bearer token (needs role `write`).
-    #[arg(long, env = "PUSHLEARN_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
+    #[command(flatten)]
+    pub service: ServiceArgs,
     /// JSON lines, one trial per line (`-` for stdin).
     #[arg(value_name = "FILE")]
     pub file: PathBuf,
@@ -162,34 +150,39 @@ pub async fn import_trials(
 }
 
 pub fn run_export(args: &ExportArgs) -> anyhow::Result<()> {
-    let client = ApiClient::new(&args.server, args.token.clone())?;
+    let client = args.service.client()?;
     let n = super::block_on(async {
         match &args.output {
             Some(path) => {
                 let file = std::fs::File::create(path)
                     .with_context(|| format!("cannot create {}", path.display()))?;
-                export_trials(&client, &args.scene, &mut BufWriter::new(file)).await
+                export_trials(&client, &args.service.scene, &mut BufWriter::new(file)).await
             }
             None => {
                 let stdout = std::io::stdout();
-                export_trials(&client, &args.scene, &mut stdout.lock()).await
+                export_trials(&client, &args.service.scene, &mut stdout.lock()).await
             }
         }
     })?;
-    eprintln!("exported {n} trials of scene {:?}", args.scene);
+    eprintln!("exported {n} trials of scene {:?}", args.service.scene);
     Ok(())
 }
 
 pub fn run_import(args: &ImportArgs) -> anyhow::Result<()> {
-    let client = ApiClient::new(&args.server, args.token.clone())?;
+    let client = args.service.client()?;
     let report = super::block_on(async {
         if args.file.as_os_str() == "-" {
             let stdin = std::io::stdin();
-            import_trials(&client, &args.scene, &mut stdin.lock()).await
+            import_trials(&client, &args.service.scene, &mut stdin.lock()).await
         } else {
             let file = std::fs::File::open(&args.file)
                 .with_context(|| format!("cannot open {}", args.file.display()))?;
-            import_trials(&client, &args.scene, &mut std::io::BufReader::new(file)).await
+            import_trials(
+                &client,
+                &args.service.scene,
+                &mut std::io::BufReader::new(file),
+            )
+            .await
         }
     })?;
     for (line, error) in &report.refused {
@@ -198,7 +191,7 @@ pub fn run_import(args: &ImportArgs) -> anyhow::Result<()> {
     eprintln!(
         "imported {} lines into scene {:?}: {} new, {} already present, {} refused",
         report.lines,
-        args.scene,
+        args.service.scene,
         report.created,
         report.already_present,
         report.refused.len()
