@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum Preset {
+pub enum QuantizePreset {
     /// Thesis §4.2: η_s1 0.3, η_n 0.001, T_e 3, T_m 200, α 50, τ 30, θ 50, κ 1, ε 1e-4.
     Synthetic,
     /// Robot input spaces: η_s1 0.8, T_e 1, T_m 100, κ 1, ε 1e-3.
@@ -20,12 +20,12 @@ pub enum Preset {
     RobotOutput,
 }
 
-impl Preset {
+impl QuantizePreset {
     pub fn params(self) -> Params {
         match self {
-            Preset::Synthetic => Params::synthetic(),
-            Preset::RobotInput => Params::robot_input(),
-            Preset::RobotOutput => Params::robot_output(),
+            QuantizePreset::Synthetic => Params::synthetic(),
+            QuantizePreset::RobotInput => Params::robot_input(),
+            QuantizePreset::RobotOutput => Params::robot_output(),
         }
     }
 }
@@ -40,8 +40,8 @@ pub struct QuantizeArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Parameter preset (thesis defaults).
-    #[arg(long, value_enum, default_value_t = Preset::Synthetic)]
-    pub preset: Preset,
+    #[arg(long, value_enum, default_value_t = QuantizePreset::Synthetic)]
+    pub preset: QuantizePreset,
     /// κ, weight of the error length in MDL (Eq. 20) [default: from the preset].
     #[arg(long)]
     pub kappa: Option<f64>,

@@ -149,7 +149,7 @@ impl Default for ExtractParams {
 
 /// Why the main loop stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum StopReason {
+pub enum ExtractionStop {
     Deterministic,
     NoImprovement,
     Stalled,
@@ -158,15 +158,15 @@ pub enum StopReason {
     MaxIterations,
 }
 
-impl StopReason {
+impl ExtractionStop {
     pub fn as_str(self) -> &'static str {
         match self {
-            StopReason::Deterministic => "deterministic",
-            StopReason::NoImprovement => "no_improvement",
-            StopReason::Stalled => "stalled",
-            StopReason::MaxStates => "max_states",
-            StopReason::MaxSeconds => "max_seconds",
-            StopReason::MaxIterations => "max_iterations",
+            ExtractionStop::Deterministic => "deterministic",
+            ExtractionStop::NoImprovement => "no_improvement",
+            ExtractionStop::Stalled => "stalled",
+            ExtractionStop::MaxStates => "max_states",
+            ExtractionStop::MaxSeconds => "max_seconds",
+            ExtractionStop::MaxIterations => "max_iterations",
         }
     }
 }
@@ -200,7 +200,7 @@ pub struct Extraction {
     /// Iteration that produced `machine` (0: the one-state machine).
     pub best_iteration: usize,
     pub history: Vec<IterationStats>,
-    pub stop: StopReason,
+    pub stop: ExtractionStop,
     pub seconds: f64,
 }
 
@@ -929,19 +929,19 @@ pub fn extract(
     let mut last_improvement = 0;
     let stop = loop {
         if ssm.is_deterministic() {
-            break StopReason::Deterministic;
+            break ExtractionStop::Deterministic;
         }
         if it >= p.max_iterations {
-            break StopReason::MaxIterations;
+            break ExtractionStop::MaxIterations;
         }
         if ssm.n_states() >= p.max_states {
-            break StopReason::MaxStates;
+            break ExtractionStop::MaxStates;
         }
         if t0.elapsed().as_secs_f64() >= p.max_seconds {
-            break StopReason::MaxSeconds;
+            break ExtractionStop::MaxSeconds;
         }
         if it - last_improvement >= p.tau {
-            break StopReason::NoImprovement;
+            break ExtractionStop::NoImprovement;
         }
         it += 1;
         let splits = split_round(&om, &mut work, &ssm, p, &mut mark);
@@ -983,7 +983,7 @@ pub fn extract(
             last_improvement = it;
         }
         if splits == 0 && !merged {
-            break StopReason::Stalled;
+            break ExtractionStop::Stalled;
         }
     };
     let (_, _, best_iteration, best_work) = best;
@@ -1089,7 +1089,7 @@ mod tests {
         let ex = extract(&seqs, 3, 2, 2, &ExtractParams::default()).unwrap();
         assert_eq!(ex.machine.n_states(), 2, "{:?}", ex.history);
         assert!(ex.machine.is_deterministic());
-        assert_eq!(ex.stop, StopReason::Deterministic);
+        assert_eq!(ex.stop, ExtractionStop::Deterministic);
     }
 
     /// A minimal 5-state Mealy machine over 3 input and 2 output symbols: (δ, λ) per state and input.
@@ -1290,7 +1290,7 @@ mod tests {
             ..ExtractParams::default()
         };
         let ex = extract(&seqs, 3, 3, 2, &p).unwrap();
-        assert_eq!(ex.stop, StopReason::MaxStates);
+        assert_eq!(ex.stop, ExtractionStop::MaxStates);
         // One leaf's split may overshoot the cap; no further leaf is split after it.
         assert!(ex.history.iter().all(|h| h.splits <= 1), "{:?}", ex.history);
         assert!(!ex.machine.is_deterministic());
