@@ -1,7 +1,5 @@
 //! Scenes: one object and robot set-up each (DESIGN §8), with its per-scene settings and the
 //! normalisation statistics the learner fits (a JSON blob, NULL until fitted).
-use sqlx::Row;
-
 use super::{Store, StoreError, now_ms, parse_json};
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -23,18 +21,28 @@ pub struct NewScene {
 
 const SCENE_COLUMNS: &str = "id, name, object_kind, settings, normalisation, created_ms";
 
-fn scene_from_row(row: &sqlx::sqlite::SqliteRow) -> Result<SceneRow, StoreError> {
-    let settings: String = row.try_get("settings")?;
-    let normalisation: Option<String> = row.try_get("normalisation")?;
+/// A `scenes` row as SQLite holds it (settings and normalisation as JSON text).
+#[derive(sqlx::FromRow)]
+struct SceneRecord {
+    id: i64,
+    name: String,
+    object_kind: String,
+    settings: String,
+    normalisation: Option<String>,
+    created_ms: i64,
+}
+
+fn scene_from_row(row: SceneRecord) -> Result<SceneRow, StoreError> {
     Ok(SceneRow {
-        id: row.try_get("id")?,
-        name: row.try_get("name")?,
-        object_kind: row.try_get("object_kind")?,
-        settings: parse_json("scenes.settings", &settings)?,
-        normalisation: normalisation
+        id: row.id,
+        name: row.name,
+        object_kind: row.object_kind,
+        settings: parse_json("scenes.settings", &row.settings)?,
+        normalisation: row
+            .normalisation
             .map(|n| parse_json("scenes.normalisation", &n))
             .transpose()?,
-        created_ms: row.try_get("created_ms")?,
+        created_ms: row.created_ms,
     })
 }
 
@@ -60,7 +68,7 @@ impl Store {
     pub async fn create_scene(&self, scene: &NewScene) -> Result<SceneRow, StoreError> {
         let settings = serde_json::to_string(&scene.settings)
             .map_err(|e| StoreError::Corrupt(format!("scene settings: {e}")))?;
-        let result = sqlx::query(&format!(
+        let result = sqlx::query_as::<_, SceneRecord>(&format!(
             "INSERT INTO scenes (name, object_kind, settings, created_ms) VALUES (?, ?, ?, ?)
              ON CONFLICT(name) DO NOTHING RETURNING {SCENE_COLUMNS}"
         ))
@@ -71,34 +79,38 @@ impl Store {
         .fetch_optional(&self.pool)
         .await?;
         match result {
-            Some(row) => scene_from_row(&row),
+            Some(row) => scene_from_row(row),
             None => Err(StoreError::SceneExists(scene.name.clone())),
         }
     }
 
     pub async fn list_scenes(&self) -> Result<Vec<SceneRow>, StoreError> {
-        let rows = sqlx::query(&format!("SELECT {SCENE_COLUMNS} FROM scenes ORDER BY id"))
-            .fetch_all(&self.pool)
-            .await?;
-        rows.iter().map(scene_from_row).collect()
+        let rows = sqlx::query_as::<_, SceneRecord>(&format!(
+            "SELECT {SCENE_COLUMNS} FROM scenes ORDER BY id"
+        ))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.into_iter().map(scene_from_row).collect()
     }
 
     pub async fn scene_by_name(&self, name: &str) -> Result<Option<SceneRow>, StoreError> {
-        let row = sqlx::query(&format!(
+        let row = sqlx::query_as::<_, SceneRecord>(&format!(
             "SELECT {SCENE_COLUMNS} FROM scenes WHERE name = ?"
         ))
         .bind(name)
         .fetch_optional(&self.pool)
         .await?;
-        row.as_ref().map(scene_from_row).transpose()
+        row.map(scene_from_row).transpose()
     }
 
     pub async fn scene_by_id(&self, id: i64) -> Result<Option<SceneRow>, StoreError> {
-        let row = sqlx::query(&format!("SELECT {SCENE_COLUMNS} FROM scenes WHERE id = ?"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.as_ref().map(scene_from_row).transpose()
+        let row = sqlx::query_as::<_, SceneRecord>(&format!(
+            "SELECT {SCENE_COLUMNS} FROM scenes WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.map(scene_from_row).transpose()
     }
 
     /// Stores the learner's fitted normalisation statistics for a scene.

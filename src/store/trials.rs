@@ -5,8 +5,6 @@
 //! different trial is a conflict (the API answers 422, as the IETF idempotency-key draft
 //! prescribes). "The same trial" means the same canonical JSON of the parsed `Trial`, so a
 //! retry that differs only in whitespace or in ignored extra fields counts as the same.
-use sqlx::Row;
-
 use super::{Store, StoreError, now_ms};
 use crate::trial::Trial;
 
@@ -29,16 +27,24 @@ pub enum InsertOutcome {
     KeyConflict { existing_id: i64 },
 }
 
-fn trial_from_row(row: &sqlx::sqlite::SqliteRow) -> Result<StoredTrial, StoreError> {
-    let id: i64 = row.try_get("id")?;
-    let body: String = row.try_get("body")?;
-    let trial =
-        serde_json::from_str(&body).map_err(|e| StoreError::Corrupt(format!("trial {id}: {e}")))?;
+/// A `trials` row as SQLite holds it (the trial as its JSON text).
+#[derive(sqlx::FromRow)]
+struct TrialRecord {
+    id: i64,
+    scene_id: i64,
+    region: i64,
+    created_ms: i64,
+    body: String,
+}
+
+fn trial_from_row(row: TrialRecord) -> Result<StoredTrial, StoreError> {
+    let trial = serde_json::from_str(&row.body)
+        .map_err(|e| StoreError::Corrupt(format!("trial {}: {e}", row.id)))?;
     Ok(StoredTrial {
-        id,
-        scene_id: row.try_get("scene_id")?,
-        region: row.try_get("region")?,
-        created_ms: row.try_get("created_ms")?,
+        id: row.id,
+        scene_id: row.scene_id,
+        region: row.region,
+        created_ms: row.created_ms,
         trial,
     })
 }
@@ -58,7 +64,7 @@ impl Store {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
         if let Some(key) = idempotency_key {
-            let seen = sqlx::query(
+            let seen: Option<(i64, i64, String)> = sqlx::query_as(
                 "SELECT t.id, t.region, t.body FROM idempotency_keys k
                  JOIN trials t ON t.id = k.trial_id
                  WHERE k.scene_id = ? AND k.key = ?",
@@ -67,15 +73,10 @@ impl Store {
             .bind(key)
             .fetch_optional(&mut *tx)
             .await?;
-            if let Some(row) = seen {
-                let id: i64 = row.try_get("id")?;
-                let stored: String = row.try_get("body")?;
+            if let Some((id, region, stored)) = seen {
                 tx.rollback().await?;
                 return Ok(if stored == body {
-                    InsertOutcome::Replayed {
-                        id,
-                        region: row.try_get("region")?,
-                    }
+                    InsertOutcome::Replayed { id, region }
                 } else {
                     InsertOutcome::KeyConflict { existing_id: id }
                 });
@@ -124,14 +125,14 @@ impl Store {
         scene_id: i64,
         id: i64,
     ) -> Result<Option<StoredTrial>, StoreError> {
-        let row = sqlx::query(
+        let row = sqlx::query_as::<_, TrialRecord>(
             "SELECT id, scene_id, region, created_ms, body FROM trials WHERE scene_id = ? AND id = ?",
         )
         .bind(scene_id)
         .bind(id)
         .fetch_optional(&self.pool)
         .await?;
-        row.as_ref().map(trial_from_row).transpose()
+        row.map(trial_from_row).transpose()
     }
 
     /// Trials of a scene with id > `after`, in id order, at most `limit`.
@@ -141,7 +142,7 @@ impl Store {
         after: i64,
         limit: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
-        let rows = sqlx::query(
+        let rows = sqlx::query_as::<_, TrialRecord>(
             "SELECT id, scene_id, region, created_ms, body FROM trials
              WHERE scene_id = ? AND id > ? ORDER BY id LIMIT ?",
         )
@@ -150,7 +151,7 @@ impl Store {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(trial_from_row).collect()
+        rows.into_iter().map(trial_from_row).collect()
     }
 
     /// Every trial of a scene whose training-queue row has an id up to `max_queue_id`, done
@@ -160,7 +161,7 @@ impl Store {
         scene_id: i64,
         max_queue_id: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
-        let rows = sqlx::query(
+        let rows = sqlx::query_as::<_, TrialRecord>(
             "SELECT t.id, t.scene_id, t.region, t.created_ms, t.body FROM trials t
              JOIN training_queue q ON q.trial_id = t.id
              WHERE t.scene_id = ? AND q.id <= ? ORDER BY t.id",
@@ -169,7 +170,7 @@ impl Store {
         .bind(max_queue_id)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(trial_from_row).collect()
+        rows.into_iter().map(trial_from_row).collect()
     }
 
     /// Up to `limit` trials of a scene with id > `after` whose training-queue row has an id up
@@ -182,7 +183,7 @@ impl Store {
         after: i64,
         limit: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
-        let rows = sqlx::query(
+        let rows = sqlx::query_as::<_, TrialRecord>(
             "SELECT t.id, t.scene_id, t.region, t.created_ms, t.body FROM trials t
              WHERE t.scene_id = ? AND t.id > ? AND EXISTS (
                SELECT 1 FROM training_queue q WHERE q.trial_id = t.id AND q.id <= ?)
@@ -194,7 +195,7 @@ impl Store {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(trial_from_row).collect()
+        rows.into_iter().map(trial_from_row).collect()
     }
 
     /// The newest `limit` trials of a scene with an id below `before`, in id order.
@@ -204,7 +205,7 @@ impl Store {
         before: i64,
         limit: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
-        let rows = sqlx::query(
+        let rows = sqlx::query_as::<_, TrialRecord>(
             "SELECT id, scene_id, region, created_ms, body FROM trials
              WHERE scene_id = ? AND id < ? ORDER BY id DESC LIMIT ?",
         )
@@ -214,7 +215,7 @@ impl Store {
         .fetch_all(&self.pool)
         .await?;
         let mut out = rows
-            .iter()
+            .into_iter()
             .map(trial_from_row)
             .collect::<Result<Vec<_>, _>>()?;
         out.reverse();
@@ -230,12 +231,12 @@ impl Store {
             let sql = format!(
                 "SELECT id, scene_id, region, created_ms, body FROM trials WHERE id IN ({marks}) ORDER BY id"
             );
-            let mut q = sqlx::query(&sql);
+            let mut q = sqlx::query_as::<_, TrialRecord>(&sql);
             for id in chunk {
                 q = q.bind(id);
             }
             for row in q.fetch_all(&self.pool).await? {
-                out.push(trial_from_row(&row)?);
+                out.push(trial_from_row(row)?);
             }
         }
         out.sort_by_key(|t| t.id);
