@@ -623,6 +623,29 @@ const SCORE_SUPPORT: usize = 64;
 /// Probability floor of an output the machine says is impossible (20 bits).
 const SCORE_FLOOR: f64 = 1e-6;
 
+/// The state distribution after a step: `next`'s (state, weight) pairs summed per state into
+/// `d`, cut to the [`SCORE_SUPPORT`] heaviest and normalised (empty when no weight is left).
+fn next_distribution(next: &mut [(u32, f64)], d: &mut Vec<(u32, f64)>) {
+    next.sort_unstable_by_key(|x| x.0);
+    d.clear();
+    for &(q, w) in next.iter() {
+        match d.last_mut() {
+            Some(l) if l.0 == q => l.1 += w,
+            _ => d.push((q, w)),
+        }
+    }
+    if d.len() > SCORE_SUPPORT {
+        d.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
+        d.truncate(SCORE_SUPPORT);
+    }
+    let total: f64 = d.iter().map(|x| x.1).sum();
+    if total > 0.0 {
+        d.iter_mut().for_each(|x| x.1 /= total);
+    } else {
+        d.clear();
+    }
+}
+
 /// The description length (bits) of the training outputs given the inputs under the machine,
 /// the improvement measure of the main loop: Σ_t −log2 p(y(t) | s(0), x(0..=t), y(0..t)) by
 /// the filtering parser (Eqs. 33–36 conditioned on each observed output; started, and
@@ -737,24 +760,7 @@ fn held_out_bits(om: &Omega, work: &Work, full: &Ssm, folds: usize) -> f64 {
                     }
                 }
                 bits -= py.max(SCORE_FLOOR).log2();
-                next.sort_unstable_by_key(|x| x.0);
-                d.clear();
-                for &(q, w) in &next {
-                    match d.last_mut() {
-                        Some(l) if l.0 == q => l.1 += w,
-                        _ => d.push((q, w)),
-                    }
-                }
-                if d.len() > SCORE_SUPPORT {
-                    d.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
-                    d.truncate(SCORE_SUPPORT);
-                }
-                let total: f64 = d.iter().map(|x| x.1).sum();
-                if total > 0.0 {
-                    d.iter_mut().for_each(|x| x.1 /= total);
-                } else {
-                    d.clear();
-                }
+                next_distribution(&mut next, &mut d);
             }
         }
     }
@@ -804,24 +810,7 @@ fn in_sample_bits(om: &Omega, work: &Work, ssm: &Ssm) -> f64 {
                 }
                 let p = if mass > 0.0 { py / mass } else { 0.0 };
                 bits -= p.max(SCORE_FLOOR).log2();
-                next.sort_unstable_by_key(|x| x.0);
-                d.clear();
-                for &(q, w) in &next {
-                    match d.last_mut() {
-                        Some(l) if l.0 == q => l.1 += w,
-                        _ => d.push((q, w)),
-                    }
-                }
-                if d.len() > SCORE_SUPPORT {
-                    d.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
-                    d.truncate(SCORE_SUPPORT);
-                }
-                let total: f64 = d.iter().map(|x| x.1).sum();
-                if total > 0.0 {
-                    d.iter_mut().for_each(|x| x.1 /= total);
-                } else {
-                    d.clear();
-                }
+                next_distribution(&mut next, &mut d);
                 break;
             }
         }
