@@ -420,11 +420,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
 }
 
 pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let rows = rt.block_on(run_soak(args))?;
+    let rows = super::block_on(run_soak(args))?;
     let learnt: Vec<&SoakRow> = rows.iter().filter(|r| r.learnt_per_s > 0.0).collect();
     if let (Some(first), Some(last)) = (rows.first(), rows.last()) {
         let secs = last.seconds;
