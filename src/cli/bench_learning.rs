@@ -49,6 +49,19 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[k]
 }
 
+/// A hash of every region's serialised model (quantizers, machines, maps, rewards): two
+/// builds that print the same value learnt the same thing, bit for bit (the JSON writes
+/// floats round-trip exactly), which is how a speed-up is checked not to change results.
+fn fingerprint(learner: &Learner) -> anyhow::Result<u64> {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for region in learner.regions() {
+        for b in serde_json::to_vec(region.as_ref())? {
+            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    Ok(h)
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.trials >= 20, "--trials must be at least 20");
     let sim = Simulator::new(ObjectKind::Polyflap, args.physics.config());
@@ -77,6 +90,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     let learn_seconds = started.elapsed().as_secs_f64();
     let learn_cpu = cpu_seconds() - cpu0;
+    let fingerprint = fingerprint(&learner)?;
 
     // One-step queries: a validation trial observed up to a random step (history of 2..=40).
     let mut queries: Vec<(Pose, usize, usize)> = Vec::new();
@@ -137,6 +151,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         machine_s,
         rebuilt
     );
+    println!("model fingerprint {fingerprint:016x} (FNV-1a of every region's JSON)");
     let leaves = learner.leaves();
     let sizes = |f: &dyn Fn(&crate::learning::learner::RegionModel) -> Option<usize>| {
         let v: Vec<usize> = leaves
