@@ -28,6 +28,10 @@ pub struct Args {
     /// query's recent history too).
     #[arg(long)]
     pub noise: bool,
+    /// Cap on the leaves: with few leaves every region soon learns from a full reservoir of
+    /// `max_region_trials` trials, the cost of a service that has run for weeks.
+    #[arg(long)]
+    pub max_leaves: Option<usize>,
 }
 
 /// CPU seconds (user + system) of this process so far: on a machine shared with other jobs
@@ -73,6 +77,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 
     let mut learner = Learner::new(LearnerParams {
         seed: args.seed,
+        max_leaves: args
+            .max_leaves
+            .unwrap_or(LearnerParams::default().max_leaves),
         ..LearnerParams::default()
     });
     let started = Instant::now();
