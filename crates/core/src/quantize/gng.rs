@@ -56,9 +56,9 @@ use super::formulas::{
     harmonic_mean_error, insertion_offset, inverse_error, restricted_step, restricting_update,
     sq_dist,
 };
-use super::graph::{Graph, move_towards};
+use super::graph::{Graph, RestrictSample};
 use super::index::ProjectionIndex;
-use super::mdl::{self, model_length, point_bits, two_nearest, vector_bits};
+use super::mdl::{self, model_length, point_bits, vector_bits};
 use super::{Error, Params, Points};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -172,7 +172,7 @@ impl RobustGng {
             total_samples: 0,
         };
         q.graph
-            .reinit_restrict(&prototypes.canonical(), params.distance_offset);
+            .reinit_restrict(&RestrictSample::new(&prototypes.canonical(), params.distance_offset));
         Ok(q)
     }
 
@@ -203,10 +203,11 @@ impl RobustGng {
             return 0;
         }
         let canon = data.canonical();
-        self.prune_canonical(&canon)
+        let sample = RestrictSample::new(&canon, self.params.distance_offset);
+        self.prune_canonical(&canon, &sample)
     }
 
-    fn prune_canonical(&mut self, canon: &Points) -> usize {
+    fn prune_canonical(&mut self, canon: &Points, sample: &RestrictSample) -> usize {
         let mut removed = 0;
         while self.graph.len() > 1 {
             let deltas = mdl::dislocation_deltas(
@@ -228,7 +229,7 @@ impl RobustGng {
         }
         if removed > 0 {
             self.graph
-                .reinit_restrict(canon, self.params.distance_offset);
+                .reinit_restrict(sample);
         }
         removed
     }
@@ -241,7 +242,8 @@ impl RobustGng {
             .unwrap_or(n.min(super::params::DEFAULT_LAMBDA_CAP))
             .max(1) as u64;
         let k_bits = vector_bits(canon, p.epsilon);
-        self.graph.reinit_restrict(canon, p.distance_offset);
+        let sample = RestrictSample::new(canon, p.distance_offset);
+        self.graph.reinit_restrict(&sample);
         self.mdl_history.clear();
         let mut guesses = vec![u32::MAX; n];
 
@@ -265,7 +267,7 @@ impl RobustGng {
             t += 1;
             let x = canon.row(rng.random_range(0..n));
             if self.present_sample(x) {
-                self.graph.reinit_restrict(canon, p.distance_offset);
+                self.graph.reinit_restrict(&sample);
             }
             if !t.is_multiple_of(lambda) {
                 continue;
@@ -301,7 +303,7 @@ impl RobustGng {
                 }
             }
             if deleted {
-                self.graph.reinit_restrict(canon, p.distance_offset);
+                self.graph.reinit_restrict(&sample);
                 ev = self.evaluate(canon, k_bits, &mut guesses);
                 self.mdl_history.push(ev.mdl);
                 if ev.mdl < best_mdl {
@@ -312,7 +314,7 @@ impl RobustGng {
             }
             if self.graph.len() < p.max_nodes {
                 self.insert_node(&ev.counts, canon, &guesses);
-                self.graph.reinit_restrict(canon, p.distance_offset);
+                self.graph.reinit_restrict(&sample);
                 insertions += 1;
             }
             best_err = f64::INFINITY;
@@ -320,7 +322,7 @@ impl RobustGng {
         };
 
         self.graph = best_graph;
-        let dislocated_removed = self.prune_canonical(canon);
+        let dislocated_removed = self.prune_canonical(canon, &sample);
         self.epochs = t.div_ceil(n as u64) as usize;
         self.total_samples += t;
         FitReport {
@@ -342,7 +344,7 @@ impl RobustGng {
         let g = &mut self.graph;
         let dim = g.dim;
         let off = p.distance_offset;
-        let (s1, d1sq, s2, _) = two_nearest(&g.w, dim, x);
+        let (s1, d1sq, s2, _) = g.two_nearest(x);
         let raw1 = d1sq.sqrt();
         let delta1 = raw1 + off;
         g.recent_wins[s1] = g.recent_wins[s1].saturating_add(1);
@@ -373,7 +375,7 @@ impl RobustGng {
             // for a sample closer than σ the literal step would carry the winner past x (η·σ/raw
             // > 1 when raw ≪ 10⁻²): the step is capped at the sample's own distance.
             let f = p.eta_winner * g.rate[s1] * sigma.min(raw1) / raw1;
-            move_towards(&mut g.w[s1 * dim..(s1 + 1) * dim], x, f);
+            g.move_node(s1, x, f);
         }
         // Eqs. 13 and 12 for the neighbours (their d_k only changes when they win).
         for e in 0..g.edges[s1].len() {
@@ -385,7 +387,7 @@ impl RobustGng {
                 let sigma = restricted_step(dj, dj, raw + off, raw);
                 // Capped like the winner's step: never past the sample.
                 let f = p.eta_neighbor * g.rate[j] * sigma.min(raw) / raw;
-                move_towards(&mut g.w[j * dim..(j + 1) * dim], x, f);
+                g.move_node(j, x, f);
             }
         }
 

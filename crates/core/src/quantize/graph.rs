@@ -3,13 +3,70 @@
 //! means of Eq. 17), with the operations Algorithm 2 applies to it: add, remove, connect,
 //! disconnect, push an error, re-initialise the restricting distances. The training loop is
 //! in `gng`.
+//!
+//! Besides that state the graph keeps derived data that only makes training faster and
+//! never changes a result (`Derived`): a column-major copy of the prototypes for the winner
+//! search, and each node's last Eq. 15 value, valid until the node moves.
 use super::Points;
-use super::formulas::{self, harmonic_mean_error, learning_quality, rate_factor};
+use super::columns::Columns;
+use super::formulas::{harmonic_mean_error, learning_quality, rate_factor};
 use super::mdl;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Points used for Eq. 15 (see `Graph::reinit_restrict`).
 pub(super) const RESTRICT_SAMPLE: usize = 1000;
+
+/// The points Eq. 15 averages over, by column, with the offset: at most `RESTRICT_SAMPLE`
+/// points evenly strided through the canonical (sorted) data. It runs after every insertion
+/// and deletion, and the harmonic mean is an initial value that Eq. 14 adapts within a few
+/// wins anyway. Each sample has a process-unique id, so a node's cached Eq. 15 value is
+/// only reused for the very points and offset it was computed on.
+pub(super) struct RestrictSample {
+    id: u64,
+    offset: f64,
+    cols: Columns,
+}
+
+impl RestrictSample {
+    pub(super) fn new(data: &Points, offset: f64) -> RestrictSample {
+        static NEXT: AtomicU64 = AtomicU64::new(1);
+        let n = data.len();
+        let cols = if n <= RESTRICT_SAMPLE {
+            Columns::from_rows(data.as_slice(), data.dim())
+        } else {
+            let mut v = Vec::with_capacity(RESTRICT_SAMPLE * data.dim());
+            for j in 0..RESTRICT_SAMPLE {
+                v.extend_from_slice(data.row(j * n / RESTRICT_SAMPLE));
+            }
+            Columns::from_rows(&v, data.dim())
+        };
+        RestrictSample {
+            id: NEXT.fetch_add(1, Ordering::Relaxed),
+            offset,
+            cols,
+        }
+    }
+}
+
+/// What the graph derives from its prototypes to train faster: not serialised, not
+/// compared, rebuilt whenever it does not match the graph (after deserialising).
+#[derive(Clone, Debug, Default)]
+pub(super) struct Derived {
+    /// The prototypes by column (`columns`), kept equal to `Graph::w`.
+    pub(super) cols: Columns,
+    /// Each node's Eq. 15 value and the id of the `RestrictSample` it was computed on
+    /// (0: none, or the node has moved since).
+    eq15: Vec<f64>,
+    eq15_of: Vec<u64>,
+}
+
+impl PartialEq for Derived {
+    /// Derived data never tells two graphs apart.
+    fn eq(&self, _: &Derived) -> bool {
+        true
+    }
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub(super) struct Edge {
@@ -45,6 +102,8 @@ pub(super) struct Graph {
     /// Wins since the last evaluation (a node left without edges is only deleted when it
     /// has not won in the current window).
     pub(super) recent_wins: Vec<u32>,
+    #[serde(skip)]
+    pub(super) derived: Derived,
 }
 
 impl Graph {
@@ -66,7 +125,33 @@ impl Graph {
             vec_signed: Vec::new(),
             vec_count: Vec::new(),
             recent_wins: Vec::new(),
+            derived: Derived::default(),
         }
+    }
+
+    /// Rebuild the derived data if it does not describe this graph (a fresh or deserialised
+    /// graph); every method that changes the prototypes keeps it in step otherwise.
+    #[inline]
+    pub(super) fn sync(&mut self) {
+        let d = &mut self.derived;
+        let m = self.restrict.len();
+        if d.cols.len != m || d.cols.dim != self.dim || d.eq15.len() != m {
+            d.cols.assign(&self.w, self.dim);
+            d.eq15.clear();
+            d.eq15.resize(m, f64::NAN);
+            d.eq15_of.clear();
+            d.eq15_of.resize(m, 0);
+        }
+    }
+
+    /// w_i ← w_i + f·(x − w_i) (Eq. 12's step).
+    #[inline]
+    pub(super) fn move_node(&mut self, i: usize, x: &[f64], f: f64) {
+        self.sync();
+        let row = &mut self.w[i * self.dim..(i + 1) * self.dim];
+        move_towards(row, x, f);
+        self.derived.cols.set(i, row);
+        self.derived.eq15_of[i] = 0;
     }
 
     pub(super) fn len(&self) -> usize {
@@ -79,6 +164,10 @@ impl Graph {
 
     /// Append a node at `w`; its history is prefilled with `prefill` inverse errors or empty.
     pub(super) fn push_node(&mut self, w: &[f64], prefill: Option<f64>) -> usize {
+        self.sync();
+        self.derived.cols.push(w);
+        self.derived.eq15.push(f64::NAN);
+        self.derived.eq15_of.push(0);
         self.w.extend_from_slice(w);
         self.edges.push(Vec::new());
         self.restrict.push(1.0);
@@ -117,6 +206,10 @@ impl Graph {
 
     /// Delete node `i`; the last node takes its index.
     pub(super) fn remove_node(&mut self, i: usize) {
+        self.sync();
+        self.derived.cols.swap_remove(i);
+        self.derived.eq15.swap_remove(i);
+        self.derived.eq15_of.swap_remove(i);
         let last = self.len() - 1;
         let nbrs: Vec<u32> = self.edges[i].iter().map(|e| e.to).collect();
         for j in nbrs {
@@ -250,24 +343,29 @@ impl Graph {
         ))
     }
 
-    /// Eq. 15 for every node, over at most `RESTRICT_SAMPLE` points evenly strided through
-    /// the canonical (sorted) data: it runs after every insertion and deletion, and the
-    /// harmonic mean is an initial value that Eq. 14 adapts within a few wins anyway.
-    pub(super) fn reinit_restrict(&mut self, data: &Points, offset: f64) {
-        let n = data.len();
-        let sample: std::borrow::Cow<'_, [f64]> = if n <= RESTRICT_SAMPLE {
-            std::borrow::Cow::Borrowed(data.as_slice())
-        } else {
-            let mut v = Vec::with_capacity(RESTRICT_SAMPLE * self.dim);
-            for j in 0..RESTRICT_SAMPLE {
-                v.extend_from_slice(data.row(j * n / RESTRICT_SAMPLE));
+    /// Eq. 15 for every node, over `sample` (see [`RestrictSample`]). A node that has not
+    /// moved since its value was computed on the same sample gets that value again: the same
+    /// arithmetic on the same numbers, without the pass over the points.
+    pub(super) fn reinit_restrict(&mut self, sample: &RestrictSample) {
+        self.sync();
+        let dim = self.dim;
+        let d = &mut self.derived;
+        for i in 0..self.restrict.len() {
+            if d.eq15_of[i] != sample.id {
+                let w = &self.w[i * dim..(i + 1) * dim];
+                d.eq15[i] = sample.cols.harmonic_mean_distance(w, sample.offset);
+                d.eq15_of[i] = sample.id;
             }
-            std::borrow::Cow::Owned(v)
-        };
-        for i in 0..self.len() {
-            let d = formulas::initial_restricting_distance(&sample, self.proto(i), offset);
-            self.restrict[i] = d;
+            self.restrict[i] = d.eq15[i];
         }
+    }
+
+    /// Nearest and second-nearest prototype of `x` with their squared distances
+    /// (`mdl::two_nearest`, on the column-major copy).
+    #[inline]
+    pub(super) fn two_nearest(&mut self, x: &[f64]) -> (usize, f64, usize, f64) {
+        self.sync();
+        self.derived.cols.two_nearest(x)
     }
 
     /// Index of the nearest prototype and its squared distance.

@@ -202,8 +202,9 @@ pub fn dislocation_deltas(data: &Points, w: &[f64], kappa: f64, epsilon: f64) ->
         return vec![f64::INFINITY; m];
     }
     let mut extra = vec![0.0; m];
+    let cols = super::columns::Columns::from_rows(w, dim);
     for x in data.rows() {
-        let (i, _, j, _) = two_nearest(w, dim, x);
+        let (i, _, j, _) = cols.two_nearest(x);
         let own = point_bits(x, &w[i * dim..(i + 1) * dim], epsilon);
         let other = point_bits(x, &w[j * dim..(j + 1) * dim], epsilon);
         extra[i] += other - own;

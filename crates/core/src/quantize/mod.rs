@@ -9,10 +9,13 @@
 //! - [`params`]: the parameters with the thesis's presets and their validation.
 //! - [`formulas`]: the per-sample formulas (Eqs. 9–15, 17) as small pure functions.
 //! - [`mdl`]: description lengths (Eqs. 19–22) and the dislocated-node test (Eq. 21).
+//! - `columns`: column-major copies and the exact SIMD distance kernels (winner search,
+//!   Eq. 15, Eq. 21's re-assignment).
 //! - `graph`: the graph and each node's training state, with the operations on them.
 //! - `index`: the exact nearest-prototype index of the evaluation passes.
 //! - [`gng`]: the training loop (Algorithm 2), warm start, queries.
 
+mod columns;
 pub mod formulas;
 pub mod gng;
 mod graph;

@@ -1,0 +1,266 @@
+//! Column-major (structure-of-arrays) copies of row-major vectors, and the distance kernels
+//! that scan them: the winner search of Algorithm 2 (nearest and second-nearest prototype,
+//! also used by Eq. 21's re-assignment) and Eq. 15's harmonic mean of the (offset)
+//! distances from the data points to a node.
+//!
+//! Why columns: a squared distance must be summed component by component in the order
+//! k = 0, 1, …, d−1 to give exactly the value of the row-major scan (floating-point addition
+//! is not associative), so a distance cannot be split across SIMD lanes. Laid out by column,
+//! eight vectors' distances are summed side by side, lane l adding the same terms in the
+//! same order as the scalar loop would for vector l: the results are bit-identical to the
+//! row-major scalar code, only computed several at a time. No fused multiply–add is used
+//! (Rust never contracts `a * b + c`), so the AVX2 build of a kernel and the portable one
+//! agree to the last bit too.
+use super::formulas::inverse_error;
+
+/// Vectors per block: one AVX-512 register or two AVX2 ones.
+pub(super) const LANES: usize = 8;
+
+/// `len` vectors of dimension `dim`, stored by column: component k of vector i at
+/// `data[k * stride + i]`. `stride` is a multiple of [`LANES`] and at least `len`; the
+/// padding slots hold 0 and are never reported.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Columns {
+    pub(super) dim: usize,
+    pub(super) len: usize,
+    pub(super) stride: usize,
+    pub(super) data: Vec<f64>,
+}
+
+impl Columns {
+    /// The column-major copy of row-major `rows` (`dim` components each).
+    pub(super) fn from_rows(rows: &[f64], dim: usize) -> Columns {
+        let mut c = Columns {
+            dim,
+            ..Columns::default()
+        };
+        c.assign(rows, dim);
+        c
+    }
+
+    /// Overwrite with row-major `rows`, keeping the allocation when it is large enough.
+    pub(super) fn assign(&mut self, rows: &[f64], dim: usize) {
+        let len = rows.len() / dim;
+        let stride = len.next_multiple_of(LANES).max(LANES);
+        self.dim = dim;
+        self.len = len;
+        self.stride = stride;
+        self.data.clear();
+        self.data.resize(dim * stride, 0.0);
+        for (i, row) in rows.chunks_exact(dim).enumerate() {
+            for (k, &v) in row.iter().enumerate() {
+                self.data[k * stride + i] = v;
+            }
+        }
+    }
+
+    /// Overwrite vector `i` (`i < len`).
+    #[inline]
+    pub(super) fn set(&mut self, i: usize, row: &[f64]) {
+        debug_assert!(i < self.len && row.len() == self.dim);
+        for (k, &v) in row.iter().enumerate() {
+            self.data[k * self.stride + i] = v;
+        }
+    }
+
+    /// Append a vector, growing the stride (a re-layout) when it is full.
+    pub(super) fn push(&mut self, row: &[f64]) {
+        if self.len == self.stride {
+            let stride = (2 * self.stride).max(LANES);
+            let mut data = vec![0.0; self.dim * stride];
+            for k in 0..self.dim {
+                data[k * stride..k * stride + self.len]
+                    .copy_from_slice(&self.data[k * self.stride..k * self.stride + self.len]);
+            }
+            self.data = data;
+            self.stride = stride;
+        }
+        self.len += 1;
+        self.set(self.len - 1, row);
+    }
+
+    /// Remove vector `i`; the last one takes its index (as `Vec::swap_remove`).
+    pub(super) fn swap_remove(&mut self, i: usize) {
+        let last = self.len - 1;
+        for k in 0..self.dim {
+            let col = &mut self.data[k * self.stride..(k + 1) * self.stride];
+            col[i] = col[last];
+            col[last] = 0.0;
+        }
+        self.len = last;
+    }
+
+    /// Index of the nearest and the second-nearest vector to `x` (second = `usize::MAX`
+    /// when there is only one) with their squared distances: exactly what
+    /// `mdl::two_nearest` returns on the row-major copy, ties to the lower index.
+    #[inline]
+    pub(super) fn two_nearest(&self, x: &[f64]) -> (usize, f64, usize, f64) {
+        debug_assert_eq!(x.len(), self.dim);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { two_nearest_avx2(self, x) };
+        }
+        two_nearest_body(self, x)
+    }
+
+    /// Eq. 15 with the offset, for a node at `w`: the harmonic mean of the offset distances
+    /// from every vector of this set, summed in index order as
+    /// `formulas::initial_restricting_distance` sums them on the row-major copy.
+    #[inline]
+    pub(super) fn harmonic_mean_distance(&self, w: &[f64], offset: f64) -> f64 {
+        debug_assert_eq!(w.len(), self.dim);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { harmonic_mean_distance_avx2(self, w, offset) };
+        }
+        harmonic_mean_distance_body(self, w, offset)
+    }
+}
+
+/// Squared distances from `x` to the block of vectors starting at `i0`, each summed over
+/// k = 0..d in order (the padding lanes give garbage-free but meaningless values).
+#[inline(always)]
+fn block_sq_dists(c: &Columns, x: &[f64], i0: usize) -> [f64; LANES] {
+    let mut acc = [0.0f64; LANES];
+    for (k, &xk) in x.iter().enumerate() {
+        let col: &[f64; LANES] = c.data[k * c.stride + i0..k * c.stride + i0 + LANES]
+            .try_into()
+            .expect("a block of LANES");
+        for l in 0..LANES {
+            let t = xk - col[l];
+            acc[l] += t * t;
+        }
+    }
+    acc
+}
+
+#[inline(always)]
+fn two_nearest_body(c: &Columns, x: &[f64]) -> (usize, f64, usize, f64) {
+    let (mut b1, mut d1, mut b2, mut d2) = (usize::MAX, f64::INFINITY, usize::MAX, f64::INFINITY);
+    let mut i0 = 0;
+    while i0 < c.len {
+        let acc = block_sq_dists(c, x, i0);
+        let valid = (c.len - i0).min(LANES);
+        for (l, &d) in acc.iter().enumerate().take(valid) {
+            if d < d2 {
+                if d < d1 {
+                    b2 = b1;
+                    d2 = d1;
+                    b1 = i0 + l;
+                    d1 = d;
+                } else {
+                    b2 = i0 + l;
+                    d2 = d;
+                }
+            }
+        }
+        i0 += LANES;
+    }
+    (b1, d1, b2, d2)
+}
+
+#[inline(always)]
+fn harmonic_mean_distance_body(c: &Columns, w: &[f64], offset: f64) -> f64 {
+    let mut sum = 0.0;
+    let mut j0 = 0;
+    while j0 < c.len {
+        let mut acc = [0.0f64; LANES];
+        for (k, &wk) in w.iter().enumerate() {
+            let col: &[f64; LANES] = c.data[k * c.stride + j0..k * c.stride + j0 + LANES]
+                .try_into()
+                .expect("a block of LANES");
+            for l in 0..LANES {
+                // Point minus node, as the row-major loop computes it.
+                let t = col[l] - wk;
+                acc[l] += t * t;
+            }
+        }
+        let mut inv = [0.0f64; LANES];
+        for l in 0..LANES {
+            inv[l] = inverse_error(acc[l].sqrt(), offset);
+        }
+        // The sum itself stays sequential, in point order.
+        for &v in inv.iter().take((c.len - j0).min(LANES)) {
+            sum += v;
+        }
+        j0 += LANES;
+    }
+    super::formulas::harmonic_mean_error(sum, c.len)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn two_nearest_avx2(c: &Columns, x: &[f64]) -> (usize, f64, usize, f64) {
+    two_nearest_body(c, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn harmonic_mean_distance_avx2(c: &Columns, w: &[f64], offset: f64) -> f64 {
+    harmonic_mean_distance_body(c, w, offset)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::formulas::initial_restricting_distance;
+    use super::super::mdl::two_nearest;
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Both kernels, in both builds (AVX2 when the CPU has it, portable always), give the
+    /// row-major code's results bit for bit, ties and tails of a block included.
+    #[test]
+    fn kernels_match_the_row_major_scans_exactly() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for dim in [1, 2, 5, 6, 18] {
+            for m in [1, 2, 7, 8, 9, 31, 100] {
+                let mut w: Vec<f64> = (0..m * dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+                if m > 3 {
+                    // A duplicate vector: ties must go to the lower index.
+                    let (a, b) = w.split_at_mut(2 * dim);
+                    b[..dim].copy_from_slice(&a[..dim]);
+                }
+                let mut c = Columns::from_rows(&w, dim);
+                for t in 0..50 {
+                    let x: Vec<f64> = if t == 0 {
+                        w[..dim].to_vec()
+                    } else {
+                        (0..dim).map(|_| rng.random_range(-1.2..1.2)).collect()
+                    };
+                    let want = two_nearest(&w, dim, &x);
+                    let bits = |r: (usize, f64, usize, f64)| (r.0, r.1.to_bits(), r.2, r.3.to_bits());
+                    assert_eq!(bits(c.two_nearest(&x)), bits(want), "dim {dim}, m {m}");
+                    assert_eq!(bits(two_nearest_body(&c, &x)), bits(want));
+                    let want = initial_restricting_distance(&w, &x, 0.01);
+                    assert_eq!(c.harmonic_mean_distance(&x, 0.01).to_bits(), want.to_bits());
+                    assert_eq!(
+                        harmonic_mean_distance_body(&c, &x, 0.01).to_bits(),
+                        want.to_bits()
+                    );
+                }
+                // Edits keep the copy equal to a fresh layout of the edited rows.
+                let row: Vec<f64> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+                c.push(&row);
+                w.extend_from_slice(&row);
+                c.set(0, &row);
+                w[..dim].copy_from_slice(&row);
+                c.swap_remove(m / 2);
+                let last = w.len() / dim - 1;
+                let moved = w[last * dim..].to_vec();
+                w[m / 2 * dim..(m / 2 + 1) * dim].copy_from_slice(&moved);
+                w.truncate(last * dim);
+                let fresh = Columns::from_rows(&w, dim);
+                assert_eq!(c.len, fresh.len);
+                for k in 0..dim {
+                    assert_eq!(
+                        c.data[k * c.stride..k * c.stride + c.len],
+                        fresh.data[k * fresh.stride..k * fresh.stride + fresh.len]
+                    );
+                }
+            }
+        }
+    }
+}
