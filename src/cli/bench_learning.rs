@@ -32,6 +32,10 @@ pub struct Args {
     /// `max_region_trials` trials, the cost of a service that has run for weeks.
     #[arg(long)]
     pub max_leaves: Option<usize>,
+    /// Learner parameters as JSON (any subset of the fields of `LearnerParams`), to time a
+    /// variant; `--seed` and `--max-leaves` override the file.
+    #[arg(long, value_name = "FILE.json")]
+    pub params: Option<std::path::PathBuf>,
 }
 
 /// CPU seconds (user + system) of this process so far: on a machine shared with other jobs
@@ -75,13 +79,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let validation = random_trials(&sim, 50, args.seed ^ 0xA5A5, noise.as_ref());
     let sim_seconds = started.elapsed().as_secs_f64();
 
-    let mut learner = Learner::new(LearnerParams {
-        seed: args.seed,
-        max_leaves: args
-            .max_leaves
-            .unwrap_or(LearnerParams::default().max_leaves),
-        ..LearnerParams::default()
-    });
+    let mut params: LearnerParams = match &args.params {
+        Some(path) => serde_json::from_str(&std::fs::read_to_string(path)?)?,
+        None => LearnerParams::default(),
+    };
+    params.seed = args.seed;
+    if let Some(m) = args.max_leaves {
+        params.max_leaves = m;
+    }
+    let mut learner = Learner::new(params);
     let started = Instant::now();
     let cpu0 = cpu_seconds();
     let mut quantizer_s = 0.0;

@@ -101,11 +101,24 @@ impl Default for LearnerParams {
             // (see `quantize::mdl`) κ = 1 leaves ~14 input symbols per region, too coarse to
             // tell the object's speed apart; κ = 8 measured one-step NRMSE 0.034 against 0.066
             // at 100 trials (persistence 0.094), for about twice the training time.
+            //
+            // Warm starts (every trial after a region's first) stop after T_m = 25 epochs
+            // without a lower MDL instead of the cold fit's 100. With 100, a region learning
+            // from a full reservoir of 30 trials kept growing its output quantizer by tiny MDL
+            // gains (540 output nodes, 275 input nodes, 0.75 s of CPU per trial, `bench
+            // learning --trials 100 --max-leaves 2`); with 25: 205 and 226 nodes, 0.15 s per
+            // trial, and `experiment push --trials 500 --mode online --seed 1` one-step NRMSE
+            // 0.0395 against 0.0418, long-term 0.586 against 0.587 (10: 0.035 and 0.593, but
+            // 1,053 machine states against 117, and more misclassified behaviours).
             input_quantizer: quantize::Params {
                 kappa: 8.0,
+                warm_t_m: Some(WARM_T_M),
                 ..quantize::Params::robot_input()
             },
-            output_quantizer: quantize::Params::robot_output(),
+            output_quantizer: quantize::Params {
+                warm_t_m: Some(WARM_T_M),
+                ..quantize::Params::robot_output()
+            },
             extract: ExtractParams::default(),
             labels: LabelThresholds::default(),
             limits: TrialLimits::default(),
@@ -122,6 +135,9 @@ impl Default for LearnerParams {
         }
     }
 }
+
+/// T_m of the quantizers' warm starts (see [`LearnerParams::default`]).
+const WARM_T_M: usize = 25;
 
 /// The two decodings of DESIGN §4.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -1240,7 +1256,18 @@ impl FitJob {
         let (inputs, outputs) = points;
         let fit =
             |q: &mut Option<RobustGng>, data: &Points, p: &quantize::Params, seed: u64| match q {
-                Some(q) => q.refit(data).map(|_| ()),
+                Some(q) => {
+                    // A model trained under other parameters (an older default, a changed
+                    // configuration) continues under the current ones where it can: θ and τ
+                    // size its histories, so a quantizer with others keeps its own.
+                    if q.params() != p
+                        && q.params().theta == p.theta
+                        && q.params().tau == p.tau
+                    {
+                        q.set_params(p.clone())?;
+                    }
+                    q.refit(data).map(|_| ())
+                }
                 None => RobustGng::fit(data, p, seed).map(|g| *q = Some(g)),
             };
         let (q_in, q_out) = (&mut model.input_quantizer, &mut model.output_quantizer);

@@ -104,6 +104,23 @@ impl Columns {
         two_nearest_body(self, x)
     }
 
+    /// [`Columns::two_nearest`] with a guess: `hints` (any indices; those ≥ `len` are
+    /// ignored) are measured first, so that the scan knows a small second-nearest distance
+    /// from the start and can skip, every [`SEGMENT`] components, a block of vectors whose
+    /// partial sums all exceed it. A partial sum of squares never decreases as terms are
+    /// added (rounding is monotone), so a skipped vector's full distance exceeds the final
+    /// second-nearest one: the answer is exact, ties to the lower index as without hints.
+    #[inline]
+    pub(super) fn two_nearest_hinted(&self, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
+        debug_assert_eq!(x.len(), self.dim);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { two_nearest_hinted_avx2(self, x, hints) };
+        }
+        two_nearest_hinted_body(self, x, hints)
+    }
+
     /// Eq. 15 with the offset, for a node at `w`: the harmonic mean of the offset distances
     /// from every vector of this set, summed in index order as
     /// `formulas::initial_restricting_distance` sums them on the row-major copy.
@@ -161,6 +178,149 @@ fn two_nearest_body(c: &Columns, x: &[f64]) -> (usize, f64, usize, f64) {
     (b1, d1, b2, d2)
 }
 
+/// Components summed between two pruning tests of [`Columns::two_nearest_hinted`].
+pub(super) const SEGMENT: usize = 3;
+
+/// The two smallest (distance, index) pairs seen, ordered lexicographically: the same pair
+/// a scan in index order with strict comparisons keeps (an infinite or NaN distance never
+/// enters, as there).
+struct Top2 {
+    b1: usize,
+    d1: f64,
+    b2: usize,
+    d2: f64,
+}
+
+impl Top2 {
+    #[inline(always)]
+    fn offer(&mut self, i: usize, d: f64) {
+        if !(d < f64::INFINITY) {
+            return;
+        }
+        if d < self.d1 || (d == self.d1 && i < self.b1) {
+            self.b2 = self.b1;
+            self.d2 = self.d1;
+            self.b1 = i;
+            self.d1 = d;
+        } else if d < self.d2 || (d == self.d2 && i < self.b2) {
+            self.b2 = i;
+            self.d2 = d;
+        }
+    }
+}
+
+#[inline(always)]
+fn two_nearest_hinted_body(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
+    // A known dimension unrolls the segments; the others take the general loop.
+    match c.dim {
+        2 => hinted::<2>(c, x, hints),
+        6 => hinted::<6>(c, x, hints),
+        18 => hinted::<18>(c, x, hints),
+        _ => hinted_dyn(c, x, hints),
+    }
+}
+
+#[inline(always)]
+fn start_top2(c: &Columns, x: &[f64], hints: [usize; 2]) -> (Top2, usize, usize) {
+    let mut top = Top2 {
+        b1: usize::MAX,
+        d1: f64::INFINITY,
+        b2: usize::MAX,
+        d2: f64::INFINITY,
+    };
+    let h0 = if hints[0] < c.len { hints[0] } else { usize::MAX };
+    let h1 = if hints[1] < c.len && hints[1] != h0 {
+        hints[1]
+    } else {
+        usize::MAX
+    };
+    for h in [h0, h1] {
+        if h != usize::MAX {
+            let mut d = 0.0;
+            for (k, &xk) in x.iter().enumerate() {
+                let t = xk - c.data[k * c.stride + h];
+                d += t * t;
+            }
+            top.offer(h, d);
+        }
+    }
+    (top, h0, h1)
+}
+
+#[inline(always)]
+fn finish_block(top: &mut Top2, c: &Columns, acc: &[f64; LANES], i0: usize, h: (usize, usize)) {
+    let valid = (c.len - i0).min(LANES);
+    for (l, &d) in acc.iter().enumerate().take(valid) {
+        let i = i0 + l;
+        if i != h.0 && i != h.1 {
+            top.offer(i, d);
+        }
+    }
+}
+
+#[inline(always)]
+fn all_beyond(acc: &[f64; LANES], bound: f64) -> bool {
+    let mut all = true;
+    for &a in acc {
+        all &= a > bound;
+    }
+    all
+}
+
+#[inline(always)]
+fn hinted<const D: usize>(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
+    let x: &[f64; D] = x.try_into().expect("dimension D");
+    let (mut top, h0, h1) = start_top2(c, x, hints);
+    let s = c.stride;
+    let data = &c.data[..D * s];
+    let mut i0 = 0;
+    'blocks: while i0 < c.len {
+        let mut acc = [0.0f64; LANES];
+        let mut k = 0;
+        while k < D {
+            let col: &[f64; LANES] = data[k * s + i0..k * s + i0 + LANES]
+                .try_into()
+                .expect("a block of LANES");
+            for l in 0..LANES {
+                let t = x[k] - col[l];
+                acc[l] += t * t;
+            }
+            k += 1;
+            if k % SEGMENT == 0 && k < D && all_beyond(&acc, top.d2) {
+                i0 += LANES;
+                continue 'blocks;
+            }
+        }
+        finish_block(&mut top, c, &acc, i0, (h0, h1));
+        i0 += LANES;
+    }
+    (top.b1, top.d1, top.b2, top.d2)
+}
+
+fn hinted_dyn(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
+    let (mut top, h0, h1) = start_top2(c, x, hints);
+    let mut i0 = 0;
+    'blocks: while i0 < c.len {
+        let mut acc = [0.0f64; LANES];
+        for (k, &xk) in x.iter().enumerate() {
+            let col: &[f64; LANES] = c.data[k * c.stride + i0..k * c.stride + i0 + LANES]
+                .try_into()
+                .expect("a block of LANES");
+            for l in 0..LANES {
+                let t = xk - col[l];
+                acc[l] += t * t;
+            }
+            if (k + 1) % SEGMENT == 0 && k + 1 < c.dim && all_beyond(&acc, top.d2) {
+                i0 += LANES;
+                continue 'blocks;
+            }
+        }
+        finish_block(&mut top, c, &acc, i0, (h0, h1));
+        i0 += LANES;
+    }
+    (top.b1, top.d1, top.b2, top.d2)
+}
+
 #[inline(always)]
 fn harmonic_mean_distance_body(c: &Columns, w: &[f64], offset: f64) -> f64 {
     let mut sum = 0.0;
@@ -194,6 +354,12 @@ fn harmonic_mean_distance_body(c: &Columns, w: &[f64], offset: f64) -> f64 {
 #[target_feature(enable = "avx2")]
 fn two_nearest_avx2(c: &Columns, x: &[f64]) -> (usize, f64, usize, f64) {
     two_nearest_body(c, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn two_nearest_hinted_avx2(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
+    two_nearest_hinted_body(c, x, hints)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -234,6 +400,17 @@ mod tests {
                     let bits = |r: (usize, f64, usize, f64)| (r.0, r.1.to_bits(), r.2, r.3.to_bits());
                     assert_eq!(bits(c.two_nearest(&x)), bits(want), "dim {dim}, m {m}");
                     assert_eq!(bits(two_nearest_body(&c, &x)), bits(want));
+                    // Hints good, bad, repeated, out of range or none: the same answer.
+                    for hints in [
+                        [want.0, want.2],
+                        [want.2, want.0],
+                        [t % m, (t * 7) % m],
+                        [t % m, t % m],
+                        [m + 3, usize::MAX],
+                    ] {
+                        assert_eq!(bits(c.two_nearest_hinted(&x, hints)), bits(want), "{hints:?}");
+                        assert_eq!(bits(two_nearest_hinted_body(&c, &x, hints)), bits(want));
+                    }
                     let want = initial_restricting_distance(&w, &x, 0.01);
                     assert_eq!(c.harmonic_mean_distance(&x, 0.01).to_bits(), want.to_bits());
                     assert_eq!(

@@ -147,7 +147,7 @@ impl RobustGng {
             epochs: 0,
             total_samples: 0,
         };
-        q.train(&canon, &mut rng);
+        q.train(&canon, &mut rng, false);
         Ok(q)
     }
 
@@ -193,7 +193,7 @@ impl RobustGng {
         let canon = data.canonical();
         let mut rng = rng_for(self.seed, self.calls);
         self.calls += 1;
-        Ok(self.train(&canon, &mut rng))
+        Ok(self.train(&canon, &mut rng, true))
     }
 
     /// Eq. 21, recursively: delete the node whose removal lowers MDL most, until no removal
@@ -234,7 +234,7 @@ impl RobustGng {
         removed
     }
 
-    fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng) -> FitReport {
+    fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng, warm: bool) -> FitReport {
         let p = self.params.clone();
         let n = canon.len();
         let lambda = p
@@ -246,6 +246,8 @@ impl RobustGng {
         self.graph.reinit_restrict(&sample);
         self.mdl_history.clear();
         let mut guesses = vec![u32::MAX; n];
+        // Each point's winner and second at its last presentation: the search's first guess.
+        let mut last_pair = vec![[usize::MAX; 2]; n];
 
         let ev = self.evaluate(canon, k_bits, &mut guesses);
         self.mdl_history.push(ev.mdl);
@@ -257,7 +259,8 @@ impl RobustGng {
         let mut insertions = 0usize;
         let max_samples = (p.max_epochs as u64).saturating_mul(n as u64);
         // Def. 14 counts T_m in epochs; MDL is evaluated every λ samples.
-        let stable_after = ((p.t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
+        let t_m = if warm { p.warm_t_m.unwrap_or(p.t_m) } else { p.t_m };
+        let stable_after = ((t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
         let mut t: u64 = 0;
 
         let stop = loop {
@@ -265,8 +268,10 @@ impl RobustGng {
                 break StopReason::MaxEpochs;
             }
             t += 1;
-            let x = canon.row(rng.random_range(0..n));
-            if self.present_sample(x) {
+            let j = rng.random_range(0..n);
+            let (deleted, pair) = self.present(canon.row(j), last_pair[j]);
+            last_pair[j] = pair;
+            if deleted {
                 self.graph.reinit_restrict(&sample);
             }
             if !t.is_multiple_of(lambda) {
@@ -340,11 +345,17 @@ impl RobustGng {
     /// One inner step of Algorithm 2 for sample `x` (no evaluation, no insertion). Returns
     /// whether a node was deleted (the caller re-initialises restricting distances).
     pub fn present_sample(&mut self, x: &[f64]) -> bool {
+        self.present(x, [usize::MAX; 2]).0
+    }
+
+    /// `present_sample` with guesses of the winner and second (`Graph::two_nearest`); also
+    /// returns the winner and second found.
+    fn present(&mut self, x: &[f64], hints: [usize; 2]) -> (bool, [usize; 2]) {
         let p = &self.params;
         let g = &mut self.graph;
         let dim = g.dim;
         let off = p.distance_offset;
-        let (s1, d1sq, s2, _) = g.two_nearest(x);
+        let (s1, d1sq, s2, _) = g.two_nearest(x, hints);
         let raw1 = d1sq.sqrt();
         let delta1 = raw1 + off;
         g.recent_wins[s1] = g.recent_wins[s1].saturating_add(1);
@@ -426,7 +437,7 @@ impl RobustGng {
                 deleted = true;
             }
         }
-        deleted
+        (deleted, [s1, s2])
     }
 
     /// Eqs. 16–18: insert a node next to the node of highest mean error, snapped onto the

@@ -360,12 +360,13 @@ impl Graph {
         }
     }
 
-    /// Nearest and second-nearest prototype of `x` with their squared distances
-    /// (`mdl::two_nearest`, on the column-major copy).
+    /// Nearest and second-nearest prototype of `x` with their squared distances, exactly
+    /// `mdl::two_nearest`'s; `hints` are guesses (e.g. the last winners for this point) that
+    /// only make the search faster (`Columns::two_nearest_hinted`).
     #[inline]
-    pub(super) fn two_nearest(&mut self, x: &[f64]) -> (usize, f64, usize, f64) {
+    pub(super) fn two_nearest(&mut self, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
         self.sync();
-        self.derived.cols.two_nearest(x)
+        self.derived.cols.two_nearest_hinted(x, hints)
     }
 
     /// Index of the nearest prototype and its squared distance.

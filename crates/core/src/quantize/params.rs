@@ -40,6 +40,12 @@ pub struct Params {
     pub max_nodes: usize,
     /// Safety cap: one `fit`/`refit` call presents at most this many epochs of |D| samples.
     pub max_epochs: usize,
+    /// T_m of a warm start ([`super::RobustGng::refit`]); `None` means `t_m`. A warm start
+    /// begins at the previous MDL minimum, on data that grew by a few points: the long wait
+    /// that lets a cold fit grow through MDL plateaus is then mostly spent confirming a
+    /// minimum that is already there (see the learner's defaults for the measurement).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_t_m: Option<usize>,
 }
 
 /// The default λ is the data set's size up to this many samples: the thesis's own choices
@@ -96,6 +102,7 @@ impl Params {
             distance_offset: 1e-2,
             max_nodes: 1000,
             max_epochs: 5000,
+            warm_t_m: None,
         }
     }
 
@@ -131,7 +138,7 @@ impl Params {
         if self.t_e == 0 {
             return Err(ParamError::TE);
         }
-        if self.t_m == 0 {
+        if self.t_m == 0 || self.warm_t_m == Some(0) {
             return Err(ParamError::TM);
         }
         if self.alpha == 0 {
