@@ -70,6 +70,18 @@ fn fingerprint(learner: &Learner) -> anyhow::Result<u64> {
     Ok(h)
 }
 
+mod erased {
+    /// The length of a value's JSON, for the size figures.
+    pub trait Json {
+        fn json_len(&self) -> usize;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn json_len(&self) -> usize {
+            serde_json::to_vec(self).map_or(0, |v| v.len())
+        }
+    }
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.trials >= 20, "--trials must be at least 20");
     let sim = Simulator::new(ObjectKind::Polyflap, args.physics.config());
@@ -165,6 +177,21 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         rebuilt
     );
     println!("model fingerprint {fingerprint:016x} (FNV-1a of every region's JSON)");
+    let (mut q_bytes, mut m_bytes, mut l_bytes, mut all_bytes) = (0, 0, 0, 0);
+    for r in learner.regions() {
+        let len = |v: &dyn erased::Json| v.json_len();
+        q_bytes += len(&r.input_quantizer) + len(&r.output_quantizer);
+        m_bytes += len(&r.trajectory) + len(&r.concept);
+        l_bytes += len(&r.local_maps);
+        all_bytes += len(r.as_ref());
+    }
+    println!(
+        "model JSON {:.2} MB: quantizers {:.2} MB, machines {:.2} MB, local maps {:.2} MB",
+        all_bytes as f64 / 1e6,
+        q_bytes as f64 / 1e6,
+        m_bytes as f64 / 1e6,
+        l_bytes as f64 / 1e6
+    );
     let leaves = learner.leaves();
     let sizes = |f: &dyn Fn(&crate::learning::learner::RegionModel) -> Option<usize>| {
         let v: Vec<usize> = leaves

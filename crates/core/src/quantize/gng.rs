@@ -48,10 +48,18 @@
 //! - RNG: ChaCha8 seeded with `seed`, stream = number of previous `fit`/`refit` calls, so a
 //!   deserialised quantizer continues exactly as the original would.
 //!
-//! Cost: a presented sample is a brute-force two-nearest scan over the flat prototype array
-//! plus O(degree) work (Eq. 10's windows are running sums); an evaluation pass uses an
-//! exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples does not
-//! dominate on 5000 points; Eq. 15 uses at most 1000 strided points.
+//! - A warm start (`refit`) stops after `Params::warm_t_m` epochs without a lower MDL when
+//!   that is set (T_m otherwise): it starts at the previous minimum, so the wait mostly
+//!   confirms it (the learner sets 25 against the cold fit's 100; see its defaults).
+//!
+//! Cost: a presented sample is an exact two-nearest scan over a column-major copy of the
+//! prototypes (`columns`: eight distances at a time, each summed in the row-major order, so
+//! the winner is the one the row-major scan finds, bit for bit), started from the point's
+//! winner and second at its last presentation so that blocks of far nodes are skipped on
+//! partial sums, plus O(degree) work (Eq. 10's windows are running sums); an evaluation
+//! pass uses an exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples
+//! does not dominate on 5000 points; Eq. 15 uses at most 1000 strided points, by column, and
+//! a node that has not moved since its last Eq. 15 value keeps it (same inputs, same value).
 use super::formulas::{
     harmonic_mean_error, insertion_offset, inverse_error, restricted_step, restricting_update,
     sq_dist,
@@ -656,6 +664,7 @@ fn argmax(v: &[f64]) -> usize {
 mod tests {
     use super::*;
     use crate::quantize::formulas::{self, learning_quality, rate_factor};
+    use crate::quantize::graph;
     use rand_distr::{Distribution, Normal};
 
     /// `k` Gaussian clusters of `per` points, σ = 0.05, centres on a circle of radius 1.
@@ -759,6 +768,62 @@ mod tests {
         let grown = Points::new(2, v).unwrap();
         q.refit(&grown).unwrap();
         assert_eq!(q.len(), 5);
+    }
+
+    /// The fast path (column-major SIMD winner search with guesses, cached Eq. 15) trains
+    /// exactly the quantizers of the plain row-major scans: cold fits and warm starts, in
+    /// 2, 6 and 18 dimensions (with node insertions and deletions along the way).
+    #[test]
+    fn the_fast_path_trains_the_reference_path_quantizers_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let noise = Normal::new(0.0, 0.05).unwrap();
+        let clusters = |dim: usize, k: usize, n: usize, rng: &mut ChaCha8Rng| {
+            let centres: Vec<Vec<f64>> = (0..k)
+                .map(|_| (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect())
+                .collect();
+            let v: Vec<f64> = (0..n)
+                .flat_map(|i| centres[i % k].iter().map(|c| c + noise.sample(rng)).collect::<Vec<_>>())
+                .collect();
+            Points::new(dim, v).unwrap()
+        };
+        let short = |p: Params| Params {
+            t_m: 15,
+            warm_t_m: Some(5),
+            ..p
+        };
+        let cases = [
+            (mixture(4, 40, 2), mixture(4, 10, 3), short(Params::synthetic())),
+            (
+                clusters(6, 5, 160, &mut rng),
+                clusters(6, 5, 40, &mut rng),
+                short(Params::robot_output()),
+            ),
+            (
+                clusters(18, 8, 240, &mut rng),
+                clusters(18, 8, 40, &mut rng),
+                short(Params::robot_input()),
+            ),
+        ];
+        for (data, more, params) in cases {
+            let mut grown = data.clone();
+            grown.extend(&more).unwrap();
+            let run = |reference: bool| {
+                graph::REFERENCE_PATH.set(reference);
+                let mut q = RobustGng::fit(&data, &params, 3).unwrap();
+                let report = q.refit(&grown).unwrap();
+                graph::REFERENCE_PATH.set(false);
+                (q, report)
+            };
+            let (fast, fast_report) = run(false);
+            let (reference, reference_report) = run(true);
+            assert!(fast_report.insertions > 0, "the case must grow the graph");
+            assert_eq!(fast_report, reference_report);
+            assert_eq!(fast, reference);
+            let bits = |q: &RobustGng| -> Vec<u64> {
+                q.prototypes().flatten().map(|v| v.to_bits()).collect()
+            };
+            assert_eq!(bits(&fast), bits(&reference));
+        }
     }
 
     #[test]

@@ -26,25 +26,38 @@ pub(super) struct RestrictSample {
     id: u64,
     offset: f64,
     cols: Columns,
+    /// The same points row-major, for the reference path of the tests.
+    #[cfg(test)]
+    rows: Vec<f64>,
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests set this to train with the plain row-major scans (`mdl::two_nearest` and
+    /// `formulas::initial_restricting_distance` on every node), to check that the fast path
+    /// gives the same quantizers bit for bit.
+    pub(super) static REFERENCE_PATH: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
 impl RestrictSample {
     pub(super) fn new(data: &Points, offset: f64) -> RestrictSample {
         static NEXT: AtomicU64 = AtomicU64::new(1);
         let n = data.len();
-        let cols = if n <= RESTRICT_SAMPLE {
-            Columns::from_rows(data.as_slice(), data.dim())
+        let rows: std::borrow::Cow<'_, [f64]> = if n <= RESTRICT_SAMPLE {
+            std::borrow::Cow::Borrowed(data.as_slice())
         } else {
             let mut v = Vec::with_capacity(RESTRICT_SAMPLE * data.dim());
             for j in 0..RESTRICT_SAMPLE {
                 v.extend_from_slice(data.row(j * n / RESTRICT_SAMPLE));
             }
-            Columns::from_rows(&v, data.dim())
+            std::borrow::Cow::Owned(v)
         };
         RestrictSample {
             id: NEXT.fetch_add(1, Ordering::Relaxed),
             offset,
-            cols,
+            cols: Columns::from_rows(&rows, data.dim()),
+            #[cfg(test)]
+            rows: rows.into_owned(),
         }
     }
 }
@@ -348,6 +361,17 @@ impl Graph {
     /// arithmetic on the same numbers, without the pass over the points.
     pub(super) fn reinit_restrict(&mut self, sample: &RestrictSample) {
         self.sync();
+        #[cfg(test)]
+        if REFERENCE_PATH.get() {
+            for i in 0..self.restrict.len() {
+                self.restrict[i] = super::formulas::initial_restricting_distance(
+                    &sample.rows,
+                    self.proto(i),
+                    sample.offset,
+                );
+            }
+            return;
+        }
         let dim = self.dim;
         let d = &mut self.derived;
         for i in 0..self.restrict.len() {
@@ -366,6 +390,10 @@ impl Graph {
     #[inline]
     pub(super) fn two_nearest(&mut self, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
         self.sync();
+        #[cfg(test)]
+        if REFERENCE_PATH.get() {
+            return mdl::two_nearest(&self.w, self.dim, x);
+        }
         self.derived.cols.two_nearest_hinted(x, hints)
     }
 
