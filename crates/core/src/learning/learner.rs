@@ -102,14 +102,15 @@ impl Default for LearnerParams {
             // tell the object's speed apart; κ = 8 measured one-step NRMSE 0.034 against 0.066
             // at 100 trials (persistence 0.094), for about twice the training time.
             //
-            // Warm starts (every trial after a region's first) stop after T_m = 25 epochs
-            // without a lower MDL instead of the cold fit's 100. With 100, a region learning
-            // from a full reservoir of 30 trials kept growing its output quantizer by tiny MDL
-            // gains (540 output nodes, 275 input nodes, 0.75 s of CPU per trial, `bench
-            // learning --trials 100 --max-leaves 2`); with 25: 205 and 226 nodes, 0.15 s per
-            // trial, and `experiment push --trials 500 --mode online --seed 1` one-step NRMSE
-            // 0.0395 against 0.0418, long-term 0.586 against 0.587 (10: 0.035 and 0.593, but
-            // 1,053 machine states against 117, and more misclassified behaviours).
+            // Warm starts of a region with a full reservoir (`max_region_trials`) stop after
+            // T_m = 25 epochs without a lower MDL instead of the cold fit's 100 (`fit_job`).
+            // With 100, such a region kept growing its output quantizer by tiny MDL gains
+            // (540 output nodes, 275 input nodes, 0.75 s of CPU per trial, `bench learning
+            // --trials 100 --max-leaves 2`); with 25: 205 and 226 nodes, 0.15 s per trial.
+            // Applied to every warm start, 25 gave `experiment push --trials 500 --mode
+            // online --seed 1` one-step NRMSE 0.0395 against 0.0418, long-term 0.586 against
+            // 0.587, but a onset test of `predict` (20 trials) lost 4 % past its bound; 10
+            // gave 1,053 machine states against 117. Growing regions keep T_m.
             input_quantizer: quantize::Params {
                 kappa: 8.0,
                 warm_t_m: Some(WARM_T_M),
@@ -833,11 +834,20 @@ impl Learner {
 
     /// What fitting a region's quantizers needs besides its model and points.
     fn fit_job(&self, region: RegionId) -> FitJob {
+        // The shorter warm start is for a region that learns from a full reservoir: one trial
+        // replaces one of `max_region_trials`, the data barely moves, and the minimum is
+        // already there. A region still growing (below the cap) keeps the thesis's T_m.
+        let cap = self.params.max_region_trials.max(self.params.phi).max(1);
+        let full = self.regions[region].trials.len() >= cap;
+        let warm = |p: &quantize::Params| quantize::Params {
+            warm_t_m: if full { p.warm_t_m } else { None },
+            ..p.clone()
+        };
         FitJob {
             seed_in: self.seed(region, 1),
             seed_out: self.seed(region, 2),
-            p_in: self.params.input_quantizer.clone(),
-            p_out: self.params.output_quantizer.clone(),
+            p_in: warm(&self.params.input_quantizer),
+            p_out: warm(&self.params.output_quantizer),
             cap: self.params.history_cap,
             iteration: self.learnt,
             progress: self.params.policy.progress,
@@ -1260,10 +1270,7 @@ impl FitJob {
                     // A model trained under other parameters (an older default, a changed
                     // configuration) continues under the current ones where it can: θ and τ
                     // size its histories, so a quantizer with others keeps its own.
-                    if q.params() != p
-                        && q.params().theta == p.theta
-                        && q.params().tau == p.tau
-                    {
+                    if q.params() != p && q.params().theta == p.theta && q.params().tau == p.tau {
                         q.set_params(p.clone())?;
                     }
                     q.refit(data).map(|_| ())

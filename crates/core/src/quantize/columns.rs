@@ -111,7 +111,11 @@ impl Columns {
     /// added (rounding is monotone), so a skipped vector's full distance exceeds the final
     /// second-nearest one: the answer is exact, ties to the lower index as without hints.
     #[inline]
-    pub(super) fn two_nearest_hinted(&self, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
+    pub(super) fn two_nearest_hinted(
+        &self,
+        x: &[f64],
+        hints: [usize; 2],
+    ) -> (usize, f64, usize, f64) {
         debug_assert_eq!(x.len(), self.dim);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
@@ -228,7 +232,11 @@ fn start_top2(c: &Columns, x: &[f64], hints: [usize; 2]) -> (Top2, usize, usize)
         b2: usize::MAX,
         d2: f64::INFINITY,
     };
-    let h0 = if hints[0] < c.len { hints[0] } else { usize::MAX };
+    let h0 = if hints[0] < c.len {
+        hints[0]
+    } else {
+        usize::MAX
+    };
     let h1 = if hints[1] < c.len && hints[1] != h0 {
         hints[1]
     } else {
@@ -397,7 +405,8 @@ mod tests {
                         (0..dim).map(|_| rng.random_range(-1.2..1.2)).collect()
                     };
                     let want = two_nearest(&w, dim, &x);
-                    let bits = |r: (usize, f64, usize, f64)| (r.0, r.1.to_bits(), r.2, r.3.to_bits());
+                    let bits =
+                        |r: (usize, f64, usize, f64)| (r.0, r.1.to_bits(), r.2, r.3.to_bits());
                     assert_eq!(bits(c.two_nearest(&x)), bits(want), "dim {dim}, m {m}");
                     assert_eq!(bits(two_nearest_body(&c, &x)), bits(want));
                     // Hints good, bad, repeated, out of range or none: the same answer.
@@ -408,7 +417,11 @@ mod tests {
                         [t % m, t % m],
                         [m + 3, usize::MAX],
                     ] {
-                        assert_eq!(bits(c.two_nearest_hinted(&x, hints)), bits(want), "{hints:?}");
+                        assert_eq!(
+                            bits(c.two_nearest_hinted(&x, hints)),
+                            bits(want),
+                            "{hints:?}"
+                        );
                         assert_eq!(bits(two_nearest_hinted_body(&c, &x, hints)), bits(want));
                     }
                     let want = initial_restricting_distance(&w, &x, 0.01);

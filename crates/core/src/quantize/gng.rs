@@ -179,8 +179,10 @@ impl RobustGng {
             epochs: 0,
             total_samples: 0,
         };
-        q.graph
-            .reinit_restrict(&RestrictSample::new(&prototypes.canonical(), params.distance_offset));
+        q.graph.reinit_restrict(&RestrictSample::new(
+            &prototypes.canonical(),
+            params.distance_offset,
+        ));
         Ok(q)
     }
 
@@ -236,8 +238,7 @@ impl RobustGng {
             removed += 1;
         }
         if removed > 0 {
-            self.graph
-                .reinit_restrict(sample);
+            self.graph.reinit_restrict(sample);
         }
         removed
     }
@@ -267,7 +268,11 @@ impl RobustGng {
         let mut insertions = 0usize;
         let max_samples = (p.max_epochs as u64).saturating_mul(n as u64);
         // Def. 14 counts T_m in epochs; MDL is evaluated every λ samples.
-        let t_m = if warm { p.warm_t_m.unwrap_or(p.t_m) } else { p.t_m };
+        let t_m = if warm {
+            p.warm_t_m.unwrap_or(p.t_m)
+        } else {
+            p.t_m
+        };
         let stable_after = ((t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
         let mut t: u64 = 0;
 
@@ -782,7 +787,12 @@ mod tests {
                 .map(|_| (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect())
                 .collect();
             let v: Vec<f64> = (0..n)
-                .flat_map(|i| centres[i % k].iter().map(|c| c + noise.sample(rng)).collect::<Vec<_>>())
+                .flat_map(|i| {
+                    centres[i % k]
+                        .iter()
+                        .map(|c| c + noise.sample(rng))
+                        .collect::<Vec<_>>()
+                })
                 .collect();
             Points::new(dim, v).unwrap()
         };
@@ -792,7 +802,11 @@ mod tests {
             ..p
         };
         let cases = [
-            (mixture(4, 40, 2), mixture(4, 10, 3), short(Params::synthetic())),
+            (
+                mixture(4, 40, 2),
+                mixture(4, 10, 3),
+                short(Params::synthetic()),
+            ),
             (
                 clusters(6, 5, 160, &mut rng),
                 clusters(6, 5, 40, &mut rng),
