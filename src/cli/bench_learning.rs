@@ -28,6 +28,14 @@ pub struct Args {
     /// query's recent history too).
     #[arg(long)]
     pub noise: bool,
+    /// Cap on the leaves: with few leaves every region soon learns from a full reservoir of
+    /// `max_region_trials` trials, the cost of a service that has run for weeks.
+    #[arg(long)]
+    pub max_leaves: Option<usize>,
+    /// Learner parameters as JSON (any subset of the fields of `LearnerParams`), to time a
+    /// variant; `--seed` and `--max-leaves` override the file.
+    #[arg(long, value_name = "FILE.json")]
+    pub params: Option<std::path::PathBuf>,
 }
 
 /// CPU seconds (user + system) of this process so far: on a machine shared with other jobs
@@ -49,6 +57,31 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[k]
 }
 
+/// A hash of every region's serialised model (quantizers, machines, maps, rewards): two
+/// builds that print the same value learnt the same thing, bit for bit (the JSON writes
+/// floats round-trip exactly), which is how a speed-up is checked not to change results.
+fn fingerprint(learner: &Learner) -> anyhow::Result<u64> {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for region in learner.regions() {
+        for b in serde_json::to_vec(region.as_ref())? {
+            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    Ok(h)
+}
+
+mod erased {
+    /// The length of a value's JSON, for the size figures.
+    pub trait Json {
+        fn json_len(&self) -> usize;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn json_len(&self) -> usize {
+            serde_json::to_vec(self).map_or(0, |v| v.len())
+        }
+    }
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.trials >= 20, "--trials must be at least 20");
     let sim = Simulator::new(ObjectKind::Polyflap, args.physics.config());
@@ -58,10 +91,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let validation = random_trials(&sim, 50, args.seed ^ 0xA5A5, noise.as_ref());
     let sim_seconds = started.elapsed().as_secs_f64();
 
-    let mut learner = Learner::new(LearnerParams {
-        seed: args.seed,
-        ..LearnerParams::default()
-    });
+    let mut params: LearnerParams = match &args.params {
+        Some(path) => serde_json::from_str(&std::fs::read_to_string(path)?)?,
+        None => LearnerParams::default(),
+    };
+    params.seed = args.seed;
+    if let Some(m) = args.max_leaves {
+        params.max_leaves = m;
+    }
+    let mut learner = Learner::new(params);
     let started = Instant::now();
     let cpu0 = cpu_seconds();
     let mut quantizer_s = 0.0;
@@ -77,6 +115,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     let learn_seconds = started.elapsed().as_secs_f64();
     let learn_cpu = cpu_seconds() - cpu0;
+    let fingerprint = fingerprint(&learner)?;
 
     // One-step queries: a validation trial observed up to a random step (history of 2..=40).
     let mut queries: Vec<(Pose, usize, usize)> = Vec::new();
@@ -136,6 +175,22 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         quantizer_s,
         machine_s,
         rebuilt
+    );
+    println!("model fingerprint {fingerprint:016x} (FNV-1a of every region's JSON)");
+    let (mut q_bytes, mut m_bytes, mut l_bytes, mut all_bytes) = (0, 0, 0, 0);
+    for r in learner.regions() {
+        let len = |v: &dyn erased::Json| v.json_len();
+        q_bytes += len(&r.input_quantizer) + len(&r.output_quantizer);
+        m_bytes += len(&r.trajectory) + len(&r.concept);
+        l_bytes += len(&r.local_maps);
+        all_bytes += len(r.as_ref());
+    }
+    println!(
+        "model JSON {:.2} MB: quantizers {:.2} MB, machines {:.2} MB, local maps {:.2} MB",
+        all_bytes as f64 / 1e6,
+        q_bytes as f64 / 1e6,
+        m_bytes as f64 / 1e6,
+        l_bytes as f64 / 1e6
     );
     let leaves = learner.leaves();
     let sizes = |f: &dyn Fn(&crate::learning::learner::RegionModel) -> Option<usize>| {

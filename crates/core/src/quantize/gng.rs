@@ -48,17 +48,25 @@
 //! - RNG: ChaCha8 seeded with `seed`, stream = number of previous `fit`/`refit` calls, so a
 //!   deserialised quantizer continues exactly as the original would.
 //!
-//! Cost: a presented sample is a brute-force two-nearest scan over the flat prototype array
-//! plus O(degree) work (Eq. 10's windows are running sums); an evaluation pass uses an
-//! exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples does not
-//! dominate on 5000 points; Eq. 15 uses at most 1000 strided points.
+//! - A warm start (`refit`) stops after `Params::warm_t_m` epochs without a lower MDL when
+//!   that is set (T_m otherwise): it starts at the previous minimum, so the wait mostly
+//!   confirms it (the learner sets 25 against the cold fit's 100; see its defaults).
+//!
+//! Cost: a presented sample is an exact two-nearest scan over a column-major copy of the
+//! prototypes (`columns`: eight distances at a time, each summed in the row-major order, so
+//! the winner is the one the row-major scan finds, bit for bit), started from the point's
+//! winner and second at its last presentation so that blocks of far nodes are skipped on
+//! partial sums, plus O(degree) work (Eq. 10's windows are running sums); an evaluation
+//! pass uses an exact projection index (`ProjectionIndex`), so MDL every λ = 1000 samples
+//! does not dominate on 5000 points; Eq. 15 uses at most 1000 strided points, by column, and
+//! a node that has not moved since its last Eq. 15 value keeps it (same inputs, same value).
 use super::formulas::{
     harmonic_mean_error, insertion_offset, inverse_error, restricted_step, restricting_update,
     sq_dist,
 };
-use super::graph::{Graph, move_towards};
+use super::graph::{Graph, RestrictSample};
 use super::index::ProjectionIndex;
-use super::mdl::{self, model_length, point_bits, two_nearest, vector_bits};
+use super::mdl::{self, model_length, point_bits, vector_bits};
 use super::{Error, Params, Points};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -147,7 +155,7 @@ impl RobustGng {
             epochs: 0,
             total_samples: 0,
         };
-        q.train(&canon, &mut rng);
+        q.train(&canon, &mut rng, false);
         Ok(q)
     }
 
@@ -171,8 +179,10 @@ impl RobustGng {
             epochs: 0,
             total_samples: 0,
         };
-        q.graph
-            .reinit_restrict(&prototypes.canonical(), params.distance_offset);
+        q.graph.reinit_restrict(&RestrictSample::new(
+            &prototypes.canonical(),
+            params.distance_offset,
+        ));
         Ok(q)
     }
 
@@ -193,7 +203,7 @@ impl RobustGng {
         let canon = data.canonical();
         let mut rng = rng_for(self.seed, self.calls);
         self.calls += 1;
-        Ok(self.train(&canon, &mut rng))
+        Ok(self.train(&canon, &mut rng, true))
     }
 
     /// Eq. 21, recursively: delete the node whose removal lowers MDL most, until no removal
@@ -203,10 +213,11 @@ impl RobustGng {
             return 0;
         }
         let canon = data.canonical();
-        self.prune_canonical(&canon)
+        let sample = RestrictSample::new(&canon, self.params.distance_offset);
+        self.prune_canonical(&canon, &sample)
     }
 
-    fn prune_canonical(&mut self, canon: &Points) -> usize {
+    fn prune_canonical(&mut self, canon: &Points, sample: &RestrictSample) -> usize {
         let mut removed = 0;
         while self.graph.len() > 1 {
             let deltas = mdl::dislocation_deltas(
@@ -227,13 +238,12 @@ impl RobustGng {
             removed += 1;
         }
         if removed > 0 {
-            self.graph
-                .reinit_restrict(canon, self.params.distance_offset);
+            self.graph.reinit_restrict(sample);
         }
         removed
     }
 
-    fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng) -> FitReport {
+    fn train(&mut self, canon: &Points, rng: &mut ChaCha8Rng, warm: bool) -> FitReport {
         let p = self.params.clone();
         let n = canon.len();
         let lambda = p
@@ -241,9 +251,12 @@ impl RobustGng {
             .unwrap_or(n.min(super::params::DEFAULT_LAMBDA_CAP))
             .max(1) as u64;
         let k_bits = vector_bits(canon, p.epsilon);
-        self.graph.reinit_restrict(canon, p.distance_offset);
+        let sample = RestrictSample::new(canon, p.distance_offset);
+        self.graph.reinit_restrict(&sample);
         self.mdl_history.clear();
         let mut guesses = vec![u32::MAX; n];
+        // Each point's winner and second at its last presentation: the search's first guess.
+        let mut last_pair = vec![[usize::MAX; 2]; n];
 
         let ev = self.evaluate(canon, k_bits, &mut guesses);
         self.mdl_history.push(ev.mdl);
@@ -255,7 +268,12 @@ impl RobustGng {
         let mut insertions = 0usize;
         let max_samples = (p.max_epochs as u64).saturating_mul(n as u64);
         // Def. 14 counts T_m in epochs; MDL is evaluated every λ samples.
-        let stable_after = ((p.t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
+        let t_m = if warm {
+            p.warm_t_m.unwrap_or(p.t_m)
+        } else {
+            p.t_m
+        };
+        let stable_after = ((t_m as u64 * n as u64).div_ceil(lambda)).max(1) as usize;
         let mut t: u64 = 0;
 
         let stop = loop {
@@ -263,9 +281,11 @@ impl RobustGng {
                 break StopReason::MaxEpochs;
             }
             t += 1;
-            let x = canon.row(rng.random_range(0..n));
-            if self.present_sample(x) {
-                self.graph.reinit_restrict(canon, p.distance_offset);
+            let j = rng.random_range(0..n);
+            let (deleted, pair) = self.present(canon.row(j), last_pair[j]);
+            last_pair[j] = pair;
+            if deleted {
+                self.graph.reinit_restrict(&sample);
             }
             if !t.is_multiple_of(lambda) {
                 continue;
@@ -301,7 +321,7 @@ impl RobustGng {
                 }
             }
             if deleted {
-                self.graph.reinit_restrict(canon, p.distance_offset);
+                self.graph.reinit_restrict(&sample);
                 ev = self.evaluate(canon, k_bits, &mut guesses);
                 self.mdl_history.push(ev.mdl);
                 if ev.mdl < best_mdl {
@@ -312,7 +332,7 @@ impl RobustGng {
             }
             if self.graph.len() < p.max_nodes {
                 self.insert_node(&ev.counts, canon, &guesses);
-                self.graph.reinit_restrict(canon, p.distance_offset);
+                self.graph.reinit_restrict(&sample);
                 insertions += 1;
             }
             best_err = f64::INFINITY;
@@ -320,7 +340,7 @@ impl RobustGng {
         };
 
         self.graph = best_graph;
-        let dislocated_removed = self.prune_canonical(canon);
+        let dislocated_removed = self.prune_canonical(canon, &sample);
         self.epochs = t.div_ceil(n as u64) as usize;
         self.total_samples += t;
         FitReport {
@@ -338,11 +358,17 @@ impl RobustGng {
     /// One inner step of Algorithm 2 for sample `x` (no evaluation, no insertion). Returns
     /// whether a node was deleted (the caller re-initialises restricting distances).
     pub fn present_sample(&mut self, x: &[f64]) -> bool {
+        self.present(x, [usize::MAX; 2]).0
+    }
+
+    /// `present_sample` with guesses of the winner and second (`Graph::two_nearest`); also
+    /// returns the winner and second found.
+    fn present(&mut self, x: &[f64], hints: [usize; 2]) -> (bool, [usize; 2]) {
         let p = &self.params;
         let g = &mut self.graph;
         let dim = g.dim;
         let off = p.distance_offset;
-        let (s1, d1sq, s2, _) = two_nearest(&g.w, dim, x);
+        let (s1, d1sq, s2, _) = g.two_nearest(x, hints);
         let raw1 = d1sq.sqrt();
         let delta1 = raw1 + off;
         g.recent_wins[s1] = g.recent_wins[s1].saturating_add(1);
@@ -373,7 +399,7 @@ impl RobustGng {
             // for a sample closer than σ the literal step would carry the winner past x (η·σ/raw
             // > 1 when raw ≪ 10⁻²): the step is capped at the sample's own distance.
             let f = p.eta_winner * g.rate[s1] * sigma.min(raw1) / raw1;
-            move_towards(&mut g.w[s1 * dim..(s1 + 1) * dim], x, f);
+            g.move_node(s1, x, f);
         }
         // Eqs. 13 and 12 for the neighbours (their d_k only changes when they win).
         for e in 0..g.edges[s1].len() {
@@ -385,7 +411,7 @@ impl RobustGng {
                 let sigma = restricted_step(dj, dj, raw + off, raw);
                 // Capped like the winner's step: never past the sample.
                 let f = p.eta_neighbor * g.rate[j] * sigma.min(raw) / raw;
-                move_towards(&mut g.w[j * dim..(j + 1) * dim], x, f);
+                g.move_node(j, x, f);
             }
         }
 
@@ -424,7 +450,7 @@ impl RobustGng {
                 deleted = true;
             }
         }
-        deleted
+        (deleted, [s1, s2])
     }
 
     /// Eqs. 16–18: insert a node next to the node of highest mean error, snapped onto the
@@ -643,6 +669,7 @@ fn argmax(v: &[f64]) -> usize {
 mod tests {
     use super::*;
     use crate::quantize::formulas::{self, learning_quality, rate_factor};
+    use crate::quantize::graph;
     use rand_distr::{Distribution, Normal};
 
     /// `k` Gaussian clusters of `per` points, σ = 0.05, centres on a circle of radius 1.
@@ -746,6 +773,71 @@ mod tests {
         let grown = Points::new(2, v).unwrap();
         q.refit(&grown).unwrap();
         assert_eq!(q.len(), 5);
+    }
+
+    /// The fast path (column-major SIMD winner search with guesses, cached Eq. 15) trains
+    /// exactly the quantizers of the plain row-major scans: cold fits and warm starts, in
+    /// 2, 6 and 18 dimensions (with node insertions and deletions along the way).
+    #[test]
+    fn the_fast_path_trains_the_reference_path_quantizers_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let noise = Normal::new(0.0, 0.05).unwrap();
+        let clusters = |dim: usize, k: usize, n: usize, rng: &mut ChaCha8Rng| {
+            let centres: Vec<Vec<f64>> = (0..k)
+                .map(|_| (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect())
+                .collect();
+            let v: Vec<f64> = (0..n)
+                .flat_map(|i| {
+                    centres[i % k]
+                        .iter()
+                        .map(|c| c + noise.sample(rng))
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            Points::new(dim, v).unwrap()
+        };
+        let short = |p: Params| Params {
+            t_m: 15,
+            warm_t_m: Some(5),
+            ..p
+        };
+        let cases = [
+            (
+                mixture(4, 40, 2),
+                mixture(4, 10, 3),
+                short(Params::synthetic()),
+            ),
+            (
+                clusters(6, 5, 160, &mut rng),
+                clusters(6, 5, 40, &mut rng),
+                short(Params::robot_output()),
+            ),
+            (
+                clusters(18, 8, 240, &mut rng),
+                clusters(18, 8, 40, &mut rng),
+                short(Params::robot_input()),
+            ),
+        ];
+        for (data, more, params) in cases {
+            let mut grown = data.clone();
+            grown.extend(&more).unwrap();
+            let run = |reference: bool| {
+                graph::REFERENCE_PATH.set(reference);
+                let mut q = RobustGng::fit(&data, &params, 3).unwrap();
+                let report = q.refit(&grown).unwrap();
+                graph::REFERENCE_PATH.set(false);
+                (q, report)
+            };
+            let (fast, fast_report) = run(false);
+            let (reference, reference_report) = run(true);
+            assert!(fast_report.insertions > 0, "the case must grow the graph");
+            assert_eq!(fast_report, reference_report);
+            assert_eq!(fast, reference);
+            let bits = |q: &RobustGng| -> Vec<u64> {
+                q.prototypes().flatten().map(|v| v.to_bits()).collect()
+            };
+            assert_eq!(bits(&fast), bits(&reference));
+        }
     }
 
     #[test]
