@@ -198,7 +198,8 @@ struct Top2 {
 impl Top2 {
     #[inline(always)]
     fn offer(&mut self, i: usize, d: f64) {
-        if !(d < f64::INFINITY) {
+        // NaN and +∞ (an overflowed distance) are never offered, as in the row-major scan.
+        if d.is_nan() || d == f64::INFINITY {
             return;
         }
         if d < self.d1 || (d == self.d1 && i < self.b1) {
