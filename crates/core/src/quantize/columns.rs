@@ -198,7 +198,7 @@ struct Top2 {
 impl Top2 {
     #[inline(always)]
     fn offer(&mut self, i: usize, d: f64) {
-        if !(d < f64::INFINITY) {
+        if d.is_nan() || d == f64::INFINITY {
             return;
         }
         if d < self.d1 || (d == self.d1 && i < self.b1) {
