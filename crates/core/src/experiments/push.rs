@@ -334,6 +334,9 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
     let long_mm = mean_ci(&col(&|e| e.long.position_mm()));
     let step_deg = mean_ci(&col(&|e| e.step.orientation_deg()));
     let long_deg = mean_ci(&col(&|e| e.long.orientation_deg()));
+    let knn_mm = mean_ci(&col(&|e| e.knn_step.position_mm()));
+    let nearest_mm = mean_ci(&col(&|e| e.nearest_action_long.position_mm()));
+    let nearest5_mm = mean_ci(&col(&|e| e.nearest_actions5_long.position_mm()));
     let fine = mean_ci(&col(&|e| e.fine_step.rate()));
     let coarse = mean_ci(&col(&|e| e.coarse_step.rate()));
     let n = cps.len().max(1) as f64;
@@ -359,20 +362,16 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         velocity_position_mm_step: mean(&|e| e.velocity_step.position_mm()),
         velocity_orientation_deg_step: mean(&|e| e.velocity_step.orientation_deg()),
         knn_step: mean(&|e| e.knn_step.nrmse()),
-        knn_position_mm_step: mean(&|e| e.knn_step.position_mm()),
-        knn_position_mm_step_ci: mean_ci(&col(&|e| e.knn_step.position_mm())).ci,
+        knn_position_mm_step: knn_mm.mean,
+        knn_position_mm_step_ci: knn_mm.ci,
         knn_orientation_deg_step: mean(&|e| e.knn_step.orientation_deg()),
         nearest_action_long: mean(&|e| e.nearest_action_long.nrmse()),
-        nearest_action_position_mm_long: mean(&|e| e.nearest_action_long.position_mm()),
-        nearest_action_position_mm_long_ci: mean_ci(&col(&|e| e.nearest_action_long.position_mm()))
-            .ci,
+        nearest_action_position_mm_long: nearest_mm.mean,
+        nearest_action_position_mm_long_ci: nearest_mm.ci,
         nearest_action_orientation_deg_long: mean(&|e| e.nearest_action_long.orientation_deg()),
         nearest_actions5_long: mean(&|e| e.nearest_actions5_long.nrmse()),
-        nearest_actions5_position_mm_long: mean(&|e| e.nearest_actions5_long.position_mm()),
-        nearest_actions5_position_mm_long_ci: mean_ci(&col(&|e| {
-            e.nearest_actions5_long.position_mm()
-        }))
-        .ci,
+        nearest_actions5_position_mm_long: nearest5_mm.mean,
+        nearest_actions5_position_mm_long_ci: nearest5_mm.ci,
         nearest_actions5_orientation_deg_long: mean(&|e| e.nearest_actions5_long.orientation_deg()),
         orientation_deg_step: step_deg.mean,
         position_mm_long: long_mm.mean,

@@ -243,16 +243,8 @@ impl Prepared {
             Vec::new()
         } else {
             let (a0, b0) = (&source.steps[0].finger, &source.steps[0].object);
-            let mut i = [0.0; INPUT_DIM];
-            i[..6].copy_from_slice(&trial.motor_command);
-            i[6..12].copy_from_slice(a0);
-            i[12..].copy_from_slice(b0);
-            scaling.input.apply_in_place(&mut i);
-            let st = scaling.state.apply(b0);
-            let mut o = [0.0; OUTPUT_DIM];
-            scaling.output.apply_in_place(&mut o);
-            let da = finger_step(scaling, a0, &source.steps[1].finger);
-            decode::regressor(&i, &st, &o, &da).to_vec()
+            let a1 = &source.steps[1].finger;
+            super::predict::step_regressor(scaling, &trial.motor_command, a0, a1, b0, b0).to_vec()
         };
         // Event e is t = e + 1.
         let finger_steps = (0..inputs.len() / INPUT_DIM)

@@ -214,15 +214,29 @@ fn step_context(
     prev_object: &Pose,
     object: &Pose,
 ) -> StepContext {
+    let z = step_regressor(scaling, motor, finger, next_finger, prev_object, object);
+    StepContext {
+        x: q_in.quantize(&z[..INPUT_DIM]),
+        z,
+    }
+}
+
+/// The local maps' regressor z(t) = [i(t), s(t), o(t−1), δa(t)] of a step, normalised: the one
+/// function both training (the first step of a trial, Eq. 39) and prediction build it with.
+pub(crate) fn step_regressor(
+    scaling: &FeatureScaling,
+    motor: &Pose,
+    finger: &Pose,
+    next_finger: &Pose,
+    prev_object: &Pose,
+    object: &Pose,
+) -> [f64; REGRESSOR_DIM] {
     let i = normalised_input(scaling, motor, finger, prev_object);
     let s = normalised_state(scaling, object);
     let mut o = motion(prev_object, object);
     scaling.output.apply_in_place(&mut o);
     let da = finger_step(scaling, finger, next_finger);
-    StepContext {
-        x: q_in.quantize(&i),
-        z: decode::regressor(&i, &s, &o, &da),
-    }
+    decode::regressor(&i, &s, &o, &da)
 }
 
 /// a(t+1) when it is not given: the finger's last step repeated (its path is straight).
@@ -445,13 +459,7 @@ impl Learner {
     /// One-step prediction after the observed `steps` (at least two: b(t−1) and b(t)).
     /// The finger's next pose a(t+1) is taken as its last step repeated.
     pub fn predict_step(&self, motor: &Pose, steps: &[Step]) -> Result<StepForecast, PredictError> {
-        self.predict_step_with(
-            motor,
-            steps,
-            None,
-            self.params().decoding,
-            Anchoring::default(),
-        )
+        self.predict_step_next(motor, steps, None)
     }
 
     /// [`Self::predict_step`] with the finger's next pose a(t+1) when the controller knows it
