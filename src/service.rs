@@ -16,7 +16,7 @@ use tokio::task::JoinHandle;
 
 use crate::api::{AppState, router};
 use crate::config::Config;
-use crate::learning::learner::LearnerParams;
+use crate::learning::params::LearnerParams;
 use crate::metrics::Metrics;
 use crate::store::{Store, StoreError, StoreOptions};
 use crate::training::{LearnerJob, Models, Snapshot, TrainingJob, Worker, load_published};
@@ -114,6 +114,7 @@ impl Service {
             models: self.models,
             queue: Arc::new(Notify::new()),
             ready: Arc::new(AtomicBool::new(false)),
+            job: self.job.clone(),
         };
         if let Err(e) =
             load_published(&store, self.job.as_ref(), &state.models, &state.metrics).await

@@ -23,7 +23,7 @@ use axum::response::{IntoResponse, Response};
 use crate::config::Config;
 use crate::metrics::Metrics;
 use crate::store::Store;
-use crate::training::{Models, QueueNotifier, Snapshot};
+use crate::training::{Models, QueueNotifier, Snapshot, TrainingJob};
 
 pub mod action_map;
 pub mod actions;
@@ -56,6 +56,8 @@ pub struct AppState {
     pub queue: QueueNotifier,
     /// True once migrations ran and the worker started; false again while shutting down.
     pub ready: Arc<AtomicBool>,
+    /// The training job, asked whether a new scene's settings are ones it can train with.
+    pub job: Arc<dyn TrainingJob>,
 }
 
 /// The full router with its layers.

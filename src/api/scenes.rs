@@ -159,6 +159,9 @@ pub async fn create_scene(
             "settings must be a JSON object",
         ));
     }
+    if let Err(message) = state.job.check_settings(&settings) {
+        return Err(ApiError::invalid_field("settings", message));
+    }
     let row = state
         .store
         .create_scene(&NewScene {

@@ -5,8 +5,11 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use anyhow::Context;
+
 use crate::experiments::push::random_trials;
-use crate::learning::learner::{Learner, LearnerParams};
+use crate::learning::learner::Learner;
+use crate::learning::params::LearnerParams;
 use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::Pose;
 
@@ -99,6 +102,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(m) = args.max_leaves {
         params.max_leaves = m;
     }
+    params.validate().context("learner parameters")?;
     let mut learner = Learner::new(params);
     let started = Instant::now();
     let cpu0 = cpu_seconds();
@@ -193,7 +197,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         l_bytes as f64 / 1e6
     );
     let leaves = learner.leaves();
-    let sizes = |f: &dyn Fn(&crate::learning::learner::RegionModel) -> Option<usize>| {
+    let sizes = |f: &dyn Fn(&crate::learning::model::RegionModel) -> Option<usize>| {
         let v: Vec<usize> = leaves
             .iter()
             .filter_map(|&r| learner.region(r).and_then(f))

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::experiments::push::{LearningMode, PushExperiment, format_table};
-use crate::learning::learner::LearnerParams;
+use crate::learning::params::LearnerParams;
 use crate::learning::policy::Within;
 use crate::learning::progress::RewardKind;
 use crate::sim::{ObjectKind, Physics};
@@ -138,16 +138,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         };
     }
     if let Some(w) = args.window {
-        anyhow::ensure!(w >= 1, "--window must be at least 1");
         params.policy.progress.window = w;
     }
     if let Some(c) = args.exploration {
-        anyhow::ensure!(
-            c.is_finite() && c >= 0.0,
-            "--exploration must be a finite number ≥ 0"
-        );
         params.policy.progress.exploration = c;
     }
+    params.validate().context("learner parameters")?;
     let experiment = PushExperiment {
         sizes: args.trials.clone(),
         modes: args.mode.clone(),

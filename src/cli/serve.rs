@@ -14,7 +14,7 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::config::{Config, LogFormat};
-use crate::learning::learner::LearnerParams;
+use crate::learning::params::LearnerParams;
 use crate::service::Service;
 use crate::training::{LearnerJob, TrainingJob};
 

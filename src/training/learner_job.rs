@@ -37,9 +37,9 @@ use super::{
     JobError, JobInput, JobOutput, Models, StoredModel, TrainedModel, TrainingJob, TrialSource,
 };
 use crate::learning::evaluate::{EvalOptions, References, evaluate_with};
-use crate::learning::learner::{
-    Learner, LearnerHead, LearnerParams, RegionModel, TrialKey, compact,
-};
+use crate::learning::learner::Learner;
+use crate::learning::model::{LearnerHead, RegionModel, TrialKey, compact};
+use crate::learning::params::LearnerParams;
 use crate::metrics::{Metrics, RegionLabels, SceneLabels};
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
 use crate::store::{ModelArtifact, QueueReason, SceneRow};
@@ -282,13 +282,24 @@ impl LearnerJob {
     /// The scene's learner parameters: its `settings.learner` object (any subset of
     /// `LearnerParams`'s fields) over the job's defaults.
     pub fn params_for(&self, scene: &SceneRow) -> Result<LearnerParams, JobError> {
-        let Some(overrides) = scene.settings.get("learner") else {
+        self.learner_params(&scene.settings)
+            .map_err(|e| format!("scene {:?}: {e}", scene.name).into())
+    }
+
+    /// The learner parameters a scene's `settings` give, checked
+    /// ([`LearnerParams::validate`]).
+    fn learner_params(&self, settings: &serde_json::Value) -> Result<LearnerParams, String> {
+        let Some(overrides) = settings.get("learner") else {
             return Ok(self.params.clone());
         };
-        let mut base = serde_json::to_value(&self.params)?;
+        let mut base = serde_json::to_value(&self.params).map_err(|e| e.to_string())?;
         merge(&mut base, overrides);
-        serde_json::from_value(base)
-            .map_err(|e| format!("scene {:?}: settings.learner: {e}", scene.name).into())
+        let params: LearnerParams =
+            serde_json::from_value(base).map_err(|e| format!("settings.learner: {e}"))?;
+        params
+            .validate()
+            .map_err(|e| format!("settings.learner.{e}"))?;
+        Ok(params)
     }
 
     /// Re-extracts the machines of every stale leaf, reading their trials back in chunks.
@@ -320,6 +331,10 @@ fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
 }
 
 impl TrainingJob for LearnerJob {
+    fn check_settings(&self, settings: &serde_json::Value) -> Result<(), String> {
+        self.learner_params(settings).map(drop)
+    }
+
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError> {
         let rebuild = input.items.iter().any(|i| i.reason == QueueReason::Rebuild);
         let retrain = input.items.iter().any(|i| i.reason == QueueReason::Retrain);

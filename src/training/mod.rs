@@ -135,6 +135,12 @@ pub trait TrainingJob: Send + Sync + 'static {
 
     /// Called after a model was published, to update the job's own metrics.
     fn observe(&self, _scene: &str, _model: &SceneModel, _metrics: &Metrics) {}
+
+    /// Whether a new scene's `settings` are ones this job can train with: checked when the
+    /// scene is created, so bad settings get a 400 instead of failing every training run.
+    fn check_settings(&self, _settings: &serde_json::Value) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 impl<F> TrainingJob for F

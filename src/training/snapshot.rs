@@ -116,7 +116,7 @@ impl Models {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learning::learner::LearnerParams;
+    use crate::learning::params::LearnerParams;
 
     fn snapshot(version: i64) -> SceneSnapshot {
         let mut model = SceneModel::new(LearnerParams::default());

@@ -724,7 +724,7 @@ fn predict_pose(body: &mut Value, route: usize, i: usize) -> &mut Vec<Value> {
 #[test]
 fn mutated_prediction_bodies_against_a_trained_model() {
     use pushlearn::experiments::push::random_trials;
-    use pushlearn::learning::learner::LearnerParams;
+    use pushlearn::learning::params::LearnerParams;
     use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
     use pushlearn::training::LearnerJob;
     let rt = tokio::runtime::Builder::new_multi_thread()

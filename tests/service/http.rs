@@ -7,10 +7,12 @@ use std::time::Duration;
 
 use crate::common::{TestService, error_of, test_config, trial};
 use pushlearn::config::{Role, TokenConfig};
-use pushlearn::learning::learner::LearnerParams;
+use pushlearn::learning::params::LearnerParams;
 use pushlearn::service::{Service, StartError};
 use pushlearn::store::{ModelArtifact, RunOutcome};
-use pushlearn::training::{JobError, JobInput, JobOutput, SceneModel, TrainedModel, TrainingJob};
+use pushlearn::training::{
+    JobError, JobInput, JobOutput, LearnerJob, SceneModel, TrainedModel, TrainingJob,
+};
 use serde_json::{Value, json};
 
 #[tokio::test]
@@ -147,6 +149,38 @@ async fn trials_in_and_read_back() {
 
 /// (what, scene, body, status, code, field)
 type Case<'a> = (&'a str, &'a str, Vec<u8>, u16, &'a str, Option<&'a str>);
+
+#[tokio::test]
+async fn learner_settings_the_job_cannot_train_with_are_refused_and_no_scene_is_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let job = LearnerJob::new(LearnerParams::default());
+    let svc = TestService::start_with(test_config(dir.path()), Arc::new(job)).await;
+    let scene = |learner: Value| json!({"name": "ok", "object_kind": "box", "settings": {"learner": learner}});
+    for (learner, says) in [
+        (json!({"phi": 0}), "settings.learner.phi must be at least 1"),
+        (
+            json!({"extract": {"tau": "five"}}),
+            "settings.learner: invalid type",
+        ),
+        (
+            json!({"input_quantizer": {"eta_winner": 2.0}}),
+            "settings.learner.input_quantizer: eta_winner must be in (0, 1]",
+        ),
+        (
+            json!({"policy": {"epsilon": -1}}),
+            "settings.learner.policy.epsilon",
+        ),
+    ] {
+        let e = error_of(svc.post("/v1/scenes", &scene(learner.clone())).await, 422).await;
+        assert_eq!(e["field"], "settings", "{learner}");
+        let message = e["message"].as_str().unwrap();
+        assert!(message.starts_with(says), "{learner}: {message}");
+        error_of(svc.get("/v1/scenes/ok").await, 404).await;
+    }
+    // Settings it can train with are taken.
+    let r = svc.post("/v1/scenes", &scene(json!({"phi": 12}))).await;
+    assert_eq!(r.status(), 201);
+}
 
 #[tokio::test]
 async fn bad_input_is_refused_whole_and_nothing_is_stored() {

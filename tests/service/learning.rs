@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use crate::common::{TestService, error_of, test_config};
 use pushlearn::config::Config;
 use pushlearn::experiments::push::random_trials;
-use pushlearn::learning::learner::LearnerParams;
+use pushlearn::learning::params::LearnerParams;
 use pushlearn::sim::{ObjectKind, SceneConfig, Simulator};
 use pushlearn::training::LearnerJob;
 use pushlearn::trial::Trial;

@@ -28,7 +28,7 @@
 //! A group that does not vary in the fitting data (e.g. the finger's roll and pitch) keeps
 //! scale 1 rather than an enormous one, so that later variation in it stays finite and sane.
 //!
-//! Behaviour labels (thesis ch. 3) are in [`labels`], re-exported here. Robust filtering of
+//! Behaviour labels (thesis ch. 3) are in `labels`, re-exported here. Robust filtering of
 //! tracked poses (outlier gate, smoothing) is in [`filter`].
 use serde::{Deserialize, Serialize};
 

@@ -19,7 +19,8 @@ use crate::features::FeatureScaling;
 use crate::learning::evaluate::{
     EvalOptions, Evaluation, LONG_VARIANTS, References, STEP_VARIANTS, evaluate_with, variant_name,
 };
-use crate::learning::learner::{Learner, LearnerParams};
+use crate::learning::learner::Learner;
+use crate::learning::params::LearnerParams;
 use crate::learning::policy::{self, Within};
 use crate::learning::stats::mean_ci;
 use crate::learning::uncertainty::OutcomeMemory;

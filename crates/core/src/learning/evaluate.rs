@@ -14,7 +14,8 @@
 //! equals persistence, the object being at rest at the start, so it is not reported twice).
 use serde::{Deserialize, Serialize};
 
-use super::learner::{Decoding, Learner};
+use super::learner::Learner;
+use super::params::Decoding;
 use super::predict::{Anchoring, PredictError};
 use super::reference::{ActionReference, StepReference};
 use super::stats::{Misclassification, PoseErrors};
@@ -284,7 +285,7 @@ pub fn evaluate_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learning::learner::LearnerParams;
+    use crate::learning::params::LearnerParams;
     use crate::learning::testdata::{STEPS, sliding};
 
     fn trained(n: usize) -> (Learner, Vec<Trial>) {

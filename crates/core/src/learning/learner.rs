@@ -42,144 +42,18 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::decode::{self, LocalMapParams, LocalMaps};
-use super::policy::{Choice, Mode, PolicyParams};
+use super::model::{
+    ActionRecord, LearnerHead, RegionMachines, RegionModel, RewardPoint, TrialKey, compact,
+};
+use super::params::{ConceptDecoding, LearnerParams, RegionChoice};
+use super::policy::Choice;
+use super::prepared::Prepared;
 use super::progress::{self, ProgressParams, RewardKind};
-use super::regions::{
-    RegionId, RegionTree, STEP_VECTOR_DIM, Split, TrialSummary, best_split_where,
-};
-use crate::features::{
-    self, FeatureScaling, FilterParams, INPUT_DIM, LabelThresholds, OUTPUT_DIM, STATE_DIM,
-    TrialFeatures,
-};
+use super::regions::{RegionId, RegionTree, Split, TrialSummary, best_split_where};
+use crate::features::{FeatureScaling, FilterParams, INPUT_DIM, OUTPUT_DIM, STATE_DIM};
 use crate::quantize::{self, Points, RobustGng};
-use crate::ssm::{self, ExtractParams, Machine, Sequence};
-use crate::trial::{Action, Behavior, Pose, Trial, TrialLimits};
-
-/// Everything that shapes learning; the defaults are the thesis's (§6.2.1).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct LearnerParams {
-    /// Trials after which a region is split (thesis: 10).
-    pub phi: usize,
-    /// Trials the normalisation is fitted on before anything is learnt.
-    pub scaling_trials: usize,
-    pub policy: PolicyParams,
-    pub input_quantizer: quantize::Params,
-    pub output_quantizer: quantize::Params,
-    pub extract: ExtractParams,
-    pub labels: LabelThresholds,
-    pub limits: TrialLimits,
-    /// How predicted poses are decoded from the machines.
-    pub decoding: Decoding,
-    /// Ridge weights of the local linear maps ([`Decoding::LocalLinear`]).
-    pub local_maps: LocalMapParams,
-    /// Filtering of tracked object poses, for training and for queries.
-    pub filter: FilterParams,
-    /// Which leaf's model answers a prediction.
-    pub region_choice: RegionChoice,
-    /// How a push's behaviour is read from the concept machine.
-    pub concept_decoding: ConceptDecoding,
-    pub seed: u64,
-    /// Trials a region learns from at most (a reservoir sample beyond that).
-    pub max_region_trials: usize,
-    /// Smallest share of the action space (of the reference motor commands) a split may leave
-    /// to either child.
-    pub min_region_share: f64,
-    /// Leaves at most, whatever the references.
-    pub max_leaves: usize,
-    /// Entries kept per history (reward series of a region, action log) before compaction.
-    pub history_cap: usize,
-}
-
-impl Default for LearnerParams {
-    fn default() -> Self {
-        LearnerParams {
-            phi: 10,
-            scaling_trials: 10,
-            policy: PolicyParams::default(),
-            // The thesis's robot preset with κ = 8 instead of 1: with K counted per vector
-            // (see `quantize::mdl`) κ = 1 leaves ~14 input symbols per region, too coarse to
-            // tell the object's speed apart; κ = 8 measured one-step NRMSE 0.034 against 0.066
-            // at 100 trials (persistence 0.094), for about twice the training time.
-            //
-            // Warm starts of a region with a full reservoir (`max_region_trials`) stop after
-            // T_m = 25 epochs without a lower MDL instead of the cold fit's 100 (`fit_job`).
-            // With 100, such a region kept growing its output quantizer by tiny MDL gains
-            // (540 output nodes, 275 input nodes, 0.75 s of CPU per trial, `bench learning
-            // --trials 100 --max-leaves 2`); with 25: 205 and 226 nodes, 0.15 s per trial.
-            // Applied to every warm start, 25 gave `experiment push --trials 500 --mode
-            // online --seed 1` one-step NRMSE 0.0395 against 0.0418, long-term 0.586 against
-            // 0.587, but a onset test of `predict` (20 trials) lost 4 % past its bound; 10
-            // gave 1,053 machine states against 117. Growing regions keep T_m.
-            input_quantizer: quantize::Params {
-                kappa: 8.0,
-                warm_t_m: Some(WARM_T_M),
-                ..quantize::Params::robot_input()
-            },
-            output_quantizer: quantize::Params {
-                warm_t_m: Some(WARM_T_M),
-                ..quantize::Params::robot_output()
-            },
-            extract: ExtractParams::default(),
-            labels: LabelThresholds::default(),
-            limits: TrialLimits::default(),
-            decoding: Decoding::default(),
-            local_maps: LocalMapParams::default(),
-            filter: FilterParams::default(),
-            region_choice: RegionChoice::default(),
-            concept_decoding: ConceptDecoding::default(),
-            seed: 0,
-            max_region_trials: 30,
-            min_region_share: 1.0 / 512.0,
-            max_leaves: 1024,
-            history_cap: 1000,
-        }
-    }
-}
-
-/// T_m of the quantizers' warm starts (see [`LearnerParams::default`]).
-const WARM_T_M: usize = 25;
-
-/// The two decodings of DESIGN §4.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Decoding {
-    /// Λ_s⁻¹: the expected state model vector of the predicted state distribution.
-    StateVectors,
-    /// Λ_o⁻¹: the current pose composed with the expected output prototype.
-    OutputPrototypes,
-    /// The current pose composed with the output of the input node's local linear map
-    /// ([`super::decode`]); the default: measured best, see the experiment notes in README.
-    #[default]
-    LocalLinear,
-}
-
-/// Which leaf's model answers a prediction for a motor command.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RegionChoice {
-    /// The leaf the motor command routes to (thesis).
-    Routed,
-    /// The leaf with current machines whose trials hold the motor command nearest to it
-    /// ([`Learner::predicting_region`]).
-    #[default]
-    NearestData,
-}
-
-/// How `predict_concept` reads a push's behaviour from the concept machine.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ConceptDecoding {
-    /// The mean over steps of each step's marginal behaviour probabilities, and each step's
-    /// most probable concept (the default).
-    #[default]
-    MeanMarginal,
-    /// The behaviour whose concepts most probably accompany the predicted trajectory's motions
-    /// step by step (the push as one mode; see `predict::most_likely_behavior`); measured in
-    /// README ("Precision, noise and references"): per-step symbols better on clean pushes,
-    /// worse with tracker noise.
-    MostLikelyBehavior,
-}
+use crate::ssm::{self, Sequence};
+use crate::trial::{Action, Pose, Trial};
 
 /// Why the learner refused a trial or a request.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -194,224 +68,6 @@ pub enum LearnError {
     NotResident(#[from] NotResident),
 }
 
-/// A trial as the learner keeps it: the raw trial and its normalised features and labels.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Prepared {
-    pub motor: Pose,
-    /// What criterion Γ needs of the trial.
-    pub summary: TrialSummary,
-    /// Normalised i(t) rows, one per event.
-    pub inputs: Vec<f64>,
-    /// Normalised s rows b(1..n).
-    pub states: Vec<f64>,
-    /// Normalised o rows o(0..n-1).
-    pub outputs: Vec<f64>,
-    /// Concept symbol per event (the symbol of o(t)).
-    pub concepts: Vec<usize>,
-    /// Per event, the finger's step δa(t) = a(t+1) − a(t) (positions, in the output's
-    /// normalised units), a regressor of the local maps.
-    #[serde(default)]
-    pub finger_steps: Vec<[f64; 3]>,
-    /// The regressor z(0) of the first step, with b(0) standing in for b(−1) as in a long-term
-    /// prediction's first step (Eq. 39); its output is o(0). Empty for a trial without events.
-    #[serde(default)]
-    pub first_regressor: Vec<f64>,
-    pub behavior: Behavior,
-}
-
-impl Prepared {
-    fn new(
-        trial: Trial,
-        scaling: &FeatureScaling,
-        labels: &LabelThresholds,
-        filter: &FilterParams,
-    ) -> Prepared {
-        // Features come from the filtered poses when the scene's tracker is noisy; the raw
-        // trial is kept as it came (it is what is stored and exported).
-        let smoothed = scaling
-            .noise
-            .as_ref()
-            .filter(|_| filter.active(scaling.noise.as_ref()))
-            .map(|noise| features::filter::smooth_trial(&trial, noise, filter));
-        let source = smoothed.as_ref().unwrap_or(&trial);
-        let TrialFeatures {
-            mut inputs,
-            mut states,
-            mut outputs,
-        } = features::trial_features(source);
-        let first_regressor = if inputs.is_empty() {
-            Vec::new()
-        } else {
-            let (a0, b0) = (&source.steps[0].finger, &source.steps[0].object);
-            let a1 = &source.steps[1].finger;
-            super::predict::step_regressor(scaling, &trial.motor_command, a0, a1, b0, b0).to_vec()
-        };
-        // Event e is t = e + 1.
-        let finger_steps = (0..inputs.len() / INPUT_DIM)
-            .map(|e| {
-                finger_step(
-                    scaling,
-                    &trial.steps[e + 1].finger,
-                    &trial.steps[e + 2].finger,
-                )
-            })
-            .collect();
-        scaling.input.apply_in_place(&mut inputs);
-        scaling.state.apply_in_place(&mut states);
-        scaling.output.apply_in_place(&mut outputs);
-        let behavior = trial
-            .behavior
-            .unwrap_or_else(|| features::behavior(&trial, labels));
-        let symbols = match &trial.symbols {
-            Some(s) => s.clone(),
-            None => features::motion_symbols(&trial, labels),
-        };
-        let events = inputs.len() / INPUT_DIM;
-        // Event e is t = e + 1; its output o(t) carries the symbol of step t.
-        let concepts = (0..events)
-            .map(|e| features::concept_symbol(behavior, symbols[e + 1]))
-            .collect();
-        Prepared {
-            motor: trial.motor_command,
-            summary: summary(&trial, scaling),
-            inputs,
-            states,
-            outputs,
-            concepts,
-            finger_steps,
-            first_regressor,
-            behavior,
-        }
-    }
-
-    pub fn events(&self) -> usize {
-        self.inputs.len() / INPUT_DIM
-    }
-}
-
-/// δa(t) = a(t+1) − a(t) of the positions, scaled like the output's positions (the finger's
-/// own step; no mean removed).
-pub(crate) fn finger_step(scaling: &FeatureScaling, a: &Pose, next: &Pose) -> [f64; 3] {
-    std::array::from_fn(|k| (next[k] - a[k]) * scaling.output.scale[k])
-}
-
-/// The [a(t) b(t)] vectors Γ measures, normalised like the inputs (finger) and states.
-fn summary(trial: &Trial, scaling: &FeatureScaling) -> TrialSummary {
-    let finger = |v: &[f64]| {
-        (0..6)
-            .map(|k| (v[k] - scaling.input.mean[6 + k]) * scaling.input.scale[6 + k])
-            .collect::<Vec<_>>()
-    };
-    TrialSummary::new(
-        trial.motor_command,
-        trial.steps.iter().map(|s| {
-            let mut v = [0.0; STEP_VECTOR_DIM];
-            v[..6].copy_from_slice(&finger(&s.finger));
-            v[6..].copy_from_slice(&scaling.state.apply(&s.object));
-            v
-        }),
-    )
-}
-
-/// How a trial is named: the service's trial id, or the arrival index in library use.
-pub type TrialKey = u64;
-
-/// Thins a history in place once it holds more than `cap` entries: the newest `cap / 2` stay,
-/// every other older one goes. Repeated, this keeps the whole time span at a resolution that
-/// halves with age, in at most `cap` entries.
-pub fn compact<T>(v: &mut Vec<T>, cap: usize) {
-    if cap < 2 || v.len() <= cap {
-        return;
-    }
-    let old = v.len() - cap / 2;
-    let mut k = 0;
-    v.retain(|_| {
-        let keep = k >= old || k % 2 == 0;
-        k += 1;
-        keep
-    });
-}
-
-/// One point of a region's reward history.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RewardPoint {
-    /// Number of trials learnt by the whole learner when this was recorded.
-    pub iteration: usize,
-    pub norm_error_l: f64,
-    /// Mean of the region's kept prequential errors at that time (the dashboard's action map).
-    #[serde(default)]
-    pub error: Option<f64>,
-    /// Its learning-progress reward at that time ([`progress::reward`]).
-    #[serde(default)]
-    pub progress: Option<f64>,
-}
-
-/// What [`Learner::extract_machines`] makes of a region, for [`Learner::set_machines`].
-#[derive(Clone, Debug)]
-pub struct RegionMachines {
-    pub trajectory: Machine,
-    pub concept: Machine,
-    pub local_maps: Option<LocalMaps>,
-    /// The motor commands of the trials the machines were extracted from.
-    pub motors: Vec<Pose>,
-}
-
-/// What a region owns.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct RegionModel {
-    /// The trials the region learns from (at most `max_region_trials`; see the module docs).
-    pub trials: Vec<TrialKey>,
-    /// Trials ever routed to the region (a split region keeps its count).
-    #[serde(default)]
-    pub trial_count: usize,
-    pub input_quantizer: Option<RobustGng>,
-    pub output_quantizer: Option<RobustGng>,
-    pub trajectory: Option<Machine>,
-    pub concept: Option<Machine>,
-    /// Local linear maps of the output per input node (refitted with the machines).
-    #[serde(default)]
-    pub local_maps: Option<LocalMaps>,
-    /// The motor commands of the trials the machines were extracted from: where in the action
-    /// space the model has data ([`Learner::predicting_region`]).
-    #[serde(default)]
-    pub motors: Vec<Pose>,
-    /// The machines no longer reflect the quantizers and trials.
-    pub stale: bool,
-    /// Bumped each time the machines are rebuilt.
-    pub version: u64,
-    pub rewards: Vec<RewardPoint>,
-    /// The last prequential one-step errors (NRMSE of each trial predicted before it was
-    /// learnt; at most 2w of them, [`super::progress`]), oldest first. Children start from
-    /// their parent's.
-    #[serde(default)]
-    pub errors: Vec<f64>,
-}
-
-impl RegionModel {
-    /// Whether the region has current machines to predict with.
-    pub fn predicts(&self) -> bool {
-        !self.stale
-            && self.input_quantizer.is_some()
-            && self.output_quantizer.is_some()
-            && self.trajectory.is_some()
-            && self.concept.is_some()
-    }
-
-    pub fn reward(&self) -> Option<f64> {
-        self.rewards.last().map(|r| r.norm_error_l)
-    }
-}
-
-/// One logged choice of the next action (Figs. 35–37).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ActionRecord {
-    pub iteration: usize,
-    pub action: Action,
-    pub region: RegionId,
-    pub mode: Mode,
-    pub reward: Option<f64>,
-}
-
 /// What happened to a learnt trial.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Learnt {
@@ -421,23 +77,6 @@ pub struct Learnt {
     pub split: Option<(RegionId, [RegionId; 2])>,
     /// The trial waits for the normalisation (fewer than `scaling_trials` so far).
     pub deferred: bool,
-}
-
-/// The part of a learner that is not per region: what a store keeps in one row beside the
-/// region rows (see [`Learner::head`] and [`Learner::from_parts`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LearnerHead {
-    pub params: LearnerParams,
-    pub scaling: Option<FeatureScaling>,
-    pub tree: RegionTree,
-    pub learnt: usize,
-    pub next_key: TrialKey,
-    /// Raw trials waiting for the normalisation (fewer than `scaling_trials`).
-    pub backlog: Vec<(TrialKey, Trial)>,
-    pub actions: Vec<ActionRecord>,
-    /// (position in learning order, 1-based; motor command) of the latest learnt trials,
-    /// compacted like every history.
-    pub motors: Vec<(usize, Pose)>,
 }
 
 /// The whole learner state. Serialises and reloads into an identical learner, except for the
@@ -1309,8 +948,10 @@ pub const CONCEPT_SYMBOLS: usize = 15;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learning::params::Decoding;
     use crate::learning::predict::Anchoring;
     use crate::learning::testdata::{STEPS, sliding};
+    use crate::trial::Behavior;
 
     fn learnt(params: LearnerParams, trials: impl Iterator<Item = usize>) -> Learner {
         let mut l = Learner::new(params);

@@ -4,16 +4,22 @@
 //! - [`regions`]: the region tree and the split criterion Γ.
 //! - [`policy`]: the ε-greedy choice of the next action (Algorithm 3, line 2).
 //! - [`progress`]: learning progress, the reward of a region (IAC, R-IAC).
-//! - [`learner`]: trials in, per-region RobustGNG quantizers and CrySSMEx machines out.
+//! - [`params`]: what shapes a learner, checked once ([`params::LearnerParams::validate`]).
+//! - [`learner`]: trials in, per-region RobustGNG quantizers and CrySSMEx machines out; a
+//!   trial's normalised features while the learner needs them are in `prepared`.
+//! - [`model`]: what a learner is made of as a store keeps it: region models and the head.
 //! - [`decode`]: local linear maps of the output per input node (the precise decoding).
 //! - [`predict`]: one-step, long-term (Eq. 38) and concept predictions in physical units.
 //! - [`evaluate`], [`stats`]: errors against the persistence and constant-velocity baselines.
-//! - [`reference`]: k-NN one-step and nearest-actions long-term references (yardsticks).
+//! - [`reference`](mod@reference): k-NN one-step and nearest-actions long-term references (yardsticks).
 pub mod decode;
 pub mod evaluate;
 pub mod learner;
+pub mod model;
+pub mod params;
 pub mod policy;
 pub mod predict;
+mod prepared;
 pub mod progress;
 pub mod reference;
 pub mod regions;

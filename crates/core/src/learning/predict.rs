@@ -26,9 +26,10 @@
 use serde::{Deserialize, Serialize};
 
 use super::decode::{self, LocalMaps, REGRESSOR_DIM};
-use super::learner::{
-    CONCEPT_SYMBOLS, ConceptDecoding, Decoding, Learner, RegionChoice, RegionModel, finger_step,
-};
+use super::learner::{CONCEPT_SYMBOLS, Learner};
+use super::model::RegionModel;
+use super::params::{ConceptDecoding, Decoding, RegionChoice};
+use super::prepared::finger_step;
 use super::regions::RegionId;
 use crate::features::{self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
 use crate::geometry::{apply_motion, motion};
@@ -806,7 +807,7 @@ fn still_concept() -> usize {
 mod tests {
     use super::*;
     use crate::learning::decode::LocalMapParams;
-    use crate::learning::learner::LearnerParams;
+    use crate::learning::params::LearnerParams;
     use crate::learning::testdata::{STEPS, sliding, speed};
 
     fn trained(n: usize) -> Learner {

@@ -6,11 +6,14 @@
 //! vectors are flat `f64` rows. Quantizing vector inputs and outputs into symbols (RobustGNG) is
 //! the caller's job, so the machine core needs no quantizer.
 //!
-//! - [`machine`]: the SSM table ⟨Q, X, Y, P⟩ counted from events (Eqs. 23–25), entropies
-//!   (Eqs. 26–29), the [`Machine`] (SSM + CVQ + state model vectors Λ_s⁻¹).
+//! - [`table`]: the SSM table ⟨Q, X, Y, P⟩ counted from events (Eqs. 23–25) and its entropies
+//!   (Eqs. 26–29).
+//! - [`machine`]: the [`Machine`] (SSM + CVQ + state model vectors Λ_s⁻¹).
 //! - [`cvq`]: the crystalline vector quantizer (Defs. 19–23, Eqs. 30–32).
 //! - [`undi`]: UNDI-equivalence sets by partition refinement.
-//! - [`extract`]: `collect_split_data` (Alg. 4) and the main loop (Alg. 5).
+//! - [`extract`](mod@extract): `collect_split_data` (Alg. 4), `split_cvq` (Def. 23), the improvement
+//!   measure and the main loop (Alg. 5); its parameters are checked once
+//!   ([`ExtractParams::validate`]).
 //! - [`parse`]: state-distribution propagation (Eqs. 33–36), filtering and re-anchoring.
 //! - [`export`]: Graphviz DOT (JSON is plain serde on [`Machine`]).
 //!
@@ -50,13 +53,17 @@ pub mod extract;
 pub mod machine;
 pub mod parse;
 pub mod quantizer;
+pub mod table;
 pub mod undi;
 
 pub use cvq::{Cvq, Label};
-pub use extract::{ExtractParams, Extraction, IterationStats, Scoring, StructureCost, extract};
-pub use machine::{Machine, Ssm};
+pub use extract::{
+    ExtractParamError, ExtractParams, Extraction, IterationStats, Scoring, StructureCost, extract,
+};
+pub use machine::Machine;
 pub use parse::{ParsedStep, StateDist, StepPrediction, parse_sequence};
 pub use quantizer::{NearestPrototype, SymbolQuantizer};
+pub use table::Ssm;
 pub use undi::UndiTest;
 
 /// The output symbol standing for "no output" in a label (before the first or after the last step).
@@ -71,6 +78,8 @@ pub enum Error {
     BadParam { name: &'static str, message: String },
     #[error("no transition events: every sequence is empty")]
     NoEvents,
+    #[error("invalid extraction parameter: {0}")]
+    Params(#[from] ExtractParamError),
 }
 
 /// One training sequence of symbols and state vectors (see the module doc for the event layout).

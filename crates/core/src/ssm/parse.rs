@@ -332,7 +332,7 @@ mod tests {
     use super::*;
     use crate::experiments::automaton::generate;
     use crate::ssm::cvq::Cvq;
-    use crate::ssm::machine::Ssm;
+    use crate::ssm::table::Ssm;
     use crate::ssm::{ExtractParams, Sequence, extract};
 
     /// Output symbol of the transition from→to: ab 0, ac 1, ba 2, ca 3.

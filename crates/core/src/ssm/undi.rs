@@ -33,7 +33,7 @@
 //! only refine and terminate.
 use std::collections::HashMap;
 
-use super::machine::Ssm;
+use super::table::Ssm;
 
 /// One observed input of a state: (x, output support, next-state support), supports sorted.
 type Entry = (u32, Vec<u32>, Vec<u32>);

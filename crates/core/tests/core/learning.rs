@@ -1,7 +1,8 @@
 //! The learner end to end on simulated pushes: errors, reload, and that it learns something.
 use pushlearn_core::experiments::push::random_trials;
 use pushlearn_core::learning::evaluate::evaluate;
-use pushlearn_core::learning::learner::{Learner, LearnerParams};
+use pushlearn_core::learning::learner::Learner;
+use pushlearn_core::learning::params::LearnerParams;
 use pushlearn_core::learning::predict::PredictError;
 use pushlearn_core::sim::{ObjectKind, SceneConfig, Simulator};
 

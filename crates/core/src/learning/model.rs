@@ -1,0 +1,130 @@
+//! What a learner is made of, as a store keeps it: per region its [`RegionModel`] (quantizers,
+//! machines, local maps, the keys of its trials, bounded histories), and the [`LearnerHead`]
+//! beside them (parameters, scaling, region tree, action log). Histories are bounded by
+//! [`compact`] (DESIGN §9).
+use serde::{Deserialize, Serialize};
+
+use super::decode::LocalMaps;
+use super::params::LearnerParams;
+use super::policy::Mode;
+use super::regions::{RegionId, RegionTree};
+use crate::features::FeatureScaling;
+use crate::quantize::RobustGng;
+use crate::ssm::Machine;
+use crate::trial::{Action, Pose, Trial};
+
+/// How a trial is named: the service's trial id, or the arrival index in library use.
+pub type TrialKey = u64;
+
+/// Thins a history in place once it holds more than `cap` entries: the newest `cap / 2` stay,
+/// every other older one goes. Repeated, this keeps the whole time span at a resolution that
+/// halves with age, in at most `cap` entries.
+pub fn compact<T>(v: &mut Vec<T>, cap: usize) {
+    if cap < 2 || v.len() <= cap {
+        return;
+    }
+    let old = v.len() - cap / 2;
+    let mut k = 0;
+    v.retain(|_| {
+        let keep = k >= old || k % 2 == 0;
+        k += 1;
+        keep
+    });
+}
+
+/// One point of a region's reward history.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RewardPoint {
+    /// Number of trials learnt by the whole learner when this was recorded.
+    pub iteration: usize,
+    pub norm_error_l: f64,
+    /// Mean of the region's kept prequential errors at that time (the dashboard's action map).
+    #[serde(default)]
+    pub error: Option<f64>,
+    /// Its learning-progress reward at that time ([`super::progress::reward`]).
+    #[serde(default)]
+    pub progress: Option<f64>,
+}
+
+/// What [`super::learner::Learner::extract_machines`] makes of a region, for [`super::learner::Learner::set_machines`].
+#[derive(Clone, Debug)]
+pub struct RegionMachines {
+    pub trajectory: Machine,
+    pub concept: Machine,
+    pub local_maps: Option<LocalMaps>,
+    /// The motor commands of the trials the machines were extracted from.
+    pub motors: Vec<Pose>,
+}
+
+/// What a region owns.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegionModel {
+    /// The trials the region learns from (at most `max_region_trials`; see the module docs).
+    pub trials: Vec<TrialKey>,
+    /// Trials ever routed to the region (a split region keeps its count).
+    #[serde(default)]
+    pub trial_count: usize,
+    pub input_quantizer: Option<RobustGng>,
+    pub output_quantizer: Option<RobustGng>,
+    pub trajectory: Option<Machine>,
+    pub concept: Option<Machine>,
+    /// Local linear maps of the output per input node (refitted with the machines).
+    #[serde(default)]
+    pub local_maps: Option<LocalMaps>,
+    /// The motor commands of the trials the machines were extracted from: where in the action
+    /// space the model has data ([`super::learner::Learner::predicting_region`]).
+    #[serde(default)]
+    pub motors: Vec<Pose>,
+    /// The machines no longer reflect the quantizers and trials.
+    pub stale: bool,
+    /// Bumped each time the machines are rebuilt.
+    pub version: u64,
+    pub rewards: Vec<RewardPoint>,
+    /// The last prequential one-step errors (NRMSE of each trial predicted before it was
+    /// learnt; at most 2w of them, [`super::progress`]), oldest first. Children start from
+    /// their parent's.
+    #[serde(default)]
+    pub errors: Vec<f64>,
+}
+
+impl RegionModel {
+    /// Whether the region has current machines to predict with.
+    pub fn predicts(&self) -> bool {
+        !self.stale
+            && self.input_quantizer.is_some()
+            && self.output_quantizer.is_some()
+            && self.trajectory.is_some()
+            && self.concept.is_some()
+    }
+
+    pub fn reward(&self) -> Option<f64> {
+        self.rewards.last().map(|r| r.norm_error_l)
+    }
+}
+
+/// One logged choice of the next action (Figs. 35–37).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActionRecord {
+    pub iteration: usize,
+    pub action: Action,
+    pub region: RegionId,
+    pub mode: Mode,
+    pub reward: Option<f64>,
+}
+
+/// The part of a learner that is not per region: what a store keeps in one row beside the
+/// region rows (see [`super::learner::Learner::head`] and [`super::learner::Learner::from_parts`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnerHead {
+    pub params: LearnerParams,
+    pub scaling: Option<FeatureScaling>,
+    pub tree: RegionTree,
+    pub learnt: usize,
+    pub next_key: TrialKey,
+    /// Raw trials waiting for the normalisation (fewer than `scaling_trials`).
+    pub backlog: Vec<(TrialKey, Trial)>,
+    pub actions: Vec<ActionRecord>,
+    /// (position in learning order, 1-based; motor command) of the latest learnt trials,
+    /// compacted like every history.
+    pub motors: Vec<(usize, Pose)>,
+}
