@@ -54,7 +54,7 @@ pub struct ActionMapQuery {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct MapRegion {
-    pub id: i64,
+    pub id: usize,
     /// Trials the region learnt.
     pub trials: usize,
     /// Its reward now (`None` before it has one).
@@ -78,7 +78,7 @@ pub struct ActionMap {
     pub angle_bins: usize,
     /// `cells[s][b]`: the leaf that the centre of start pose s, angle bin b falls in now
     /// (empty before the first model).
-    pub cells: Vec<Vec<i64>>,
+    pub cells: Vec<Vec<usize>>,
     /// The leaves.
     pub regions: Vec<MapRegion>,
     /// [position in learning order (1-based), start pose, angle (degrees)] of the logged
@@ -185,7 +185,7 @@ pub async fn action_map(
                         start_pose,
                         angle_deg,
                     });
-                    learner.tree().route(&m) as i64
+                    learner.tree().route(&m)
                 })
                 .collect()
         })
@@ -197,7 +197,7 @@ pub async fn action_map(
         .iter()
         .filter_map(|&id| learner.region(id).map(|r| (id, r)))
         .map(|(id, r)| MapRegion {
-            id: id as i64,
+            id,
             trials: r.trial_count,
             reward: learner.reward(id).and_then(finite),
             error: (!r.errors.is_empty())

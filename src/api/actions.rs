@@ -41,7 +41,7 @@ pub struct NextAction {
     /// The finger's target pose for the action.
     #[schema(value_type = Vec<f64>)]
     pub motor_command: Pose,
-    pub region: i64,
+    pub region: usize,
     /// `random` (exploration, probability ε) or `greedy` (the most rewarding region).
     #[schema(value_type = String)]
     pub mode: Mode,
@@ -111,7 +111,7 @@ pub async fn next_action(
     Ok(Json(NextAction {
         action: candidates[choice.candidate],
         motor_command: motors[choice.candidate],
-        region: choice.region as i64,
+        region: choice.region,
         mode: choice.mode,
         reward: choice.reward,
         model_version: model.map_or(0, |(_, v)| v),

@@ -43,7 +43,7 @@ pub struct HistoryQuery {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct RewardSeries {
-    pub region: i64,
+    pub region: usize,
     /// [trials learnt, normErrorL] pairs.
     pub points: Vec<[f64; 2]>,
 }
@@ -53,7 +53,7 @@ pub struct ActionPoint {
     /// Position of the trial in learning order (1-based).
     pub trial: usize,
     /// The current leaf its motor command falls in.
-    pub region: i64,
+    pub region: usize,
 }
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, ToSchema)]
@@ -161,7 +161,7 @@ pub async fn history(
             .filter_map(|&id| learner.region(id).map(|r| (id, r)))
             .filter(|(_, r)| !r.rewards.is_empty())
             .map(|(id, r)| RewardSeries {
-                region: id as i64,
+                region: id,
                 points: downsample(&r.rewards, per_region)
                     .iter()
                     .map(|p| [p.iteration as f64, p.norm_error_l])
@@ -172,7 +172,7 @@ pub async fn history(
             .iter()
             .map(|(trial, m)| ActionPoint {
                 trial: *trial,
-                region: learner.tree().route(m) as i64,
+                region: learner.tree().route(m),
             })
             .collect();
         out.validation = downsample(&model.validation, points)

@@ -20,6 +20,7 @@ use super::AppState;
 use super::error::{ApiError, ErrorBody};
 use super::extractors::{ApiJson, ApiPath};
 use super::scenes::find_scene;
+use crate::store::SceneId;
 use crate::training::{Models, SceneModel};
 
 use crate::trial::{Behavior, Pose, Step};
@@ -54,7 +55,7 @@ pub struct StepReply {
     pub output_distribution: Vec<OutputProbView>,
     /// Entropy (bits) of the output distribution.
     pub entropy: f64,
-    pub region: i64,
+    pub region: usize,
     pub model_version: i64,
     /// The machine's state distribution vanished and was re-placed by the nearest state.
     pub reanchored: bool,
@@ -79,7 +80,7 @@ pub struct TrajectoryReply {
     #[schema(value_type = Vec<Vec<f64>>)]
     pub objects: Vec<Pose>,
     pub entropy: Vec<f64>,
-    pub region: i64,
+    pub region: usize,
     pub model_version: i64,
     /// Steps at which the prediction was re-anchored.
     pub reanchored: usize,
@@ -101,14 +102,14 @@ pub struct ConceptReply {
     pub symbols: Vec<f64>,
     /// Most probable combined symbol (0..15: behaviour × motion) per predicted step.
     pub concepts: Vec<usize>,
-    pub region: i64,
+    pub region: usize,
     pub model_version: i64,
 }
 
 /// The scene's published model and its version, or 503.
 pub(super) fn published(
     models: &Arc<Models>,
-    scene_id: i64,
+    scene_id: SceneId,
 ) -> Result<(&SceneModel, i64), ApiError> {
     match models.scene(scene_id) {
         Some(s) => Ok((s.model.as_ref(), s.version)),
@@ -166,7 +167,7 @@ pub async fn predict_step(
             })
             .collect(),
         entropy: f.entropy,
-        region: f.region as i64,
+        region: f.region,
         model_version: version,
         reanchored: f.reanchored,
     }))
@@ -200,7 +201,7 @@ pub async fn predict_trajectory(
     Ok(Json(TrajectoryReply {
         objects: f.objects,
         entropy: f.entropy,
-        region: f.region as i64,
+        region: f.region,
         model_version: version,
         reanchored: f.reanchored,
     }))
@@ -240,7 +241,7 @@ pub async fn predict_concept(
         },
         symbols: f.symbols,
         concepts: f.concepts,
-        region: f.region as i64,
+        region: f.region,
         model_version: version,
     }))
 }

@@ -31,10 +31,10 @@ pub struct SplitView {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct RegionView {
-    pub id: i64,
-    pub parent: Option<i64>,
+    pub id: usize,
+    pub parent: Option<usize>,
     /// Lower then upper child; empty for a leaf.
-    pub children: Vec<i64>,
+    pub children: Vec<usize>,
     pub leaf: bool,
     pub depth: usize,
     /// Trials the region holds (a split region keeps those it had).
@@ -89,12 +89,9 @@ pub async fn regions(
         .map(|r| {
             let m = learner.region(r.id);
             RegionView {
-                id: r.id as i64,
-                parent: r.parent.map(|p| p as i64),
-                children: r
-                    .split
-                    .map(|(_, c)| c.iter().map(|&c| c as i64).collect())
-                    .unwrap_or_default(),
+                id: r.id,
+                parent: r.parent,
+                children: r.split.map(|(_, c)| c.to_vec()).unwrap_or_default(),
                 leaf: r.is_leaf(),
                 depth: r.depth,
                 trials: m.map_or(0, |m| m.trial_count),
@@ -164,7 +161,7 @@ pub struct TransitionView {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct MachineView {
-    pub region: i64,
+    pub region: usize,
     #[schema(value_type = String)]
     pub kind: MachineKind,
     pub states: usize,
@@ -234,7 +231,7 @@ pub async fn machine(
         MachineFormat::Json => {
             let ssm = machine.ssm();
             Json(MachineView {
-                region: id,
+                region,
                 kind,
                 states: ssm.n_states(),
                 inputs: ssm.n_inputs(),

@@ -12,7 +12,7 @@ use super::error::{ApiError, ErrorBody};
 use super::extractors::{ApiPath, OptionalJson};
 use super::scenes::find_scene;
 use crate::store::QueueReason;
-use crate::training::ROOT_REGION;
+use crate::store::RegionKey;
 
 /// Retraining on request.
 pub fn routes() -> Router<AppState> {
@@ -53,7 +53,10 @@ pub async fn retrain(
     } else {
         QueueReason::Retrain
     };
-    let queue_id = state.store.enqueue(scene.id, ROOT_REGION, reason).await?;
+    let queue_id = state
+        .store
+        .enqueue(scene.id, RegionKey::ROOT, reason)
+        .await?;
     state.queue.notify_one();
     Ok((
         StatusCode::ACCEPTED,

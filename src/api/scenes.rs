@@ -86,7 +86,10 @@ pub(super) async fn scene_view(state: &AppState, row: SceneRow) -> Result<SceneV
     let versions: Vec<ModelVersionView> = models
         .versions(row.id)
         .into_iter()
-        .map(|(region, version)| ModelVersionView { region, version })
+        .map(|(region, version)| ModelVersionView {
+            region: region.0,
+            version,
+        })
         .collect();
     Ok(SceneView {
         name: row.name,

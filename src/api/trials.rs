@@ -33,8 +33,8 @@ use super::error::{ApiError, ErrorBody};
 use super::extractors::{ApiPath, ApiQuery, body_error, parse_json};
 use super::scenes::find_scene;
 use crate::metrics::{CodeLabels, SceneLabels};
-use crate::store::{InsertOutcome, StoredTrial};
-use crate::training::{ROOT_REGION, SceneModel};
+use crate::store::{InsertOutcome, RegionKey, StoredTrial};
+use crate::training::SceneModel;
 use crate::trial::Trial;
 
 pub const IDEMPOTENCY_KEY: &str = "idempotency-key";
@@ -64,7 +64,7 @@ impl From<StoredTrial> for TrialView {
     fn from(t: StoredTrial) -> TrialView {
         TrialView {
             id: t.id,
-            region: t.region,
+            region: t.region.0,
             created_ms: t.created_ms,
             trial: t.trial,
         }
@@ -123,8 +123,8 @@ async fn ingest(
             message: e.message,
             field: e.field,
         })?;
-    let region = SceneModel::of(&state.models.load(), scene.id).map_or(ROOT_REGION, |m| {
-        m.learner.tree().route(&trial.motor_command) as i64
+    let region = SceneModel::of(&state.models.load(), scene.id).map_or(RegionKey::ROOT, |m| {
+        RegionKey::from(m.learner.tree().route(&trial.motor_command))
     });
     let outcome = state
         .store
@@ -140,11 +140,23 @@ async fn ingest(
                 })
                 .inc();
             state.queue.notify_one();
-            (TrialCreated { id, region }, false)
+            (
+                TrialCreated {
+                    id,
+                    region: region.0,
+                },
+                false,
+            )
         }
         InsertOutcome::Replayed { id, region } => {
             state.metrics.idempotent_replays.inc();
-            (TrialCreated { id, region }, true)
+            (
+                TrialCreated {
+                    id,
+                    region: region.0,
+                },
+                true,
+            )
         }
         InsertOutcome::KeyConflict { existing_id } => {
             return Err(ApiError::IdempotencyKeyReused { existing_id });

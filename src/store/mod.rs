@@ -21,11 +21,13 @@ use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
 pub mod backup;
+mod ids;
 pub mod lock;
 mod queue;
 mod scenes;
 mod trials;
 
+pub use ids::{RegionKey, SceneId};
 pub use queue::{
     BatchOutcome, ModelArtifact, ModelRow, PendingGroup, QueueItem, QueueReason, RunOutcome,
     RunRecord, StoredModel, TrainingRunRow,

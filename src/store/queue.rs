@@ -6,7 +6,7 @@
 //! written together with the closing of the rows). A batch is "every pending row of one
 //! (scene, region) with id ≤ `max_id`", so rows that arrive while a job runs stay pending for
 //! the next batch.
-use super::{Store, StoreError};
+use super::{RegionKey, SceneId, Store, StoreError};
 
 /// Why a queue row exists.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, sqlx::Type)]
@@ -42,8 +42,8 @@ pub enum RunOutcome {
 /// Pending work of one (scene, region), summarised for the worker's debounce decision.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, sqlx::FromRow)]
 pub struct PendingGroup {
-    pub scene_id: i64,
-    pub region: i64,
+    pub scene_id: SceneId,
+    pub region: RegionKey,
     pub count: i64,
     pub oldest_ms: i64,
     pub newest_ms: i64,
@@ -71,7 +71,7 @@ pub const MODELS_KEPT: i64 = 1;
 /// closing of its batch.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelArtifact {
-    pub region: i64,
+    pub region: RegionKey,
     pub version: i64,
     /// What the bytes are, e.g. `pushlearn-region-v1+json`; lets a loader refuse old formats.
     pub format: String,
@@ -81,7 +81,7 @@ pub struct ModelArtifact {
 /// A stored model row with its bytes.
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct StoredModel {
-    pub region: i64,
+    pub region: RegionKey,
     pub version: i64,
     pub format: String,
     pub blob: Vec<u8>,
@@ -90,8 +90,8 @@ pub struct StoredModel {
 /// A model row without its blob.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, sqlx::FromRow)]
 pub struct ModelRow {
-    pub scene_id: i64,
-    pub region: i64,
+    pub scene_id: SceneId,
+    pub region: RegionKey,
     pub version: i64,
     pub format: String,
     pub created_ms: i64,
@@ -100,8 +100,8 @@ pub struct ModelRow {
 /// What a training run was, for the `training_runs` table.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RunRecord {
-    pub scene_id: i64,
-    pub region: i64,
+    pub scene_id: SceneId,
+    pub region: RegionKey,
     /// Largest queue id of the batch: the run closes the pending rows up to it.
     pub max_id: i64,
     pub items: i64,
@@ -131,8 +131,8 @@ pub enum BatchOutcome {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, sqlx::FromRow)]
 pub struct TrainingRunRow {
     pub id: i64,
-    pub scene_id: i64,
-    pub region: i64,
+    pub scene_id: SceneId,
+    pub region: RegionKey,
     pub items: i64,
     pub started_ms: i64,
     pub finished_ms: i64,
@@ -158,8 +158,8 @@ impl Store {
     /// The pending rows of a batch.
     pub async fn pending_items(
         &self,
-        scene_id: i64,
-        region: i64,
+        scene_id: SceneId,
+        region: RegionKey,
         max_id: i64,
     ) -> Result<Vec<QueueItem>, StoreError> {
         Ok(sqlx::query_as(
@@ -176,8 +176,8 @@ impl Store {
     /// Queues work not tied to a trial (`retrain`, `rebuild`); returns the row id.
     pub async fn enqueue(
         &self,
-        scene_id: i64,
-        region: i64,
+        scene_id: SceneId,
+        region: RegionKey,
         reason: QueueReason,
     ) -> Result<i64, StoreError> {
         let mut tx = self.begin_write().await?;
@@ -205,7 +205,7 @@ impl Store {
     }
 
     /// Pending queue rows of one scene.
-    pub async fn scene_queue_depth(&self, scene_id: i64) -> Result<i64, StoreError> {
+    pub async fn scene_queue_depth(&self, scene_id: SceneId) -> Result<i64, StoreError> {
         Ok(sqlx::query_scalar(
             "SELECT COUNT(*) FROM training_queue WHERE done_ms IS NULL AND scene_id = ?",
         )
@@ -334,8 +334,8 @@ impl Store {
     /// The newest model version of a region, if it has one.
     pub async fn latest_model_version(
         &self,
-        scene_id: i64,
-        region: i64,
+        scene_id: SceneId,
+        region: RegionKey,
     ) -> Result<Option<i64>, StoreError> {
         Ok(
             sqlx::query_scalar("SELECT MAX(version) FROM models WHERE scene_id = ? AND region = ?")
@@ -347,7 +347,7 @@ impl Store {
     }
 
     /// The newest model version of a scene (any region).
-    pub async fn latest_scene_version(&self, scene_id: i64) -> Result<Option<i64>, StoreError> {
+    pub async fn latest_scene_version(&self, scene_id: SceneId) -> Result<Option<i64>, StoreError> {
         Ok(
             sqlx::query_scalar("SELECT MAX(version) FROM models WHERE scene_id = ?")
                 .bind(scene_id)
@@ -359,7 +359,10 @@ impl Store {
     /// A scene's model as stored: per region (the head row included), the newest row whose
     /// version is at most the newest version of the scene's head row (every row if the scene
     /// has no head row, e.g. rows of an earlier format), by region.
-    pub async fn scene_model_rows(&self, scene_id: i64) -> Result<Vec<StoredModel>, StoreError> {
+    pub async fn scene_model_rows(
+        &self,
+        scene_id: SceneId,
+    ) -> Result<Vec<StoredModel>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT m.region, m.version, m.format, m.blob FROM models m
              WHERE m.scene_id = ?1 AND m.version = (
@@ -375,7 +378,7 @@ impl Store {
     }
 
     /// Whether a `rebuild` row of the scene is pending.
-    pub async fn rebuild_pending(&self, scene_id: i64) -> Result<bool, StoreError> {
+    pub async fn rebuild_pending(&self, scene_id: SceneId) -> Result<bool, StoreError> {
         let n: i64 = sqlx::query_scalar(
             "SELECT COUNT(*) FROM training_queue
              WHERE scene_id = ? AND reason = ? AND done_ms IS NULL",
@@ -388,7 +391,7 @@ impl Store {
     }
 
     /// Total bytes of a scene's stored model rows.
-    pub async fn model_bytes(&self, scene_id: i64) -> Result<i64, StoreError> {
+    pub async fn model_bytes(&self, scene_id: SceneId) -> Result<i64, StoreError> {
         Ok(sqlx::query_scalar(
             "SELECT COALESCE(SUM(LENGTH(blob)), 0) FROM models WHERE scene_id = ?",
         )
@@ -398,7 +401,7 @@ impl Store {
     }
 
     /// The newest model row of every region of a scene (without blobs), by region.
-    pub async fn latest_models(&self, scene_id: i64) -> Result<Vec<ModelRow>, StoreError> {
+    pub async fn latest_models(&self, scene_id: SceneId) -> Result<Vec<ModelRow>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT m.scene_id, m.region, m.version, m.format, m.created_ms FROM models m
              WHERE m.scene_id = ? AND m.version =
@@ -413,8 +416,8 @@ impl Store {
     /// The bytes of one model row.
     pub async fn model_blob(
         &self,
-        scene_id: i64,
-        region: i64,
+        scene_id: SceneId,
+        region: RegionKey,
         version: i64,
     ) -> Result<Option<(String, Vec<u8>)>, StoreError> {
         Ok(sqlx::query_as(
@@ -430,7 +433,7 @@ impl Store {
     /// The most recent training runs of a scene, newest first.
     pub async fn training_runs(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         limit: i64,
     ) -> Result<Vec<TrainingRunRow>, StoreError> {
         Ok(sqlx::query_as(
@@ -474,7 +477,7 @@ mod tests {
         let scene = store.scene_by_name("default").await.unwrap().unwrap().id;
         for k in 0..3 {
             let r = store
-                .insert_trial(scene, 0, &trial(k as f64), None)
+                .insert_trial(scene, RegionKey::ROOT, &trial(k as f64), None)
                 .await
                 .unwrap();
             assert!(matches!(r, InsertOutcome::Created { .. }));
@@ -485,14 +488,17 @@ mod tests {
         let g = groups[0];
         // A row that arrives after the batch was taken stays pending.
         store
-            .insert_trial(scene, 0, &trial(9.0), None)
+            .insert_trial(scene, RegionKey::ROOT, &trial(9.0), None)
             .await
             .unwrap();
-        let items = store.pending_items(scene, 0, g.max_id).await.unwrap();
+        let items = store
+            .pending_items(scene, RegionKey::ROOT, g.max_id)
+            .await
+            .unwrap();
         assert_eq!(items.len(), 3);
         let run = RunRecord {
             scene_id: scene,
-            region: 0,
+            region: RegionKey::ROOT,
             max_id: g.max_id,
             items: 3,
             started_ms: 1,
@@ -514,7 +520,7 @@ mod tests {
         let g3 = store.pending_groups().await.unwrap()[0];
         let done = BatchOutcome::Done {
             models: vec![ModelArtifact {
-                region: 0,
+                region: RegionKey::ROOT,
                 version: 1,
                 format: "test-bytes".into(),
                 blob: vec![1, 2, 3],
@@ -530,12 +536,24 @@ mod tests {
         };
         store.finish_batch(&run, &done).await.unwrap();
         assert_eq!(store.queue_depth().await.unwrap(), 0);
-        assert_eq!(store.latest_model_version(scene, 0).await.unwrap(), Some(1));
-        assert_eq!(store.latest_model_version(scene, 1).await.unwrap(), None);
+        assert_eq!(
+            store
+                .latest_model_version(scene, RegionKey::ROOT)
+                .await
+                .unwrap(),
+            Some(1)
+        );
+        assert_eq!(
+            store
+                .latest_model_version(scene, RegionKey(1))
+                .await
+                .unwrap(),
+            None
+        );
         let models = store.latest_models(scene).await.unwrap();
         assert_eq!(models.len(), 1);
         assert_eq!(
-            store.model_blob(scene, 0, 1).await.unwrap(),
+            store.model_blob(scene, RegionKey::ROOT, 1).await.unwrap(),
             Some(("test-bytes".to_string(), vec![1, 2, 3]))
         );
         let runs = store.training_runs(scene, 10).await.unwrap();

@@ -1,10 +1,10 @@
 //! Scenes: one object and robot set-up each (DESIGN §8), with its per-scene settings and the
 //! normalisation statistics the learner fits (a JSON blob, NULL until fitted).
-use super::{Store, StoreError, now_ms, parse_json};
+use super::{SceneId, Store, StoreError, now_ms, parse_json};
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SceneRow {
-    pub id: i64,
+    pub id: SceneId,
     pub name: String,
     pub object_kind: String,
     pub settings: serde_json::Value,
@@ -24,7 +24,7 @@ const SCENE_COLUMNS: &str = "id, name, object_kind, settings, normalisation, cre
 /// A `scenes` row as SQLite holds it (settings and normalisation as JSON text).
 #[derive(sqlx::FromRow)]
 struct SceneRecord {
-    id: i64,
+    id: SceneId,
     name: String,
     object_kind: String,
     settings: String,
@@ -103,7 +103,7 @@ impl Store {
         row.map(scene_from_row).transpose()
     }
 
-    pub async fn scene_by_id(&self, id: i64) -> Result<Option<SceneRow>, StoreError> {
+    pub async fn scene_by_id(&self, id: SceneId) -> Result<Option<SceneRow>, StoreError> {
         let row = sqlx::query_as::<_, SceneRecord>(&format!(
             "SELECT {SCENE_COLUMNS} FROM scenes WHERE id = ?"
         ))
@@ -116,7 +116,7 @@ impl Store {
     /// Stores the learner's fitted normalisation statistics for a scene.
     pub async fn set_normalisation(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         normalisation: &serde_json::Value,
     ) -> Result<(), StoreError> {
         let text = serde_json::to_string(normalisation)
@@ -130,7 +130,7 @@ impl Store {
     }
 
     /// Number of trials stored for a scene.
-    pub async fn trial_count(&self, scene_id: i64) -> Result<i64, StoreError> {
+    pub async fn trial_count(&self, scene_id: SceneId) -> Result<i64, StoreError> {
         Ok(
             sqlx::query_scalar("SELECT COUNT(*) FROM trials WHERE scene_id = ?")
                 .bind(scene_id)

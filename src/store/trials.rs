@@ -5,14 +5,14 @@
 //! different trial is a conflict (the API answers 422, as the IETF idempotency-key draft
 //! prescribes). "The same trial" means the same canonical JSON of the parsed `Trial`, so a
 //! retry that differs only in whitespace or in ignored extra fields counts as the same.
-use super::{Store, StoreError, now_ms};
+use super::{RegionKey, SceneId, Store, StoreError, now_ms};
 use crate::trial::Trial;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct StoredTrial {
     pub id: i64,
-    pub scene_id: i64,
-    pub region: i64,
+    pub scene_id: SceneId,
+    pub region: RegionKey,
     pub created_ms: i64,
     pub trial: Trial,
 }
@@ -20,9 +20,9 @@ pub struct StoredTrial {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum InsertOutcome {
     /// Stored now, with its training-queue row.
-    Created { id: i64, region: i64 },
+    Created { id: i64, region: RegionKey },
     /// The key was seen with the same trial: the first result, nothing stored.
-    Replayed { id: i64, region: i64 },
+    Replayed { id: i64, region: RegionKey },
     /// The key was seen with a different trial: nothing stored.
     KeyConflict { existing_id: i64 },
 }
@@ -31,8 +31,8 @@ pub enum InsertOutcome {
 #[derive(sqlx::FromRow)]
 struct TrialRecord {
     id: i64,
-    scene_id: i64,
-    region: i64,
+    scene_id: SceneId,
+    region: RegionKey,
     created_ms: i64,
     body: String,
 }
@@ -54,8 +54,8 @@ impl Store {
     /// transaction.
     pub async fn insert_trial(
         &self,
-        scene_id: i64,
-        region: i64,
+        scene_id: SceneId,
+        region: RegionKey,
         trial: &Trial,
         idempotency_key: Option<&str>,
     ) -> Result<InsertOutcome, StoreError> {
@@ -64,7 +64,7 @@ impl Store {
         let now = now_ms();
         let mut tx = self.begin_write().await?;
         if let Some(key) = idempotency_key {
-            let seen: Option<(i64, i64, String)> = sqlx::query_as(
+            let seen: Option<(i64, RegionKey, String)> = sqlx::query_as(
                 "SELECT t.id, t.region, t.body FROM idempotency_keys k
                  JOIN trials t ON t.id = k.trial_id
                  WHERE k.scene_id = ? AND k.key = ?",
@@ -122,7 +122,7 @@ impl Store {
 
     pub async fn get_trial(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         id: i64,
     ) -> Result<Option<StoredTrial>, StoreError> {
         let row = sqlx::query_as::<_, TrialRecord>(
@@ -138,7 +138,7 @@ impl Store {
     /// Trials of a scene with id > `after`, in id order, at most `limit`.
     pub async fn list_trials(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         after: i64,
         limit: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
@@ -158,7 +158,7 @@ impl Store {
     /// or not, in id order: what a rebuild at that point of the queue must learn.
     pub async fn trials_queued_up_to(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         max_queue_id: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
         let rows = sqlx::query_as::<_, TrialRecord>(
@@ -178,7 +178,7 @@ impl Store {
     /// pages with this.
     pub async fn trials_queued_page(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         max_queue_id: i64,
         after: i64,
         limit: i64,
@@ -201,7 +201,7 @@ impl Store {
     /// The newest `limit` trials of a scene with an id below `before`, in id order.
     pub async fn trials_before(
         &self,
-        scene_id: i64,
+        scene_id: SceneId,
         before: i64,
         limit: i64,
     ) -> Result<Vec<StoredTrial>, StoreError> {
@@ -270,7 +270,7 @@ mod tests {
         let store = Store::open_temp(dir.path()).await;
         let scene = store.scene_by_name("default").await.unwrap().unwrap();
         let a = store
-            .insert_trial(scene.id, 0, &trial(4, 0.1), Some("k1"))
+            .insert_trial(scene.id, RegionKey::ROOT, &trial(4, 0.1), Some("k1"))
             .await
             .unwrap();
         let InsertOutcome::Created { id, region } = a else {
@@ -278,14 +278,14 @@ mod tests {
         };
         assert_eq!(
             store
-                .insert_trial(scene.id, 0, &trial(4, 0.1), Some("k1"))
+                .insert_trial(scene.id, RegionKey::ROOT, &trial(4, 0.1), Some("k1"))
                 .await
                 .unwrap(),
             InsertOutcome::Replayed { id, region }
         );
         assert_eq!(
             store
-                .insert_trial(scene.id, 0, &trial(4, 0.2), Some("k1"))
+                .insert_trial(scene.id, RegionKey::ROOT, &trial(4, 0.2), Some("k1"))
                 .await
                 .unwrap(),
             InsertOutcome::KeyConflict { existing_id: id }
@@ -301,7 +301,7 @@ mod tests {
         );
         // Without a key every post is a new trial.
         store
-            .insert_trial(scene.id, 0, &trial(4, 0.1), None)
+            .insert_trial(scene.id, RegionKey::ROOT, &trial(4, 0.1), None)
             .await
             .unwrap();
         assert_eq!(store.trial_count(scene.id).await.unwrap(), 2);

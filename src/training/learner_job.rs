@@ -42,7 +42,7 @@ use crate::learning::model::{LearnerHead, RegionModel, TrialKey, compact};
 use crate::learning::params::LearnerParams;
 use crate::metrics::{Metrics, RegionLabels, SceneLabels};
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
-use crate::store::{ModelArtifact, QueueReason, SceneRow};
+use crate::store::{ModelArtifact, QueueReason, RegionKey, SceneId, SceneRow};
 use crate::trial::{Pose, Trial};
 
 /// The `format` of a scene's head row.
@@ -52,8 +52,8 @@ pub const REGION_FORMAT: &str = "pushlearn-region-v2+msgpack";
 /// The single-row format of earlier versions (the whole learner, every trial's features
 /// included): refused at load time, so its scene is relearnt from the stored trials.
 pub const LEGACY_FORMAT: &str = "pushlearn-learner-v1+msgpack";
-/// The region id a scene's head row is stored under.
-pub const HEAD_REGION: i64 = -1;
+/// The region key a scene's head row is stored under.
+pub const HEAD_REGION: RegionKey = RegionKey::HEAD;
 
 /// Validation points the re-anchoring rate is averaged over.
 const REANCHOR_WINDOW: usize = 20;
@@ -151,7 +151,7 @@ impl SceneModel {
                     format!("region row format {:?} is not {REGION_FORMAT:?}", r.format).into(),
                 );
             }
-            let id = usize::try_from(r.region).map_err(|_| "negative region id")?;
+            let id = r.region.region().ok_or("negative region id")?;
             if id >= head_row.learner.tree.len() {
                 continue;
             }
@@ -168,7 +168,7 @@ impl SceneModel {
     }
 
     /// The published model of a scene, if any.
-    pub fn of(models: &Models, scene_id: i64) -> Option<&SceneModel> {
+    pub fn of(models: &Models, scene_id: SceneId) -> Option<&SceneModel> {
         models.scene(scene_id).map(|s| s.model.as_ref())
     }
 
@@ -422,7 +422,7 @@ impl TrainingJob for LearnerJob {
             let blob = model.encode_region(region)?;
             bytes += blob.len();
             rows.push(ModelArtifact {
-                region: region as i64,
+                region: RegionKey::from(region),
                 version: input.next_version,
                 format: REGION_FORMAT.to_owned(),
                 blob,

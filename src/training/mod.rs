@@ -29,8 +29,8 @@ use crate::config::TrainingConfig;
 use crate::metrics::{Metrics, OutcomeLabels, RegionLabels};
 pub use crate::store::StoredModel;
 use crate::store::{
-    BatchOutcome, ModelArtifact, PendingGroup, QueueItem, QueueReason, RunRecord, SceneRow, Store,
-    StoreError, StoredTrial, now_ms,
+    BatchOutcome, ModelArtifact, PendingGroup, QueueItem, QueueReason, RegionKey, RunRecord,
+    SceneId, SceneRow, Store, StoreError, StoredTrial, now_ms,
 };
 
 pub mod learner_job;
@@ -40,17 +40,13 @@ pub mod snapshot;
 pub use learner_job::{LearnerJob, SceneModel};
 pub use snapshot::{Models, SceneSnapshot, Snapshot};
 
-/// Region id of the root of every scene's region tree. Until the learner splits regions,
-/// every trial is routed here.
-pub const ROOT_REGION: i64 = 0;
-
 /// Wakes the worker when new work was committed.
 pub type QueueNotifier = Arc<Notify>;
 
 /// What a job is given: one (scene, region) and the trials of its pending rows.
 pub struct JobInput {
     pub scene: SceneRow,
-    pub region: i64,
+    pub region: RegionKey,
     /// The pending queue rows this job closes.
     pub items: Vec<QueueItem>,
     /// The trials those rows refer to, in id order (retrain rows refer to none). When a row
@@ -79,7 +75,7 @@ pub trait TrialSource: Send + Sync {
 struct StoreSource {
     store: Store,
     runtime: tokio::runtime::Handle,
-    scene_id: i64,
+    scene_id: SceneId,
     max_queue_id: i64,
 }
 
@@ -183,7 +179,7 @@ pub async fn load_published(
                     .model_version
                     .get_or_create(&RegionLabels {
                         scene: scene.name.clone(),
-                        region: ROOT_REGION.to_string(),
+                        region: RegionKey::ROOT.0.to_string(),
                     })
                     .set(version);
             }
@@ -193,7 +189,7 @@ pub async fn load_published(
                 metrics.model_load_failures.inc();
                 if !store.rebuild_pending(scene.id).await? {
                     store
-                        .enqueue(scene.id, ROOT_REGION, QueueReason::Rebuild)
+                        .enqueue(scene.id, RegionKey::ROOT, QueueReason::Rebuild)
                         .await?;
                 }
             }
@@ -440,7 +436,7 @@ impl Worker {
         let label = match &outcome {
             BatchOutcome::Done { .. } => "ok",
             BatchOutcome::Failed { message, .. } => {
-                tracing::warn!(scene = %scene_name, region = g.region, attempts = attempts + 1,
+                tracing::warn!(scene = %scene_name, region = g.region.0, attempts = attempts + 1,
                     %message, "training job failed");
                 "failed"
             }
@@ -473,7 +469,7 @@ impl Worker {
                 .set(next_version);
         }
         release_free_memory();
-        tracing::info!(scene = %scene_name, region = g.region, items = items.len(),
+        tracing::info!(scene = %scene_name, region = g.region.0, items = items.len(),
             seconds, outcome = label, "training run finished");
         Ok(())
     }
@@ -496,8 +492,8 @@ mod tests {
 
     fn group(oldest: i64, newest: i64, not_before: i64) -> PendingGroup {
         PendingGroup {
-            scene_id: 1,
-            region: 0,
+            scene_id: SceneId(1),
+            region: RegionKey::ROOT,
             count: 2,
             oldest_ms: oldest,
             newest_ms: newest,

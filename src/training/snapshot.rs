@@ -11,7 +11,7 @@ use std::sync::Arc;
 use arc_swap::ArcSwap;
 
 use super::learner_job::SceneModel;
-use crate::store::SceneRow;
+use crate::store::{RegionKey, SceneId, SceneRow};
 
 /// A value published atomically and read lock-free.
 pub struct Snapshot<T> {
@@ -73,13 +73,13 @@ impl std::fmt::Debug for SceneSnapshot {
 #[derive(Clone, Debug, Default)]
 pub struct Models {
     pub generation: u64,
-    pub scenes: BTreeMap<i64, SceneSnapshot>,
+    pub scenes: BTreeMap<SceneId, SceneSnapshot>,
     pub scene_rows: BTreeMap<String, Arc<SceneRow>>,
 }
 
 impl Models {
     /// A copy with one scene's model replaced.
-    pub fn with_scene(&self, scene_id: i64, snapshot: SceneSnapshot) -> Models {
+    pub fn with_scene(&self, scene_id: SceneId, snapshot: SceneSnapshot) -> Models {
         let mut next = self.clone();
         next.generation += 1;
         next.scenes.insert(scene_id, snapshot);
@@ -93,7 +93,7 @@ impl Models {
         next
     }
 
-    pub fn scene(&self, scene_id: i64) -> Option<&SceneSnapshot> {
+    pub fn scene(&self, scene_id: SceneId) -> Option<&SceneSnapshot> {
         self.scenes.get(&scene_id)
     }
 
@@ -102,12 +102,12 @@ impl Models {
     }
 
     /// (region, version) of every stored region model of a scene, by region.
-    pub fn versions(&self, scene_id: i64) -> Vec<(i64, i64)> {
+    pub fn versions(&self, scene_id: SceneId) -> Vec<(RegionKey, i64)> {
         self.scenes.get(&scene_id).map_or_else(Vec::new, |s| {
             s.model
                 .region_versions
                 .iter()
-                .map(|(&r, &v)| (r as i64, v))
+                .map(|(&r, &v)| (RegionKey::from(r), v))
                 .collect()
         })
     }
@@ -131,13 +131,13 @@ mod tests {
     fn readers_keep_their_view_while_writers_publish() {
         let holder = Snapshot::new(Models::default());
         let before = holder.load();
-        holder.update(|m| m.with_scene(1, snapshot(3)));
+        holder.update(|m| m.with_scene(SceneId(1), snapshot(3)));
         assert!(before.scenes.is_empty());
         let after = holder.load();
         assert_eq!(after.generation, 1);
-        assert_eq!(after.versions(1), vec![(0, 3)]);
-        assert!(after.versions(2).is_empty());
-        assert_eq!(after.scene(1).unwrap().version, 3);
+        assert_eq!(after.versions(SceneId(1)), vec![(RegionKey::ROOT, 3)]);
+        assert!(after.versions(SceneId(2)).is_empty());
+        assert_eq!(after.scene(SceneId(1)).unwrap().version, 3);
     }
 
     #[test]
@@ -148,7 +148,7 @@ mod tests {
                 let holder = holder.clone();
                 std::thread::spawn(move || {
                     for r in 0..50 {
-                        holder.update(|m| m.with_scene(t * 100 + r, snapshot(1)));
+                        holder.update(|m| m.with_scene(SceneId(t * 100 + r), snapshot(1)));
                     }
                 })
             })

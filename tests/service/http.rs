@@ -9,7 +9,7 @@ use crate::common::{TestService, error_of, test_config, trial};
 use pushlearn::config::{Role, TokenConfig};
 use pushlearn::learning::params::LearnerParams;
 use pushlearn::service::{Service, StartError};
-use pushlearn::store::{ModelArtifact, RunOutcome};
+use pushlearn::store::{ModelArtifact, RegionKey, RunOutcome, SceneId};
 use pushlearn::training::{
     JobError, JobInput, JobOutput, LearnerJob, SceneModel, TrainedModel, TrainingJob,
 };
@@ -647,13 +647,13 @@ impl TrainingJob for Recorder {
         self.batches
             .lock()
             .unwrap()
-            .push((input.region, ids.clone(), input.next_version));
+            .push((input.region.0, ids.clone(), input.next_version));
         let mut live = SceneModel::new(LearnerParams::default());
         live.region_versions.insert(0, input.next_version);
         Ok(JobOutput {
             model: Some(TrainedModel {
                 rows: vec![ModelArtifact {
-                    region: 0,
+                    region: RegionKey::ROOT,
                     version: input.next_version,
                     format: "test-trial-ids+json".into(),
                     blob: serde_json::to_vec(&ids)?,
@@ -697,12 +697,24 @@ async fn worker_debounces_trains_off_runtime_and_publishes() {
     );
     assert_eq!(scene["queue_pending"], 0);
     let models = svc.running.state.models.load();
-    let scene = models.scene(1).expect("published");
+    let scene = models.scene(SceneId(1)).expect("published");
     assert_eq!(scene.version, 1);
-    let stored = svc.running.state.store.scene_model_rows(1).await.unwrap();
+    let stored = svc
+        .running
+        .state
+        .store
+        .scene_model_rows(SceneId(1))
+        .await
+        .unwrap();
     assert_eq!(stored.len(), 1);
     assert_eq!(stored[0].blob, serde_json::to_vec(&batches[0].1).unwrap());
-    let runs = svc.running.state.store.training_runs(1, 10).await.unwrap();
+    let runs = svc
+        .running
+        .state
+        .store
+        .training_runs(SceneId(1), 10)
+        .await
+        .unwrap();
     let outcomes: Vec<RunOutcome> = runs.iter().map(|r| r.outcome).collect();
     assert_eq!(outcomes, [RunOutcome::Ok, RunOutcome::Failed]);
     let metrics = svc.get("/metrics").await.text().await.unwrap();
