@@ -54,6 +54,10 @@ pub struct LocalMapParams {
     pub first_steps: bool,
     /// Let the event correction weigh the events of the winner's graph neighbours too.
     pub neighbour_cells: bool,
+    /// Largest displacement per step (metres) of an object left to itself: an event whose
+    /// previous and own motions are both within it (positions, and angles times
+    /// [`REST_RADIUS`]) is a rest event (see [`LocalMap::at_rest`]); 0 turns rest events off.
+    pub rest_tolerance: f64,
 }
 
 impl Default for LocalMapParams {
@@ -69,6 +73,13 @@ impl Default for LocalMapParams {
             bandwidth: 0.02,
             first_steps: true,
             neighbour_cells: false,
+            // Before the finger touches it the polyflap settles by at most 0.033 mm and 0.008°
+            // per step, pushed it moves by ~2 mm: 0.1 mm (and 1 mrad) tells them apart. On the
+            // dev split (500 trials seed 11, 300 validation seed 12, clean) the pre-contact
+            // long-term error of t1..t3 went from 0.004/0.010/0.017 mm to 0.000/0.001/0.001,
+            // long-term 0.2095 → 0.2070 mm, one-step 0.0238 → 0.0234 (0.3 mm: 0.2067, 0.0234).
+            // Tracker noise (1 mm) leaves no event within it.
+            rest_tolerance: 1e-4,
         }
     }
 }
@@ -93,13 +104,51 @@ pub struct LocalMap {
     pub events: Vec<f64>,
     #[serde(default)]
     pub residuals: Vec<f64>,
+    /// Per event, whether the object was left to itself (its motions o(t−1) and o(t) both
+    /// within [`Rest::tolerance`] of no motion: at rest, or settling before the finger touches
+    /// it); empty: no event is. Such an event's slot in `residuals` holds its output o_e, and it
+    /// stands for o_e in the event correction instead of being moved along the cell's slope: an
+    /// untouched object does not move with the finger's pose or the action, while a cell's
+    /// slope, fitted mostly on pushed events, makes it drift.
+    #[serde(default)]
+    pub at_rest: Vec<bool>,
 }
 
-/// Σ w_e r_e / Σ w_e with w_e = exp(−‖z − z_e‖² / 2h²); zero without events (or h = 0).
-fn event_correction(events: &[f64], residuals: &[f64], z: &[f64], h: f64) -> [f64; OUTPUT_DIM] {
+/// Radius (metres) at which a rotation counts as a displacement for
+/// [`LocalMapParams::rest_tolerance`]: about the size of the scene's objects.
+pub const REST_RADIUS: f64 = 0.1;
+
+/// The normalised output of no motion and the tolerance of a rest event (normalised units).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rest {
+    pub output: [f64; OUTPUT_DIM],
+    pub tolerance: [f64; OUTPUT_DIM],
+}
+
+impl Rest {
+    fn holds(&self, o: &[f64]) -> bool {
+        o.iter()
+            .zip(&self.output)
+            .zip(&self.tolerance)
+            .all(|((o, r), t)| (o - r).abs() <= *t)
+    }
+}
+
+/// The event correction: with w_e = exp(−‖z − z_e‖² / 2h²) and W = Σ w_e, the kernel-weighted
+/// residuals of the moving events Σ_{moving} w_e r_e / W, the rest events' outputs
+/// Σ_{rest} w_e o_e / W and their share of the weight ρ = Σ_{rest} w_e / W; zeros without
+/// events (or h = 0). Without rest events the first is Σ w_e r_e / Σ w_e.
+fn event_correction(
+    events: &[f64],
+    residuals: &[f64],
+    at_rest: &[bool],
+    z: &[f64],
+    h: f64,
+) -> ([f64; OUTPUT_DIM], [f64; OUTPUT_DIM], f64) {
     let mut out = [0.0; OUTPUT_DIM];
+    let mut still = [0.0; OUTPUT_DIM];
     if h <= 0.0 || events.is_empty() {
-        return out;
+        return (out, still, 0.0);
     }
     let n = events.len() / REGRESSOR_DIM;
     let mut d2 = [0.0f64; 64];
@@ -117,17 +166,24 @@ fn event_correction(events: &[f64], residuals: &[f64], z: &[f64], h: f64) -> [f6
         min = min.min(*d);
     }
     if !min.is_finite() {
-        return out;
+        return (out, still, 0.0);
     }
     let inv = 1.0 / (2.0 * h * h);
     let mut total = 0.0;
+    let mut rest = 0.0;
     for (e, d) in d2.iter().enumerate() {
         if !d.is_finite() {
             continue;
         }
         let w = (-(d - min) * inv).exp();
         total += w;
-        for (o, r) in out
+        let acc = if at_rest.get(e).copied().unwrap_or(false) {
+            rest += w;
+            &mut still
+        } else {
+            &mut out
+        };
+        for (o, r) in acc
             .iter_mut()
             .zip(&residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM])
         {
@@ -135,15 +191,28 @@ fn event_correction(events: &[f64], residuals: &[f64], z: &[f64], h: f64) -> [f6
         }
     }
     out.iter_mut().for_each(|o| *o /= total);
-    out
+    if rest > 0.0 {
+        still.iter_mut().for_each(|o| *o /= total);
+    }
+    (out, still, rest / total)
 }
 
 impl LocalMap {
+    /// The affine prediction plus the event correction: with the rest events' share ρ of the
+    /// kernel weight (see [`LocalMap::at_rest`]),
+    /// ô = (1 − ρ)(c + A(z − z̄)) + Σ_{moving} w_e r_e / W + Σ_{rest} w_e o_e / W, the
+    /// affine map plus the correction when no event is at rest.
     fn apply(&self, z: &[f64], h: f64) -> [f64; OUTPUT_DIM] {
         let mut o = self.affine(z);
-        let c = event_correction(&self.events, &self.residuals, z, h);
-        for (ok, ck) in o.iter_mut().zip(c) {
-            *ok += ck;
+        let (c, still, rho) = event_correction(&self.events, &self.residuals, &self.at_rest, z, h);
+        if rho > 0.0 {
+            for ((ok, ck), sk) in o.iter_mut().zip(c).zip(still) {
+                *ok = (1.0 - rho) * *ok + ck + sk;
+            }
+        } else {
+            for (ok, ck) in o.iter_mut().zip(c) {
+                *ok += ck;
+            }
         }
         self.finish(o)
     }
@@ -301,6 +370,7 @@ impl Moments {
             hi: self.hi.iter().zip(margin).map(|(h, m)| h + m).collect(),
             events: Vec::new(),
             residuals: Vec::new(),
+            at_rest: Vec::new(),
         })
     }
 }
@@ -313,6 +383,16 @@ impl LocalMaps {
         q_in: &RobustGng,
         events: impl Iterator<Item = (&'a [f64], &'a [f64])> + Clone,
         params: &LocalMapParams,
+    ) -> Option<LocalMaps> {
+        Self::fit_with_rest(q_in, events, params, None)
+    }
+
+    /// [`Self::fit`], marking the events at rest by `rest` (see [`LocalMap::at_rest`]).
+    pub fn fit_with_rest<'a>(
+        q_in: &RobustGng,
+        events: impl Iterator<Item = (&'a [f64], &'a [f64])> + Clone,
+        params: &LocalMapParams,
+        rest: Option<&Rest>,
     ) -> Option<LocalMaps> {
         let mut all = Moments::new();
         let mut per_node: Vec<Moments> = (0..q_in.len()).map(|_| Moments::new()).collect();
@@ -342,10 +422,26 @@ impl LocalMaps {
                 if let Some(Some(m)) = nodes.get_mut(x) {
                     let p = m.affine(z);
                     m.events.extend_from_slice(z);
-                    m.residuals.extend(p.iter().zip(o).map(|(p, o)| o - p));
+                    let prev = &z[INPUT_DIM + STATE_DIM..INPUT_DIM + STATE_DIM + OUTPUT_DIM];
+                    let still = rest.is_some_and(|r| r.holds(prev) && r.holds(o));
+                    if still {
+                        m.residuals.extend_from_slice(o);
+                    } else {
+                        m.residuals.extend(p.iter().zip(o).map(|(p, o)| o - p));
+                    }
+                    if rest.is_some() {
+                        m.at_rest.push(still);
+                    }
+                }
+            }
+            // Cells without a rest event keep no flags (nor the models saved before them).
+            for m in nodes.iter_mut().flatten() {
+                if !m.at_rest.iter().any(|&r| r) {
+                    m.at_rest.clear();
                 }
             }
         }
+
         let mut neighbours = Vec::new();
         if params.neighbour_cells {
             neighbours = vec![Vec::new(); q_in.len()];
@@ -409,8 +505,14 @@ impl LocalMaps {
             }
             total += w;
             let r = &cells[c].residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM];
-            for j in 0..OUTPUT_DIM {
-                o[j] += w * (affine[c][j] + r[j]);
+            if cells[c].at_rest.get(e).copied().unwrap_or(false) {
+                for j in 0..OUTPUT_DIM {
+                    o[j] += w * r[j];
+                }
+            } else {
+                for j in 0..OUTPUT_DIM {
+                    o[j] += w * (affine[c][j] + r[j]);
+                }
             }
             if cells[c].lo.len() == OUTPUT_DIM && cells[c].hi.len() == OUTPUT_DIM {
                 for j in 0..OUTPUT_DIM {
@@ -526,6 +628,7 @@ mod tests {
             hi: Vec::new(),
             events: Vec::new(),
             residuals: Vec::new(),
+            at_rest: Vec::new(),
         };
         let mut z = vec![0.0; REGRESSOR_DIM];
         z[0] = f64::MAX;
@@ -636,5 +739,71 @@ mod tests {
         z[0] = 1.0;
         z[1] = 0.3;
         assert!((wide.predict(0, &z)[0] - affine.predict(0, &z)[0]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn rest_events_keep_an_untouched_object_still() {
+        // One cell: the finger at z[1] touches the object at z[1] = 0; before that the object
+        // is at rest (o = 0, and o(t−1) = 0 in z), after it moves with the finger and with the
+        // action z[2] (o[0] = z[1] + z[2]). The cell's slope, fitted mostly on the pushed
+        // events, makes an untouched object drift when a rest event is moved along it to a
+        // query of another action; as rest events they stand for their own output, so the
+        // object stays still before the contact, and the pushed side is predicted as before.
+        let mut a = [0.0; INPUT_DIM];
+        a[0] = 1.0;
+        let q = quantizer(&[a]);
+        let prev = INPUT_DIM + STATE_DIM;
+        let law = |z: &[f64]| if z[1] > 0.0 { z[1] + z[2] } else { 0.0 };
+        let event = |i: usize, dx: f64, da: f64| {
+            let mut z = vec![0.0; REGRESSOR_DIM];
+            z[0] = 1.0;
+            z[1] = (i as f64 - 20.0) / 20.0 + dx;
+            z[2] = 0.2 * (1.7 * i as f64).sin() + da;
+            let mut before = z.clone();
+            before[1] -= 0.05;
+            z[prev] = law(&before);
+            z
+        };
+        let data: Vec<(Vec<f64>, Vec<f64>)> = (0..41)
+            .map(|i| {
+                let z = event(i, 0.0, 0.0);
+                let mut o = vec![0.0; OUTPUT_DIM];
+                o[0] = law(&z);
+                (z, o)
+            })
+            .collect();
+        let params = LocalMapParams {
+            bandwidth: 0.02,
+            clamp_margin: 1.0,
+            ..LocalMapParams::default()
+        };
+        let rest = Rest {
+            output: [0.0; OUTPUT_DIM],
+            tolerance: [1e-9; OUTPUT_DIM],
+        };
+        let events = || data.iter().map(|(z, o)| (z.as_slice(), o.as_slice()));
+        let plain = LocalMaps::fit(&q, events(), &params).unwrap();
+        let still = LocalMaps::fit_with_rest(&q, events(), &params, Some(&rest)).unwrap();
+        let marked = &still.nodes[0].as_ref().unwrap().at_rest;
+        assert_eq!(marked.iter().filter(|&&r| r).count(), 21);
+        let (mut drift_plain, mut drift_still) = (0.0f64, 0.0f64);
+        for i in 0..19 {
+            let z = event(i, 0.015, 0.05);
+            drift_plain = drift_plain.max(plain.predict(0, &z)[0].abs());
+            drift_still = drift_still.max(still.predict(0, &z)[0].abs());
+        }
+        assert!(drift_plain > 1e-3, "{drift_plain}");
+        assert!(drift_still < 1e-9, "{drift_still}");
+        for i in 22..40 {
+            let z = event(i, 0.015, 0.05);
+            let (p, s) = (plain.predict(0, &z)[0], still.predict(0, &z)[0]);
+            assert!(
+                (s - law(&z)).abs() <= (p - law(&z)).abs() + 1e-9,
+                "{s} vs {p}"
+            );
+        }
+        // Without rest events the fits are the same bits.
+        let none = LocalMaps::fit_with_rest(&q, events(), &params, None).unwrap();
+        assert_eq!(none, plain);
     }
 }

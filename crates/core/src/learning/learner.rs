@@ -1070,11 +1070,33 @@ impl Learner {
                 .flatten(),
             )
             .collect();
-        Ok(LocalMaps::fit(
+        let rest = self.rest_events();
+        Ok(LocalMaps::fit_with_rest(
             q_in,
             events.iter().map(|(z, o)| (z.as_slice(), *o)),
             &self.params.local_maps,
+            rest.as_ref(),
         ))
+    }
+
+    /// The rest events' definition in normalised outputs ([`decode::LocalMap::at_rest`]):
+    /// the normalised no-motion and [`LocalMapParams::rest_tolerance`] scaled; `None` when
+    /// the tolerance is 0 or there is no scaling yet.
+    fn rest_events(&self) -> Option<decode::Rest> {
+        let tol = self.params.local_maps.rest_tolerance;
+        let scaling = self.scaling.as_ref().filter(|_| tol > 0.0)?;
+        let mut output = [0.0; OUTPUT_DIM];
+        scaling.output.apply_in_place(&mut output);
+        // Positions first, then angles (a rotation θ moves a point at REST_RADIUS by ~θ·r).
+        let tolerance = std::array::from_fn(|k| {
+            let raw = if k < 3 {
+                tol
+            } else {
+                tol / decode::REST_RADIUS
+            };
+            raw * scaling.output.scale[k].abs()
+        });
+        Some(decode::Rest { output, tolerance })
     }
 
     /// Refits every leaf's local linear maps with `params` (the machines stay as they are);
