@@ -377,8 +377,13 @@ impl Learner {
         self.motors.push((self.learnt, motor));
         compact(&mut self.motors, self.params.history_cap);
         self.resident.insert(key, Arc::new(prepared));
-        self.admit(region, key);
-        self.train_quantizers(region)?;
+        if self.admit(region, key) {
+            self.train_quantizers(region)?;
+        } else {
+            // The reservoir kept its trials: the quantizers, machines and maps would be refitted
+            // on the very data they were fitted on. Only the reward history takes the new error.
+            self.record_reward(region);
+        }
         let mut split = None;
         let model = &self.regions[region];
         if model.trials.len() >= self.params.phi
@@ -397,8 +402,8 @@ impl Learner {
 
     /// Adds a trial to a region's trials: all of them up to `max_region_trials`, then a seeded
     /// reservoir sample (Algorithm R): the n-th trial replaces a random kept one with
-    /// probability max/n.
-    fn admit(&mut self, region: RegionId, key: TrialKey) {
+    /// probability max/n. Whether the region's trials changed.
+    fn admit(&mut self, region: RegionId, key: TrialKey) -> bool {
         let cap = self.params.max_region_trials.max(self.params.phi).max(1);
         let seed = self.seed(region, 3);
         let model = Arc::make_mut(&mut self.regions[region]);
@@ -406,16 +411,28 @@ impl Learner {
         self.changed.insert(region);
         if model.trials.len() < cap {
             model.trials.push(key);
-            return;
+            return true;
         }
         let n = model.trial_count as u64;
         let j = (mix64(seed ^ n.wrapping_mul(0x9E37_79B9_7F4A_7C15)) % n) as usize;
         if j < cap {
             let evicted = std::mem::replace(&mut model.trials[j], key);
             self.resident.remove(&evicted);
+            true
         } else {
             self.resident.remove(&key);
+            false
         }
+    }
+
+    /// A reward point for a trial that did not change the region's data: normErrorL as at the
+    /// last fit (the same quantizer on the same points), error and progress from the new errors.
+    fn record_reward(&mut self, region: RegionId) {
+        let job = self.fit_job(region);
+        let model = Arc::make_mut(&mut self.regions[region]);
+        let norm_error_l = model.rewards.last().map_or(f64::NAN, |r| r.norm_error_l);
+        job.record(model, norm_error_l);
+        self.changed.insert(region);
     }
 
     fn region_points(&self, region: RegionId) -> Result<(Points, Points), LearnError> {
@@ -943,6 +960,13 @@ impl FitJob {
             .as_ref()
             .map(|q| q.norm_error_l(inputs))
             .unwrap_or(f64::NAN);
+        self.record(model, reward);
+        model.stale = true;
+        Ok(())
+    }
+
+    /// Appends the region's reward point for this trial.
+    fn record(&self, model: &mut RegionModel, reward: f64) {
         let errors = &model.errors;
         let error = (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64);
         let progress = progress::reward(errors, model.trial_count, self.iteration, &self.progress);
@@ -953,8 +977,6 @@ impl FitJob {
             progress,
         });
         compact(&mut model.rewards, self.cap);
-        model.stale = true;
-        Ok(())
     }
 }
 
@@ -1046,6 +1068,44 @@ mod tests {
             .predict_concept(&t.motor_command, &t.steps[0].object, &finger)
             .unwrap();
         assert_eq!(c.behavior, Behavior::Sliding);
+    }
+
+    #[test]
+    fn a_trial_the_full_reservoir_rejects_changes_only_the_reward_history() {
+        // One region (it may not split) that keeps 3 trials: from the 4th on, trial n replaces
+        // a kept one with probability 3/n; a rejected one must leave the models as they were.
+        let params = LearnerParams {
+            phi: 3,
+            max_region_trials: 3,
+            max_leaves: 1,
+            scaling_trials: 3,
+            ..LearnerParams::default()
+        };
+        let mut l = learnt(params, 0..3);
+        let (mut rejected, mut admitted) = (0, 0);
+        for k in 3..14 {
+            let before = l.region(0).unwrap().clone();
+            l.learn(sliding(k)).unwrap();
+            let after = l.region(0).unwrap().clone();
+            assert_eq!(after.trial_count, before.trial_count + 1);
+            assert_eq!(after.rewards.len(), before.rewards.len() + 1);
+            if after.trials == before.trials {
+                rejected += 1;
+                assert!(!after.stale, "trial {k}: nothing to re-extract");
+                assert_eq!(after.input_quantizer, before.input_quantizer);
+                assert_eq!(after.output_quantizer, before.output_quantizer);
+                assert_eq!(after.local_maps, before.local_maps);
+                assert_eq!(
+                    after.rewards.last().unwrap().norm_error_l,
+                    before.rewards.last().unwrap().norm_error_l
+                );
+            } else {
+                admitted += 1;
+                assert!(after.stale, "trial {k}: new data, machines to rebuild");
+                l.rebuild_stale().unwrap();
+            }
+        }
+        assert!(rejected >= 2 && admitted >= 1, "{rejected} rejected, {admitted} admitted");
     }
 
     #[test]
