@@ -1105,7 +1105,10 @@ mod tests {
                 l.rebuild_stale().unwrap();
             }
         }
-        assert!(rejected >= 2 && admitted >= 1, "{rejected} rejected, {admitted} admitted");
+        assert!(
+            rejected >= 2 && admitted >= 1,
+            "{rejected} rejected, {admitted} admitted"
+        );
     }
 
     #[test]
