@@ -68,12 +68,13 @@ pub(super) fn structure_bits(om: &Omega, ssm: &Ssm, cost: StructureCost) -> f64 
 
 /// The fold pieces of held-out scoring: event ranges (whole sequences, or contiguous pieces of
 /// a single sequence), dealt round-robin into `k` folds.
+// `folds` ≥ 2 and `split_attempts` ≥ 1 hold: `extract` validates its parameters first.
 pub(super) fn fold_pieces(om: &Omega, folds: usize) -> Vec<(u32, u32)> {
     if om.seq_events.len() >= 2 {
         return om.seq_events.clone();
     }
     let (a, b) = om.seq_events[0];
-    let k = folds.max(2) as u32;
+    let k = folds as u32;
     let len = b - a;
     (0..k)
         .map(|i| (a + len * i / k, a + len * (i + 1) / k))
@@ -84,7 +85,7 @@ pub(super) fn fold_pieces(om: &Omega, folds: usize) -> Vec<(u32, u32)> {
 /// Held-out bits of the training outputs (see [`Scoring::HeldOut`]).
 fn held_out_bits(om: &Omega, work: &Work, full: &Ssm, folds: usize) -> f64 {
     let pieces = fold_pieces(om, folds);
-    let k = folds.max(2).min(pieces.len());
+    let k = folds.min(pieces.len());
     if k < 2 {
         return in_sample_bits(om, work, full);
     }

@@ -296,7 +296,7 @@ impl Splitter<'_> {
             } else {
                 0
             };
-            for &(_, x, by_output) in cands.iter().take(p.split_attempts.max(1)) {
+            for &(_, x, by_output) in cands.iter().take(p.split_attempts) {
                 let events = ev_of[q]
                     .iter()
                     .map(|&i| om.events[i as usize])
