@@ -1,6 +1,6 @@
 //! `pushlearn export` and `pushlearn import`: a scene's trials as JSON lines, over the HTTP API.
 //!
-//! Export pages through `GET /v1/scenes/{scene}/trials` (1000 per page, in id order) and writes
+//! Export pages through `GET /v1/scenes/{scene}/trials` (`EXPORT_PAGE` per page, in id order) and writes
 //! one `Trial` JSON per line — the trial's own fields without the service's id, region and
 //! arrival time, i.e. exactly a `POST …/trials` body (and the format of `pushlearn sim`).
 //!
@@ -56,6 +56,9 @@ pub fn line_key(line: &str) -> String {
     format!("import-{hex}")
 }
 
+/// Trials per `GET …/trials` page of an export: a reply stays a few MB however long the trials.
+pub const EXPORT_PAGE: usize = 250;
+
 /// Writes every trial of `scene` as JSON lines; returns how many.
 pub async fn export_trials(
     client: &ApiClient,
@@ -72,7 +75,7 @@ pub async fn export_trials(
     let mut n = 0;
     loop {
         let path = format!(
-            "/v1/scenes/{}/trials?after={after}&limit=1000",
+            "/v1/scenes/{}/trials?after={after}&limit={EXPORT_PAGE}",
             path_segment(scene)
         );
         let reply = client

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use crate::common::{TestService, pushlearn_command, test_config, trial};
+use pushlearn::cli::transfer::EXPORT_PAGE;
 use pushlearn::store::Store;
 use pushlearn::trial::Trial;
 use serde_json::{Value, json};
@@ -175,9 +176,10 @@ fn import_args(url: &str, file: &Path) -> Vec<String> {
 async fn export_import_round_trip_is_idempotent_and_reports_bad_lines() {
     let dir = tempfile::tempdir().unwrap();
     let a = TestService::start(test_config(&dir.path().join("a"))).await;
-    // 1003 trials: more than one page of the export's 1000, with varied optional fields.
+    // More than one page of the export, with varied optional fields.
+    let total = EXPORT_PAGE + 3;
     let mut posted = Vec::new();
-    for k in 0..1003 {
+    for k in 0..total {
         let mut body = trial(3 + k % 5, k as f64 * 1e-3);
         if k % 3 == 0 {
             body.as_object_mut().unwrap().remove("action");
@@ -206,19 +208,19 @@ async fn export_import_round_trip_is_idempotent_and_reports_bad_lines() {
     .await;
     assert!(out.status.success(), "{}", stderr(&out));
     let text = std::fs::read_to_string(&file).unwrap();
-    assert_eq!(text.lines().count(), 1003);
+    assert_eq!(text.lines().count(), total);
 
     let b = TestService::start(test_config(&dir.path().join("b"))).await;
     let out = run(import_args(&b.url, &file)).await;
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        stderr(&out).contains("1003 new, 0 already present, 0 refused"),
+        stderr(&out).contains(&format!("{total} new, 0 already present, 0 refused")),
         "{}",
         stderr(&out)
     );
     let from_a = stored_trials(&a).await;
     let from_b = stored_trials(&b).await;
-    assert_eq!(from_a.len(), 1003);
+    assert_eq!(from_a.len(), total);
     assert_eq!(
         from_a, from_b,
         "the imported trials equal the exported ones"
@@ -229,7 +231,7 @@ async fn export_import_round_trip_is_idempotent_and_reports_bad_lines() {
     let out = run(import_args(&b.url, &file)).await;
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        stderr(&out).contains("0 new, 1003 already present"),
+        stderr(&out).contains(&format!("0 new, {total} already present")),
         "{}",
         stderr(&out)
     );

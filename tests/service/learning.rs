@@ -267,8 +267,29 @@ async fn learns_from_posted_trials_and_serves_predictions() {
     }
     assert_eq!(after, before + 1);
 
+    svc.stop().await;
+}
+
+/// A restart loads the stored model instead of relearning it and predicts identically; a corrupt
+/// model row is reported, counted and relearnt from the stored trials instead of crashing.
+#[tokio::test]
+async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
+    let dir = tempfile::tempdir().unwrap();
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    let train = trials(20, 4);
+    for t in &train {
+        let r = svc
+            .post(
+                &format!("{SCENE}/trials"),
+                &serde_json::to_value(t).unwrap(),
+            )
+            .await;
+        assert_eq!(r.status(), 201);
+    }
+    let scene = wait_learnt(&svc, 20, Duration::from_secs(120)).await;
+    let after = scene["model_version"].as_i64().unwrap();
+    let probe = step_body(&trials(2, 99)[1], 10);
     // Restart on the same data: the model is loaded, not relearnt, and predicts identically.
-    let probe = step_body(&fresh[1], 10);
     let expected = svc
         .post(&format!("{SCENE}/predict/step"), &probe)
         .await
@@ -279,7 +300,7 @@ async fn learns_from_posted_trials_and_serves_predictions() {
     let svc = TestService::start_with(config(dir.path()), job()).await;
     let scene = svc.get_json(SCENE).await;
     assert_eq!(scene["model_version"], after);
-    assert_eq!(scene["trials_learnt"], 40);
+    assert_eq!(scene["trials_learnt"], 20);
     let again = svc
         .post(&format!("{SCENE}/predict/step"), &probe)
         .await
@@ -307,7 +328,7 @@ async fn learns_from_posted_trials_and_serves_predictions() {
         metrics.contains("pushlearn_model_load_failures_total 1"),
         "{metrics}"
     );
-    let scene = wait_learnt(&svc, 40, Duration::from_secs(120)).await;
+    let scene = wait_learnt(&svc, 20, Duration::from_secs(120)).await;
     assert!(scene["model_version"].as_i64().unwrap() > after);
     let r = svc.post(&format!("{SCENE}/predict/step"), &probe).await;
     assert_eq!(r.status(), 200);

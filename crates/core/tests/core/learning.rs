@@ -182,11 +182,11 @@ fn prequential_errors_drive_the_learning_progress_reward() {
 #[test]
 fn dropping_resident_trials_and_reading_them_back_learns_the_same() {
     let sim = sim();
-    let trials = random_trials(&sim, 60, 21, None);
+    let trials = random_trials(&sim, 40, 21, None);
     let params = LearnerParams {
         phi: 5,
         max_region_trials: 8,
-        min_region_share: 1.0 / 8.0,
+        min_region_share: 1.0 / 4.0,
         ..LearnerParams::default()
     };
     let refs = sim.action_space().reference_motors(512);
@@ -210,7 +210,7 @@ fn dropping_resident_trials_and_reading_them_back_learns_the_same() {
     assert_eq!(dropped, kept);
     // Bounded: at most 1 / min_region_share leaves, at most max_region_trials per region, and
     // only the reservoirs' trials resident.
-    assert!(kept.leaves().len() <= 8, "{} leaves", kept.leaves().len());
+    assert!(kept.leaves().len() <= 4, "{} leaves", kept.leaves().len());
     assert!(kept.leaves().len() >= 2);
     let held: usize = kept
         .leaves()
@@ -224,7 +224,14 @@ fn dropping_resident_trials_and_reading_them_back_learns_the_same() {
         .iter()
         .map(|&r| kept.region(r).unwrap().trial_count)
         .sum();
-    assert!(counted <= 60 && kept.trials_learnt() == 60, "{counted}");
+    assert!(counted <= 40 && kept.trials_learnt() == 40, "{counted}");
+    // Some leaf learnt more trials than its reservoir holds: the reservoir was exercised.
+    assert!(
+        kept.leaves()
+            .iter()
+            .any(|&r| kept.region(r).unwrap().trial_count > 8),
+        "no reservoir filled"
+    );
     // A learner that does not hold a leaf's trials refuses to touch it rather than guess.
     let mut cold = kept.clone();
     cold.drop_resident();
