@@ -46,6 +46,11 @@ pub struct LocalMapParams {
     /// side by this fraction of the region's range: a linear map extrapolates without bound, and
     /// fed back in a long-term rollout (Eq. 38) an unclamped map can run away.
     pub clamp_margin: f64,
+    /// A cell that holds fewer events than this is clamped to the region's range instead of its
+    /// own: the range of a handful of outputs says little of what the cell's pushes can do (a
+    /// cell holding one trial's settling and onset capped the first pushed step at a quarter
+    /// of the truth, and the rollout lagged from there on).
+    pub clamp_min_events: usize,
     /// Bandwidth h of the event correction (see [`LocalMaps::bandwidth`]), in normalised
     /// regressor units; 0 turns it off.
     pub bandwidth: f64,
@@ -70,6 +75,11 @@ impl Default for LocalMapParams {
             node_ridge: 1e-3,
             region_ridge: 3e-3,
             clamp_margin: 0.0,
+            // `check predictions`' clean set (500 trials seed 1, 300 validation seed 2),
+            // long-term: 0.2369 mm at 0 (every cell its own range), 0.2212 at 3, 0.2086 at 7,
+            // 0.2073 at 10, 0.2098 at 14 and 20; 1-NN over actions 0.2265 (README, "Fourth
+            // round").
+            clamp_min_events: 10,
             bandwidth: 0.02,
             first_steps: true,
             neighbour_cells: false,
@@ -412,7 +422,14 @@ impl LocalMaps {
         let prior = DMatrix::from_row_slice(REGRESSOR_DIM, OUTPUT_DIM, &region.slope);
         let mut nodes: Vec<Option<LocalMap>> = per_node
             .iter()
-            .map(|m| m.fit(params.node_ridge, &prior, &margin))
+            .map(|m| {
+                let mut map = m.fit(params.node_ridge, &prior, &margin)?;
+                if m.n < params.clamp_min_events {
+                    map.lo.clone_from(&region.lo);
+                    map.hi.clone_from(&region.hi);
+                }
+                Some(map)
+            })
             .collect();
         // The events and residuals of each cell, for the event correction.
         let bandwidth = params.bandwidth.max(0.0);
@@ -674,18 +691,26 @@ mod tests {
         z[1] = 0.5;
         let p = maps.predict(1, &z);
         assert!((p[0] - 0.5).abs() < 0.02, "{p:?}");
-        // With no margin the cell's one output bounds the prediction.
-        let tight = LocalMaps::fit(
-            &q,
-            data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
-            &LocalMapParams {
-                clamp_margin: 0.0,
-                bandwidth: 0.0,
-                ..LocalMapParams::default()
-            },
-        )
-        .unwrap();
-        assert_eq!(tight.predict(1, &z)[0], 0.3);
+        // With no margin a cell of one event is clamped to the region's range (by default:
+        // too few events to bound it), or, if asked, to its one output.
+        let few = |clamp_min_events| {
+            LocalMaps::fit(
+                &q,
+                data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
+                &LocalMapParams {
+                    clamp_margin: 0.0,
+                    bandwidth: 0.0,
+                    clamp_min_events,
+                    ..LocalMapParams::default()
+                },
+            )
+            .unwrap()
+        };
+        assert!((few(10).predict(1, &z)[0] - 0.5).abs() < 0.02);
+        assert_eq!(few(1).predict(1, &z)[0], 0.3);
+        // The region's range still bounds it: o[0] never exceeded 0.96 in the region.
+        z[1] = 5.0;
+        assert!((few(10).predict(1, &z)[0] - 0.96).abs() < 1e-12);
     }
 
     #[test]
