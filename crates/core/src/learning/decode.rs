@@ -46,10 +46,12 @@ pub struct LocalMapParams {
     /// side by this fraction of the region's range: a linear map extrapolates without bound, and
     /// fed back in a long-term rollout (Eq. 38) an unclamped map can run away.
     pub clamp_margin: f64,
-    /// A cell that holds fewer events than this is clamped to the region's range instead of its
-    /// own: the range of a handful of outputs says little of what the cell's pushes can do (a
-    /// cell holding one trial's settling and onset capped the first pushed step at a quarter
-    /// of the truth, and the rollout lagged from there on).
+    /// A cell that holds fewer events than this clamps its displacements to the region's range
+    /// instead of its own: the range of a handful of outputs says little of how far the cell's
+    /// pushes can move the object (a cell holding one trial's settling and onset capped the
+    /// first pushed step at a quarter of the truth, and the rollout lagged from there on). Its
+    /// rotations keep their own range: widened too, they made long-term orientations 30%
+    /// worse, clean and noisy.
     pub clamp_min_events: usize,
     /// Bandwidth h of the event correction (see [`LocalMaps::bandwidth`]), in normalised
     /// regressor units; 0 turns it off.
@@ -76,9 +78,10 @@ impl Default for LocalMapParams {
             region_ridge: 3e-3,
             clamp_margin: 0.0,
             // `check predictions`' clean set (500 trials seed 1, 300 validation seed 2),
-            // long-term: 0.2369 mm at 0 (every cell its own range), 0.2212 at 3, 0.2086 at 7,
-            // 0.2073 at 10, 0.2098 at 14 and 20; 1-NN over actions 0.2265 (README, "Fourth
-            // round").
+            // long-term with every output widened: 0.2369 mm at 0 (every cell its own range),
+            // 0.2212 at 3, 0.2086 at 7, 0.2073 at 10, 0.2098 at 14 and 20; 1-NN over actions
+            // 0.2265. At 10 with the displacements only: 0.1916 mm, 0.80° (0.79° at 0, 0.98°
+            // with every output widened). README, "Fourth round".
             clamp_min_events: 10,
             bandwidth: 0.02,
             first_steps: true,
@@ -425,8 +428,8 @@ impl LocalMaps {
             .map(|m| {
                 let mut map = m.fit(params.node_ridge, &prior, &margin)?;
                 if m.n < params.clamp_min_events {
-                    map.lo.clone_from(&region.lo);
-                    map.hi.clone_from(&region.hi);
+                    map.lo[..3].copy_from_slice(&region.lo[..3]);
+                    map.hi[..3].copy_from_slice(&region.hi[..3]);
                 }
                 Some(map)
             })
@@ -691,8 +694,8 @@ mod tests {
         z[1] = 0.5;
         let p = maps.predict(1, &z);
         assert!((p[0] - 0.5).abs() < 0.02, "{p:?}");
-        // With no margin a cell of one event is clamped to the region's range (by default:
-        // too few events to bound it), or, if asked, to its one output.
+        // With no margin a cell of one event is clamped to the region's range of displacements
+        // (by default: too few events to bound it), or, if asked, to its one output.
         let few = |clamp_min_events| {
             LocalMaps::fit(
                 &q,
