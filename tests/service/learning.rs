@@ -51,6 +51,16 @@ async fn wait_learnt(svc: &TestService, n: usize, limit: Duration) -> Value {
     }
 }
 
+async fn post_trial(svc: &TestService, t: &Trial) {
+    let r = svc
+        .post(
+            &format!("{SCENE}/trials"),
+            &serde_json::to_value(t).unwrap(),
+        )
+        .await;
+    assert_eq!(r.status(), 201);
+}
+
 fn step_body(t: &Trial, upto: usize) -> Value {
     json!({"motor_command": t.motor_command, "steps": &t.steps[..=upto]})
 }
@@ -94,13 +104,7 @@ async fn learns_from_posted_trials_and_serves_predictions() {
 
     let mut versions = Vec::new();
     for (k, t) in train.iter().enumerate() {
-        let r = svc
-            .post(
-                &format!("{SCENE}/trials"),
-                &serde_json::to_value(t).unwrap(),
-            )
-            .await;
-        assert_eq!(r.status(), 201);
+        post_trial(&svc, t).await;
         if k % 10 == 9 {
             let scene = wait_learnt(&svc, k + 1, Duration::from_secs(120)).await;
             versions.push(scene["model_version"].as_i64().unwrap());
@@ -278,13 +282,7 @@ async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
     let svc = TestService::start_with(config(dir.path()), job()).await;
     let train = trials(20, 4);
     for t in &train {
-        let r = svc
-            .post(
-                &format!("{SCENE}/trials"),
-                &serde_json::to_value(t).unwrap(),
-            )
-            .await;
-        assert_eq!(r.status(), 201);
+        post_trial(&svc, t).await;
     }
     let scene = wait_learnt(&svc, 20, Duration::from_secs(120)).await;
     let after = scene["model_version"].as_i64().unwrap();
