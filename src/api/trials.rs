@@ -130,7 +130,7 @@ async fn ingest(
         .store
         .insert_trial(scene.id, region, &trial, key.as_deref())
         .await?;
-    let (created, replayed) = match outcome {
+    let (id, region, replayed) = match outcome {
         InsertOutcome::Created { id, region } => {
             state
                 .metrics
@@ -140,27 +140,19 @@ async fn ingest(
                 })
                 .inc();
             state.queue.notify_one();
-            (
-                TrialCreated {
-                    id,
-                    region: region.0,
-                },
-                false,
-            )
+            (id, region, false)
         }
         InsertOutcome::Replayed { id, region } => {
             state.metrics.idempotent_replays.inc();
-            (
-                TrialCreated {
-                    id,
-                    region: region.0,
-                },
-                true,
-            )
+            (id, region, true)
         }
         InsertOutcome::KeyConflict { existing_id } => {
             return Err(ApiError::IdempotencyKeyReused { existing_id });
         }
+    };
+    let created = TrialCreated {
+        id,
+        region: region.0,
     };
     let mut response = (StatusCode::CREATED, Json(created)).into_response();
     let location = format!("/v1/scenes/{}/trials/{}", scene.name, created.id);

@@ -11,7 +11,7 @@
 //! validated in parallel the same way.
 //!
 //! Storage (DESIGN §9): the trials table is the only copy of the trials. A scene's model is
-//! one *head* row (region [`HEAD_REGION`]: parameters, scaling, region tree, bounded
+//! one *head* row (region [`RegionKey::HEAD`]: parameters, scaling, region tree, bounded
 //! histories, validation series) and one row per region (quantizers, machines, reward history,
 //! the keys of the trials it learns from), each versioned with the run that wrote it. A batch
 //! writes the head and the rows of the regions it changed, in the transaction that closes its
@@ -52,8 +52,6 @@ pub const REGION_FORMAT: &str = "pushlearn-region-v2+msgpack";
 /// The single-row format of earlier versions (the whole learner, every trial's features
 /// included): refused at load time, so its scene is relearnt from the stored trials.
 pub const LEGACY_FORMAT: &str = "pushlearn-learner-v1+msgpack";
-/// The region key a scene's head row is stored under.
-pub const HEAD_REGION: RegionKey = RegionKey::HEAD;
 
 /// Validation points the re-anchoring rate is averaged over.
 const REANCHOR_WINDOW: usize = 20;
@@ -137,7 +135,7 @@ impl SceneModel {
     pub fn decode(rows: &[StoredModel]) -> Result<SceneModel, JobError> {
         let head = rows
             .iter()
-            .find(|r| r.region == HEAD_REGION)
+            .find(|r| r.region == RegionKey::HEAD)
             .ok_or("the scene's model has no head row")?;
         if head.format != HEAD_FORMAT {
             return Err(format!("model format {:?} is not {HEAD_FORMAT:?}", head.format).into());
@@ -145,7 +143,7 @@ impl SceneModel {
         let head_row: HeadRow = rmp_serde::from_slice(&head.blob)?;
         let mut regions = Vec::new();
         let mut region_versions = BTreeMap::new();
-        for r in rows.iter().filter(|r| r.region != HEAD_REGION) {
+        for r in rows.iter().filter(|r| r.region != RegionKey::HEAD) {
             if r.format != REGION_FORMAT {
                 return Err(
                     format!("region row format {:?} is not {REGION_FORMAT:?}", r.format).into(),
@@ -432,7 +430,7 @@ impl TrainingJob for LearnerJob {
         let head = model.encode_head()?;
         bytes += head.len();
         rows.push(ModelArtifact {
-            region: HEAD_REGION,
+            region: RegionKey::HEAD,
             version: input.next_version,
             format: HEAD_FORMAT.to_owned(),
             blob: head,

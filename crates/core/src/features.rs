@@ -46,6 +46,8 @@ pub use labels::{
 pub const INPUT_DIM: usize = 18;
 pub const STATE_DIM: usize = 6;
 pub const OUTPUT_DIM: usize = 6;
+/// The output's displacement components, which come before its three rotation components.
+pub const OUTPUT_POSITION_DIM: usize = 3;
 
 /// Target standard deviation of every normalised dimension (thesis Def. 5: 0.81650 = √(2/3)).
 pub const TARGET_STD: f64 = 0.816_496_580_927_726;

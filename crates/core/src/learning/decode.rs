@@ -24,7 +24,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::features::{INPUT_DIM, OUTPUT_DIM, STATE_DIM};
+use crate::features::{INPUT_DIM, OUTPUT_DIM, OUTPUT_POSITION_DIM, STATE_DIM};
 use crate::quantize::RobustGng;
 
 /// Dimension of the finger's step δa(t) = a(t+1) − a(t) (positions) in the regressor.
@@ -428,8 +428,9 @@ impl LocalMaps {
             .map(|m| {
                 let mut map = m.fit(params.node_ridge, &prior, &margin)?;
                 if m.n < params.clamp_min_events {
-                    map.lo[..3].copy_from_slice(&region.lo[..3]);
-                    map.hi[..3].copy_from_slice(&region.hi[..3]);
+                    let p = OUTPUT_POSITION_DIM;
+                    map.lo[..p].copy_from_slice(&region.lo[..p]);
+                    map.hi[..p].copy_from_slice(&region.hi[..p]);
                 }
                 Some(map)
             })

@@ -50,7 +50,9 @@ use super::policy::Choice;
 use super::prepared::Prepared;
 use super::progress::{self, ProgressParams, RewardKind};
 use super::regions::{RegionId, RegionTree, Split, TrialSummary, best_split_where};
-use crate::features::{FeatureScaling, FilterParams, INPUT_DIM, OUTPUT_DIM, STATE_DIM};
+use crate::features::{
+    FeatureScaling, FilterParams, INPUT_DIM, OUTPUT_DIM, OUTPUT_POSITION_DIM, STATE_DIM,
+};
 use crate::quantize::{self, Points, RobustGng};
 use crate::ssm::{self, Sequence};
 use crate::trial::{Action, Pose, Trial};
@@ -745,7 +747,7 @@ impl Learner {
         scaling.output.apply_in_place(&mut output);
         // Positions first, then angles (a rotation θ moves a point at REST_RADIUS by ~θ·r).
         let tolerance = std::array::from_fn(|k| {
-            let raw = if k < 3 {
+            let raw = if k < OUTPUT_POSITION_DIM {
                 tol
             } else {
                 tol / decode::REST_RADIUS
