@@ -377,6 +377,24 @@ impl Store {
         .await?)
     }
 
+    /// One stored model row: the region's row of that version, if it is still stored.
+    pub async fn model_row(
+        &self,
+        scene_id: SceneId,
+        region: RegionKey,
+        version: i64,
+    ) -> Result<Option<StoredModel>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT region, version, format, blob FROM models
+             WHERE scene_id = ?1 AND region = ?2 AND version = ?3",
+        )
+        .bind(scene_id)
+        .bind(region)
+        .bind(version)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
     /// Whether a `rebuild` row of the scene is pending.
     pub async fn rebuild_pending(&self, scene_id: SceneId) -> Result<bool, StoreError> {
         let n: i64 = sqlx::query_scalar(

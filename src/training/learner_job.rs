@@ -19,6 +19,10 @@
 //! A job starts from the published model (a cheap clone: regions are shared handles, and one
 //! is copied only when the batch changes it), reads from the store the trials of the regions
 //! it touches, and drops them again before publishing, so memory holds models, not trials.
+//! Likewise a published model keeps no training state (RobustGNG's per-node error histories and
+//! window means, [`Learner::strip_training`]): most of a quantizer's memory, needed only to
+//! train on. A job reads a region's state back from the region's stored row, the one of the
+//! version it serves, before it learns a trial there.
 //!
 //! Prequential validation: every arriving trial is predicted by the published model *before*
 //! it is learnt (one-step and long-term, against persistence), which gives the validation error
@@ -34,7 +38,7 @@ use serde::{Deserialize, Serialize};
 
 use super::references::{RECENT_TRIALS, RecentReferences};
 use super::{
-    JobError, JobInput, JobOutput, Models, StoredModel, TrainedModel, TrainingJob, TrialSource,
+    JobError, JobInput, JobOutput, Models, StoreReader, StoredModel, TrainedModel, TrainingJob,
 };
 use crate::learning::evaluate::{EvalOptions, References, evaluate_with};
 use crate::learning::learner::Learner;
@@ -153,7 +157,8 @@ impl SceneModel {
             if id >= head_row.learner.tree.len() {
                 continue;
             }
-            let model: RegionModel = rmp_serde::from_slice(&r.blob)?;
+            let mut model: RegionModel = rmp_serde::from_slice(&r.blob)?;
+            model.strip_training();
             regions.push((id, Arc::new(model)));
             region_versions.insert(id, r.version);
         }
@@ -224,7 +229,7 @@ pub fn reference_motors(scene: &SceneRow) -> Option<Vec<Pose>> {
 /// Reads back the stored trials `learner` needs for `keys`.
 fn load_resident(
     learner: &mut Learner,
-    source: &dyn TrialSource,
+    source: &dyn StoreReader,
     keys: &[TrialKey],
 ) -> Result<(), JobError> {
     if keys.is_empty() {
@@ -234,6 +239,34 @@ fn load_resident(
     for t in source.by_ids(&ids)? {
         learner.add_resident(t.id as u64, &t.trial);
     }
+    Ok(())
+}
+
+/// Gives `region` of `model` its training state back from the region's stored row (the version
+/// `model` serves).
+fn restore_training(
+    model: &mut SceneModel,
+    source: &dyn StoreReader,
+    region: usize,
+) -> Result<(), JobError> {
+    let version = *model.region_versions.get(&region).ok_or_else(|| {
+        format!("region {region} has no stored row to read its training state from")
+    })?;
+    let row = source
+        .region_row(region, version)?
+        .ok_or_else(|| format!("region {region}'s row of version {version} is not stored"))?;
+    if row.format != REGION_FORMAT {
+        return Err(format!(
+            "region row format {:?} is not {REGION_FORMAT:?}",
+            row.format
+        )
+        .into());
+    }
+    let stored: RegionModel = rmp_serde::from_slice(&row.blob)?;
+    model
+        .learner
+        .restore_training(region, stored)
+        .map_err(|e| format!("region {region}, row version {version}: {e}"))?;
     Ok(())
 }
 
@@ -301,7 +334,7 @@ impl LearnerJob {
     }
 
     /// Re-extracts the machines of every stale leaf, reading their trials back in chunks.
-    fn rebuild(&self, learner: &mut Learner, source: &dyn TrialSource) -> Result<usize, JobError> {
+    fn rebuild(&self, learner: &mut Learner, source: &dyn StoreReader) -> Result<usize, JobError> {
         let stale = learner.stale_regions();
         for chunk in stale.chunks(EXTRACT_CHUNK) {
             let missing: Vec<TrialKey> =
@@ -376,10 +409,17 @@ impl TrainingJob for LearnerJob {
                 count += 1;
                 let missing = model.learner.missing_trials(&stored.trial.motor_command);
                 load_resident(&mut model.learner, source, &missing)?;
+                if let Some(region) = model.learner.cold_region(&stored.trial.motor_command) {
+                    restore_training(model, source, region)?;
+                }
                 // Trials were validated on arrival; one the learner still refuses (its limits
                 // are configurable separately) is reported, not retried forever.
                 if let Err(e) = model.learner.learn_keyed(stored.id as u64, stored.trial) {
-                    if matches!(e, crate::learning::learner::LearnError::NotResident(_)) {
+                    use crate::learning::learner::LearnError;
+                    if matches!(
+                        e,
+                        LearnError::NotResident(_) | LearnError::NoTrainingState { .. }
+                    ) {
                         return Err(JobError::from(e));
                     }
                     refused.push(format!("trial {}: {e}", stored.id));
@@ -435,6 +475,8 @@ impl TrainingJob for LearnerJob {
             format: HEAD_FORMAT.to_owned(),
             blob: head,
         });
+        // The rows hold the full state; the published model only what predictions need.
+        model.learner.strip_training();
         let encode_s = clock.elapsed().as_secs_f64() - validate_s - learn_s - extract_s;
         let mut message = format!(
             "{} trial(s) learnt{}, {} region(s) re-extracted, {} region row(s) written, {} trials \

@@ -9,8 +9,9 @@
 //! thread of its own at a lower priority (`training.nice`), never on the async runtime. Its result — the model rows
 //! it changed (a scene's head row and the rows of the regions the batch touched) — is
 //! committed in the same transaction that closes the rows, and only then is the in-memory model
-//! published through the `Snapshot` holder. A job reads the stored trials it needs through a
-//! [`TrialSource`] (the trials table is the only copy of the trials).
+//! published through the `Snapshot` holder. A job reads the stored trials it needs, and the
+//! stored rows of the regions it trains, through a [`StoreReader`] (the trials table is the
+//! only copy of the trials, and a published model keeps no training state in memory).
 //!
 //! Failures: a job error or panic is recorded in `training_runs`, the rows stay pending with
 //! an exponential back-off, and after `training.max_attempts` attempts they are closed as
@@ -56,12 +57,14 @@ pub struct JobInput {
     pub next_version: i64,
     /// The models published when the job started (for warm starts).
     pub current: Arc<Models>,
-    /// The scene's stored trials, for what the job does not hold in memory.
-    pub source: Arc<dyn TrialSource>,
+    /// The scene's stored trials and model rows, for what the job does not hold in memory.
+    pub source: Arc<dyn StoreReader>,
 }
 
-/// Stored trials, read from a blocking thread.
-pub trait TrialSource: Send + Sync {
+/// Stored trials and model rows of one scene, read from a blocking thread.
+pub trait StoreReader: Send + Sync {
+    /// The scene's stored row of `region` at `version`, if it is still stored.
+    fn region_row(&self, region: usize, version: i64) -> Result<Option<StoredModel>, JobError>;
     /// The trials with these ids, in id order.
     fn by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, JobError>;
     /// For a rebuild: up to `limit` trials with id > `after` that the batch's queue covers,
@@ -71,7 +74,7 @@ pub trait TrialSource: Send + Sync {
     fn before(&self, before: i64, limit: i64) -> Result<Vec<StoredTrial>, JobError>;
 }
 
-/// A [`TrialSource`] over the store, blocking on the runtime it was made on.
+/// A [`StoreReader`] over the store, blocking on the runtime it was made on.
 struct StoreSource {
     store: Store,
     runtime: tokio::runtime::Handle,
@@ -79,7 +82,15 @@ struct StoreSource {
     max_queue_id: i64,
 }
 
-impl TrialSource for StoreSource {
+impl StoreReader for StoreSource {
+    fn region_row(&self, region: usize, version: i64) -> Result<Option<StoredModel>, JobError> {
+        Ok(self.runtime.block_on(self.store.model_row(
+            self.scene_id,
+            RegionKey::from(region),
+            version,
+        ))?)
+    }
+
     fn by_ids(&self, ids: &[i64]) -> Result<Vec<StoredTrial>, JobError> {
         Ok(self.runtime.block_on(self.store.trials_by_ids(ids))?)
     }

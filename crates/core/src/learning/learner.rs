@@ -68,6 +68,10 @@ pub enum LearnError {
     Machine(#[from] ssm::Error),
     #[error(transparent)]
     NotResident(#[from] NotResident),
+    /// The region's quantizers were stripped of their training state
+    /// ([`Learner::strip_training`]); nothing was changed.
+    #[error("region {region}'s training state is not loaded; restore it before learning there")]
+    NoTrainingState { region: RegionId },
 }
 
 /// What happened to a learnt trial.
@@ -329,8 +333,11 @@ impl Learner {
     /// [`Learner::learn`] under a caller's key (the service's trial id); keys must grow.
     pub fn learn_keyed(&mut self, key: TrialKey, trial: Trial) -> Result<Learnt, LearnError> {
         trial.validate(&self.params.limits)?;
-        self.next_key = self.next_key.max(key + 1);
         let region = self.tree.route(&trial.motor_command);
+        if self.scaling.is_some() {
+            self.check_learnable(region)?;
+        }
+        self.next_key = self.next_key.max(key + 1);
         if self.scaling.is_none() {
             self.backlog.push((key, trial));
             if self.backlog.len() < self.params.scaling_trials.max(1) {
@@ -355,10 +362,7 @@ impl Learner {
 
     fn learn_scaled(&mut self, key: TrialKey, trial: Trial) -> Result<Learnt, LearnError> {
         let region = self.tree.route(&trial.motor_command);
-        let missing = self.missing_of(region);
-        if !missing.is_empty() {
-            return Err(NotResident { region, missing }.into());
-        }
+        self.check_learnable(region)?;
         // Predicted before it is learnt: the error this region's current model makes on it.
         if let Some(e) = progress::prequential_error(self, &trial) {
             let keep = 2 * self.params.policy.progress.window.max(1);
@@ -400,6 +404,75 @@ impl Learner {
             split,
             deferred: false,
         })
+    }
+
+    /// Drops every region's training state ([`RegionModel::strip_training`]) to keep only what
+    /// predictions need in memory. Learning in a region needs its state back first
+    /// ([`Learner::cold_region`], [`Learner::restore_training`]); the service reads it from the
+    /// region's stored row. Regions shared with another learner are copied only if they still
+    /// held their state.
+    pub fn strip_training(&mut self) {
+        for r in &mut self.regions {
+            if !r.has_training_state() {
+                continue;
+            }
+            Arc::make_mut(r).strip_training();
+        }
+    }
+
+    /// The leaf a trial with motor command `m` would be learnt in, if its training state was
+    /// stripped.
+    pub fn cold_region(&self, m: &Pose) -> Option<RegionId> {
+        let region = self.tree.route(m);
+        (!self.regions[region].has_training_state()).then_some(region)
+    }
+
+    /// Gives `region` its training state back from `stored`, the region's model as it was
+    /// stored before it was stripped. Refused, changing nothing, when `stored` holds other
+    /// quantizers (a row of another version, say).
+    pub fn restore_training(
+        &mut self,
+        region: RegionId,
+        stored: RegionModel,
+    ) -> Result<(), LearnError> {
+        let model = self
+            .regions
+            .get(region)
+            .ok_or(LearnError::NoTrainingState { region })?;
+        let mut q_in = model.input_quantizer.clone();
+        let mut q_out = model.output_quantizer.clone();
+        for (mine, theirs) in [
+            (&mut q_in, stored.input_quantizer),
+            (&mut q_out, stored.output_quantizer),
+        ] {
+            match (mine, theirs) {
+                (Some(q), Some(full)) if !q.has_training_state() => q.restore_training(full)?,
+                (Some(_), _) | (None, None) => {}
+                (None, Some(_)) => return Err(quantize::Error::NotTheSame.into()),
+            }
+        }
+        if q_in.as_ref().is_some_and(|q| !q.has_training_state())
+            || q_out.as_ref().is_some_and(|q| !q.has_training_state())
+        {
+            return Err(quantize::Error::NotTheSame.into());
+        }
+        let model = Arc::make_mut(&mut self.regions[region]);
+        model.input_quantizer = q_in;
+        model.output_quantizer = q_out;
+        Ok(())
+    }
+
+    /// Whether a trial can be learnt in `region` now: its trials resident, its training state
+    /// there.
+    fn check_learnable(&self, region: RegionId) -> Result<(), LearnError> {
+        let missing = self.missing_of(region);
+        if !missing.is_empty() {
+            return Err(NotResident { region, missing }.into());
+        }
+        if !self.regions[region].has_training_state() {
+            return Err(LearnError::NoTrainingState { region });
+        }
+        Ok(())
     }
 
     /// Adds a trial to a region's trials: all of them up to `max_region_trials`, then a seeded
@@ -1144,6 +1217,70 @@ mod tests {
                 assert!(m.trajectory.is_none() && m.input_quantizer.is_none());
             }
         }
+    }
+
+    #[test]
+    fn a_stripped_learner_predicts_alike_and_learns_alike_once_restored() {
+        let p = LearnerParams {
+            phi: 6,
+            ..LearnerParams::default()
+        };
+        let mut full = learnt(p, 0..12);
+        // What a store holds: every region with its training state.
+        let stored: Vec<RegionModel> = full.regions().iter().map(|r| (**r).clone()).collect();
+        let mut cold = full.clone();
+        cold.strip_training();
+        let probe = sliding(40);
+        let finger: Vec<Pose> = probe.steps.iter().map(|s| s.finger).collect();
+        assert_eq!(
+            cold.predict_trajectory(&probe.motor_command, &probe.steps[0].object, &finger)
+                .unwrap(),
+            full.predict_trajectory(&probe.motor_command, &probe.steps[0].object, &finger)
+                .unwrap()
+        );
+        let mut refused = 0;
+        for k in 12..20 {
+            let t = sliding(k);
+            let Some(region) = cold.cold_region(&t.motor_command) else {
+                // Learnt in before: its state is back.
+                cold.learn(t.clone()).unwrap();
+                full.learn(t).unwrap();
+                continue;
+            };
+            refused += 1;
+            let before = cold.clone();
+            let e = cold.learn(t.clone()).unwrap_err();
+            assert!(matches!(e, LearnError::NoTrainingState { region: r } if r == region));
+            assert!(cold == before, "a refused trial changes nothing");
+            // Another region's row is refused; its own is taken back.
+            let other = (0..stored.len())
+                .find(|&o| o != region && stored[o].input_quantizer.is_some())
+                .unwrap();
+            assert!(
+                cold.restore_training(region, stored[other].clone())
+                    .is_err()
+            );
+            cold.restore_training(region, (*full.regions()[region]).clone())
+                .unwrap();
+            assert_eq!(cold.cold_region(&t.motor_command), None);
+            cold.learn(t.clone()).unwrap();
+            full.learn(t).unwrap();
+        }
+        assert!(refused >= 1);
+        cold.rebuild_stale().unwrap();
+        full.rebuild_stale().unwrap();
+        // The regions learnt in hold the same state; the others differ only by what was
+        // stripped.
+        let mut unstripped = cold.clone();
+        for (r, m) in unstripped.regions.iter_mut().enumerate() {
+            if !m.has_training_state() {
+                *m = Arc::new(stored[r].clone());
+            }
+        }
+        assert!(
+            unstripped == full,
+            "restored, the learner learns as if never stripped"
+        );
     }
 
     #[test]

@@ -100,6 +100,25 @@ impl RegionModel {
     pub fn reward(&self) -> Option<f64> {
         self.rewards.last().map(|r| r.norm_error_l)
     }
+
+    /// Drops its quantizers' training state ([`RobustGng::strip_training`]): what a model that
+    /// only predicts does not need.
+    pub fn strip_training(&mut self) {
+        for q in [&mut self.input_quantizer, &mut self.output_quantizer]
+            .into_iter()
+            .flatten()
+        {
+            q.strip_training();
+        }
+    }
+
+    /// Whether its quantizers (if any) can be trained.
+    pub fn has_training_state(&self) -> bool {
+        [&self.input_quantizer, &self.output_quantizer]
+            .into_iter()
+            .flatten()
+            .all(|q| q.has_training_state())
+    }
 }
 
 /// One logged choice of the next action (Figs. 35–37).

@@ -200,16 +200,54 @@ impl RobustGng {
         if data.is_empty() {
             return Err(Error::Empty);
         }
+        if !self.graph.has_training_state() {
+            return Err(Error::NoTrainingState);
+        }
         let canon = data.canonical();
         let mut rng = rng_for(self.seed, self.calls);
         self.calls += 1;
         Ok(self.train(&canon, &mut rng, true))
     }
 
+    /// Drops the state only training needs (each node's error history and window means, the
+    /// last fit's MDL history): most of a quantizer's memory. It quantizes exactly as before;
+    /// [`RobustGng::refit`] and [`RobustGng::prune_dislocated`] need the state back
+    /// ([`RobustGng::restore_training`]). The service keeps its serving models stripped and
+    /// their full state in their stored rows.
+    pub fn strip_training(&mut self) {
+        self.graph.strip_training();
+        self.mdl_history = Vec::new();
+    }
+
+    /// Whether the quantizer can be trained (it was not stripped, or its state was restored).
+    pub fn has_training_state(&self) -> bool {
+        self.graph.has_training_state()
+    }
+
+    /// Takes back the training state from `full`: this very quantizer as it was before it was
+    /// stripped (read back from where it was stored). Refused, leaving `self` as it is, when
+    /// `full` is another quantizer (other prototypes, edges, parameters or fit count).
+    pub fn restore_training(&mut self, full: RobustGng) -> Result<(), Error> {
+        let same = full.graph.w == self.graph.w
+            && full.graph.edges == self.graph.edges
+            && full.graph.restrict == self.graph.restrict
+            && full.params == self.params
+            && full.seed == self.seed
+            && full.calls == self.calls
+            && full.epochs == self.epochs
+            && full.total_samples == self.total_samples;
+        if !same || !full.has_training_state() {
+            return Err(Error::NotTheSame);
+        }
+        *self = full;
+        Ok(())
+    }
+
     /// Eq. 21, recursively: delete the node whose removal lowers MDL most, until no removal
-    /// lowers it. Returns the number of nodes removed. Never removes the last node.
+    /// lowers it. Returns the number of nodes removed. Never removes the last node, and
+    /// leaves a quantizer without its training state as it is.
     pub fn prune_dislocated(&mut self, data: &Points) -> usize {
-        if data.dim() != self.dim() || data.is_empty() {
+        if data.dim() != self.dim() || data.is_empty() || !self.has_training_state() {
             return 0;
         }
         let canon = data.canonical();
@@ -851,6 +889,39 @@ mod tests {
         q.refit(&data).unwrap();
         back.refit(&data).unwrap();
         assert_eq!(back, q);
+    }
+
+    #[test]
+    fn a_stripped_quantizer_quantizes_alike_and_trains_alike_once_restored() {
+        let data = mixture(3, 40, 8);
+        let more = mixture(4, 40, 9);
+        let p = Params::synthetic();
+        let full = RobustGng::fit(&data, &p, 1).unwrap();
+        let stored = serde_json::to_string(&full).unwrap();
+        let mut stripped = full.clone();
+        stripped.strip_training();
+        assert!(!stripped.has_training_state());
+        assert!(serde_json::to_string(&stripped).unwrap().len() * 2 < stored.len());
+        for x in more.rows() {
+            assert_eq!(stripped.quantize(x), full.quantize(x));
+        }
+        // Training refuses it, and leaves it as it was.
+        let before = stripped.clone();
+        assert!(matches!(stripped.refit(&more), Err(Error::NoTrainingState)));
+        assert_eq!(stripped, before);
+        // Another quantizer's state is refused; its own (as stored) is taken back.
+        let other = RobustGng::fit(&more, &p, 2).unwrap();
+        assert!(matches!(
+            stripped.restore_training(other),
+            Err(Error::NotTheSame)
+        ));
+        stripped
+            .restore_training(serde_json::from_str(&stored).unwrap())
+            .unwrap();
+        let mut reference = full.clone();
+        reference.refit(&more).unwrap();
+        stripped.refit(&more).unwrap();
+        assert_eq!(stripped, reference);
     }
 
     #[test]

@@ -142,6 +142,39 @@ impl Graph {
         }
     }
 
+    /// Drops what only training needs: the error histories and window means (Eqs. 9–11, 17),
+    /// the win counts and the derived caches. The prototypes, edges and restricting distances
+    /// stay, so the graph quantizes exactly as before; training needs the state back first
+    /// (`RobustGng::restore_training`).
+    pub(super) fn strip_training(&mut self) {
+        self.hist = Vec::new();
+        self.hist_pos = Vec::new();
+        self.hist_len = Vec::new();
+        self.sum_now = Vec::new();
+        self.sum_before = Vec::new();
+        self.rate = Vec::new();
+        self.vec_inv = Vec::new();
+        self.vec_signed = Vec::new();
+        self.vec_count = Vec::new();
+        self.recent_wins = Vec::new();
+        self.derived = Derived::default();
+    }
+
+    /// Whether every node has its training state (see [`Graph::strip_training`]).
+    pub(super) fn has_training_state(&self) -> bool {
+        let n = self.len();
+        self.hist.len() == n * self.hist_cap
+            && self.hist_pos.len() == n
+            && self.hist_len.len() == n
+            && self.sum_now.len() == n
+            && self.sum_before.len() == n
+            && self.rate.len() == n
+            && self.vec_inv.len() == n * self.dim
+            && self.vec_signed.len() == n * self.dim
+            && self.vec_count.len() == n
+            && self.recent_wins.len() == n
+    }
+
     /// Rebuild the derived data if it does not describe this graph (a fresh or deserialised
     /// graph); every method that changes the prototypes keeps it in step otherwise.
     #[inline]

@@ -55,4 +55,11 @@ pub enum Error {
     HistoryWindow,
     #[error("invalid parameters: {0}")]
     Params(#[from] ParamError),
+    #[error(
+        "the quantizer's training state was dropped (it only quantizes); restore it before \
+         training"
+    )]
+    NoTrainingState,
+    #[error("the stored quantizer is not this one (its prototypes, edges or calls differ)")]
+    NotTheSame,
 }
