@@ -104,15 +104,25 @@ pub struct LocalMap {
     pub centre: Vec<f64>,
     /// c_x (OUTPUT_DIM).
     pub offset: Vec<f64>,
-    /// A_x, row-major REGRESSOR_DIM × OUTPUT_DIM.
+    /// A_x, row-major REGRESSOR_DIM × OUTPUT_DIM; empty when the cell keeps [`LocalMap::gain`]
+    /// instead.
     pub slope: Vec<f64>,
+    /// The slope of a cell with fewer events n than REGRESSOR_DIM, as its exact low-rank
+    /// form: the ridge solution shrunk towards the region's slope A_R is
+    /// A_x = A_R + Z_cᵀ G, G = (Z_c Z_cᵀ + λI)⁻¹ (O_c − Z_c A_R) (Woodbury), with Z_c the
+    /// cell's centred events (rows of [`LocalMap::events`] minus z̄_x) and O_c its centred
+    /// outputs. G is n × OUTPUT_DIM, row-major: a cell of 3 events keeps 18 numbers instead
+    /// of 198, the same map up to rounding. Empty: `slope` holds A_x.
+    #[serde(default)]
+    pub gain: Vec<f64>,
     /// Per output dimension, the clamp range (see [`LocalMapParams::clamp_margin`]); empty: none.
     #[serde(default)]
     pub lo: Vec<f64>,
     #[serde(default)]
     pub hi: Vec<f64>,
     /// The cell's events z_e (row-major, REGRESSOR_DIM each) and their residuals
-    /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction.
+    /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction (and the
+    /// events for a low-rank slope, [`LocalMap::gain`]).
     #[serde(default)]
     pub events: Vec<f64>,
     #[serde(default)]
@@ -215,8 +225,8 @@ impl LocalMap {
     /// kernel weight (see [`LocalMap::at_rest`]),
     /// ô = (1 − ρ)(c + A(z − z̄)) + Σ_{moving} w_e r_e / W + Σ_{rest} w_e o_e / W, the
     /// affine map plus the correction when no event is at rest.
-    fn apply(&self, z: &[f64], h: f64) -> [f64; OUTPUT_DIM] {
-        let mut o = self.affine(z);
+    fn apply(&self, z: &[f64], h: f64, region_slope: &[f64]) -> [f64; OUTPUT_DIM] {
+        let mut o = self.affine(z, region_slope);
         let (c, still, rho) = event_correction(&self.events, &self.residuals, &self.at_rest, z, h);
         if rho > 0.0 {
             for ((ok, ck), sk) in o.iter_mut().zip(c).zip(still) {
@@ -230,17 +240,40 @@ impl LocalMap {
         self.finish(o)
     }
 
-    fn affine(&self, z: &[f64]) -> [f64; OUTPUT_DIM] {
+    /// c + A(z − z̄), A the cell's slope (with a low-rank one, `region_slope` plus its
+    /// correction).
+    fn affine(&self, z: &[f64], region_slope: &[f64]) -> [f64; OUTPUT_DIM] {
         let mut o = [0.0; OUTPUT_DIM];
         o.copy_from_slice(&self.offset);
+        let slope = if self.gain.is_empty() {
+            &self.slope
+        } else {
+            region_slope
+        };
         for (k, (zk, ck)) in z.iter().zip(&self.centre).enumerate() {
             let d = zk - ck;
             if d == 0.0 {
                 continue;
             }
-            let row = &self.slope[k * OUTPUT_DIM..(k + 1) * OUTPUT_DIM];
+            let row = &slope[k * OUTPUT_DIM..(k + 1) * OUTPUT_DIM];
             for (ok, a) in o.iter_mut().zip(row) {
                 *ok += a * d;
+            }
+        }
+        // (Z_cᵀ G)ᵀ(z − z̄) = Gᵀ (Z_c (z − z̄)).
+        for (ze, g) in self
+            .events
+            .chunks_exact(REGRESSOR_DIM)
+            .zip(self.gain.chunks_exact(OUTPUT_DIM))
+        {
+            let p: f64 = ze
+                .iter()
+                .zip(&self.centre)
+                .zip(z)
+                .map(|((e, c), zk)| (e - c) * (zk - c))
+                .sum();
+            for (ok, gk) in o.iter_mut().zip(g) {
+                *ok += p * gk;
             }
         }
         o
@@ -339,6 +372,56 @@ impl Moments {
         }
     }
 
+    /// A map with this cell's centre, offset and clamp range (`margin[j]` widens the range of
+    /// output j on each side), and no slope yet.
+    fn centred(&self, margin: &[f64]) -> LocalMap {
+        let n = self.n as f64;
+        LocalMap {
+            centre: (&self.sz / n).iter().copied().collect(),
+            offset: (&self.so / n).iter().copied().collect(),
+            slope: Vec::new(),
+            gain: Vec::new(),
+            lo: self.lo.iter().zip(margin).map(|(l, m)| l - m).collect(),
+            hi: self.hi.iter().zip(margin).map(|(h, m)| h + m).collect(),
+            events: Vec::new(),
+            residuals: Vec::new(),
+            at_rest: Vec::new(),
+        }
+    }
+
+    /// [`Moments::fit`] in its low-rank form ([`LocalMap::gain`]) from the cell's own events
+    /// (the ones these moments were summed over, in order).
+    fn fit_low_rank(
+        &self,
+        events: &[(&[f64], &[f64])],
+        ridge: f64,
+        prior: &DMatrix<f64>,
+        margin: &[f64],
+    ) -> Option<LocalMap> {
+        if self.n == 0 || events.len() != self.n {
+            return None;
+        }
+        let mut map = self.centred(margin);
+        let k = events.len();
+        let zc = DMatrix::from_fn(k, REGRESSOR_DIM, |e, i| events[e].0[i] - map.centre[i]);
+        let oc = DMatrix::from_fn(k, OUTPUT_DIM, |e, j| events[e].1[j] - map.offset[j]);
+        let mut gram = &zc * zc.transpose();
+        let lambda = ridge * self.n as f64;
+        for e in 0..k {
+            gram[(e, e)] += lambda;
+        }
+        let gain = gram.cholesky()?.solve(&(oc - &zc * prior));
+        map.gain = (0..k)
+            .flat_map(|e| (0..OUTPUT_DIM).map(move |j| (e, j)))
+            .map(|(e, j)| gain[(e, j)])
+            .collect();
+        if map.gain.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        map.events = events.iter().flat_map(|(z, _)| z.iter().copied()).collect();
+        Some(map)
+    }
+
     /// The ridge fit shrunk towards `prior` (REGRESSOR_DIM × OUTPUT_DIM).
     /// `margin[j]` widens the clamp range of output j on each side.
     fn fit(&self, ridge: f64, prior: &DMatrix<f64>, margin: &[f64]) -> Option<LocalMap> {
@@ -376,14 +459,8 @@ impl Moments {
             return None;
         }
         Some(LocalMap {
-            centre: zbar.iter().copied().collect(),
-            offset: obar.iter().copied().collect(),
             slope: flat,
-            lo: self.lo.iter().zip(margin).map(|(l, m)| l - m).collect(),
-            hi: self.hi.iter().zip(margin).map(|(h, m)| h + m).collect(),
-            events: Vec::new(),
-            residuals: Vec::new(),
-            at_rest: Vec::new(),
+            ..self.centred(margin)
         })
     }
 }
@@ -407,12 +484,18 @@ impl LocalMaps {
         params: &LocalMapParams,
         rest: Option<&Rest>,
     ) -> Option<LocalMaps> {
+        let events: Vec<(&[f64], &[f64])> = events.collect();
+        let cells: Vec<usize> = events
+            .iter()
+            .map(|(z, _)| q_in.quantize(&z[..INPUT_DIM]))
+            .collect();
         let mut all = Moments::new();
         let mut per_node: Vec<Moments> = (0..q_in.len()).map(|_| Moments::new()).collect();
-        let events_again = events.clone();
-        for (z, o) in events {
+        let mut members: Vec<Vec<(&[f64], &[f64])>> = vec![Vec::new(); q_in.len()];
+        for (&(z, o), &x) in events.iter().zip(&cells) {
             all.add(z, o);
-            per_node[q_in.quantize(&z[..INPUT_DIM])].add(z, o);
+            per_node[x].add(z, o);
+            members[x].push((z, o));
         }
         let zero = DMatrix::zeros(REGRESSOR_DIM, OUTPUT_DIM);
         if all.n == 0 {
@@ -425,8 +508,14 @@ impl LocalMaps {
         let prior = DMatrix::from_row_slice(REGRESSOR_DIM, OUTPUT_DIM, &region.slope);
         let mut nodes: Vec<Option<LocalMap>> = per_node
             .iter()
-            .map(|m| {
-                let mut map = m.fit(params.node_ridge, &prior, &margin)?;
+            .zip(&members)
+            .map(|(m, own)| {
+                // Fewer events than regressor dimensions: the low-rank form is smaller.
+                let mut map = if m.n < REGRESSOR_DIM {
+                    m.fit_low_rank(own, params.node_ridge, &prior, &margin)?
+                } else {
+                    m.fit(params.node_ridge, &prior, &margin)?
+                };
                 if m.n < params.clamp_min_events {
                     let p = OUTPUT_POSITION_DIM;
                     map.lo[..p].copy_from_slice(&region.lo[..p]);
@@ -438,11 +527,13 @@ impl LocalMaps {
         // The events and residuals of each cell, for the event correction.
         let bandwidth = params.bandwidth.max(0.0);
         if bandwidth > 0.0 {
-            for (z, o) in events_again {
-                let x = q_in.quantize(&z[..INPUT_DIM]);
+            for (&(z, o), &x) in events.iter().zip(&cells) {
                 if let Some(Some(m)) = nodes.get_mut(x) {
-                    let p = m.affine(z);
-                    m.events.extend_from_slice(z);
+                    let p = m.affine(z, &region.slope);
+                    // A low-rank cell holds its events already.
+                    if m.gain.is_empty() {
+                        m.events.extend_from_slice(z);
+                    }
                     let prev = &z[INPUT_DIM + STATE_DIM..INPUT_DIM + STATE_DIM + OUTPUT_DIM];
                     let still = rest.is_some_and(|r| r.holds(prev) && r.holds(o));
                     if still {
@@ -482,10 +573,10 @@ impl LocalMaps {
     /// ô(t) (normalised) for an event whose input falls in node `x`.
     pub fn predict(&self, x: usize, z: &[f64]) -> [f64; OUTPUT_DIM] {
         let Some(Some(own)) = self.nodes.get(x) else {
-            return self.region.apply(z, 0.0);
+            return self.region.apply(z, 0.0, &[]);
         };
         let Some(around) = self.neighbours.get(x).filter(|_| self.bandwidth > 0.0) else {
-            return own.apply(z, self.bandwidth);
+            return own.apply(z, self.bandwidth, &self.region.slope);
         };
         // The events of the node and of its neighbours, each from its own node's map:
         // Σ w_e (c_{x_e} + A_{x_e}(z − z̄_{x_e}) + r_e) / Σ w_e, clamped to the range of the cells
@@ -499,7 +590,7 @@ impl LocalMaps {
             .filter(|m| !m.events.is_empty())
             .collect();
         if cells.is_empty() {
-            return own.apply(z, self.bandwidth);
+            return own.apply(z, self.bandwidth, &self.region.slope);
         }
         let mut d2: Vec<(usize, usize, f64)> = Vec::with_capacity(16);
         let mut min = f64::INFINITY;
@@ -511,10 +602,13 @@ impl LocalMaps {
             }
         }
         if !min.is_finite() {
-            return own.apply(z, self.bandwidth);
+            return own.apply(z, self.bandwidth, &self.region.slope);
         }
         let inv = 1.0 / (2.0 * self.bandwidth * self.bandwidth);
-        let affine: Vec<[f64; OUTPUT_DIM]> = cells.iter().map(|m| m.affine(z)).collect();
+        let affine: Vec<[f64; OUTPUT_DIM]> = cells
+            .iter()
+            .map(|m| m.affine(z, &self.region.slope))
+            .collect();
         let mut o = [0.0; OUTPUT_DIM];
         let mut total = 0.0;
         let mut lo = [f64::INFINITY; OUTPUT_DIM];
@@ -640,11 +734,53 @@ mod tests {
     }
 
     #[test]
+    fn a_low_rank_slope_is_the_full_ridge_solution() {
+        // Deterministic pseudo-random events: a cell of n < REGRESSOR_DIM events, a prior slope.
+        let mut x = 0.5f64;
+        let mut next = || {
+            x = (x * 3.7 + 0.1).fract();
+            x - 0.5
+        };
+        let prior_flat: Vec<f64> = (0..REGRESSOR_DIM * OUTPUT_DIM).map(|_| next()).collect();
+        let prior = DMatrix::from_row_slice(REGRESSOR_DIM, OUTPUT_DIM, &prior_flat);
+        for n in [1, 2, 5, 20] {
+            let data: Vec<(Vec<f64>, Vec<f64>)> = (0..n)
+                .map(|_| {
+                    let z: Vec<f64> = (0..REGRESSOR_DIM).map(|_| next()).collect();
+                    let o: Vec<f64> = (0..OUTPUT_DIM).map(|_| next()).collect();
+                    (z, o)
+                })
+                .collect();
+            let events: Vec<(&[f64], &[f64])> = data
+                .iter()
+                .map(|(z, o)| (z.as_slice(), o.as_slice()))
+                .collect();
+            let mut m = Moments::new();
+            for (z, o) in &events {
+                m.add(z, o);
+            }
+            let margin = [0.0; OUTPUT_DIM];
+            let full = m.fit(1e-3, &prior, &margin).unwrap();
+            let low = m.fit_low_rank(&events, 1e-3, &prior, &margin).unwrap();
+            assert_eq!(low.gain.len(), n * OUTPUT_DIM);
+            assert!(low.slope.is_empty());
+            for _ in 0..10 {
+                let z: Vec<f64> = (0..REGRESSOR_DIM).map(|_| 2.0 * next()).collect();
+                let (a, b) = (full.affine(&z, &[]), low.affine(&z, &prior_flat));
+                for j in 0..OUTPUT_DIM {
+                    assert!((a[j] - b[j]).abs() < 1e-9, "n = {n}: {a:?} against {b:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn an_overflowing_query_falls_back_to_the_cell_mean() {
         let map = LocalMap {
             centre: vec![0.0; REGRESSOR_DIM],
             offset: vec![0.5; OUTPUT_DIM],
             slope: vec![1.0; REGRESSOR_DIM * OUTPUT_DIM],
+            gain: Vec::new(),
             lo: Vec::new(),
             hi: Vec::new(),
             events: Vec::new(),
@@ -654,10 +790,10 @@ mod tests {
         let mut z = vec![0.0; REGRESSOR_DIM];
         z[0] = f64::MAX;
         z[1] = f64::MAX;
-        assert_eq!(map.apply(&z, 0.0), [0.5; OUTPUT_DIM]);
+        assert_eq!(map.apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
         z[0] = -f64::MAX;
         z[1] = -f64::MAX;
-        assert_eq!(map.apply(&z, 0.0), [0.5; OUTPUT_DIM]);
+        assert_eq!(map.apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
     }
 
     #[test]
