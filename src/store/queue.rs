@@ -377,6 +377,31 @@ impl Store {
         .await?)
     }
 
+    /// A page of [`Store::scene_model_rows`]: the rows of regions above `after` (region keys;
+    /// the head is −1), at most `limit`, in region order. Start-up reads a scene's rows this
+    /// way so that they are never all in memory at once.
+    pub async fn scene_model_rows_page(
+        &self,
+        scene_id: SceneId,
+        after: RegionKey,
+        limit: i64,
+    ) -> Result<Vec<StoredModel>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT m.region, m.version, m.format, m.blob FROM models m
+             WHERE m.scene_id = ?1 AND m.region > ?2 AND m.version = (
+               SELECT MAX(version) FROM models
+               WHERE scene_id = m.scene_id AND region = m.region AND version <= COALESCE(
+                 (SELECT MAX(version) FROM models WHERE scene_id = ?1 AND region = -1),
+                 version))
+             ORDER BY m.region LIMIT ?3",
+        )
+        .bind(scene_id)
+        .bind(after)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     /// One stored model row: the region's row of that version, if it is still stored.
     pub async fn model_row(
         &self,

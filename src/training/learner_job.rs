@@ -38,7 +38,8 @@ use serde::{Deserialize, Serialize};
 
 use super::references::{RECENT_TRIALS, RecentReferences};
 use super::{
-    JobError, JobInput, JobOutput, Models, StoreReader, StoredModel, TrainedModel, TrainingJob,
+    JobError, JobInput, JobOutput, ModelLoader, Models, StoreReader, StoredModel, TrainedModel,
+    TrainingJob,
 };
 use crate::learning::evaluate::{EvalOptions, References, evaluate_with};
 use crate::learning::learner::Learner;
@@ -135,41 +136,6 @@ impl SceneModel {
         rmp_serde::to_vec_named(&model)
     }
 
-    /// Reassembles a model from a scene's newest rows (the head and one row per region).
-    pub fn decode(rows: &[StoredModel]) -> Result<SceneModel, JobError> {
-        let head = rows
-            .iter()
-            .find(|r| r.region == RegionKey::HEAD)
-            .ok_or("the scene's model has no head row")?;
-        if head.format != HEAD_FORMAT {
-            return Err(format!("model format {:?} is not {HEAD_FORMAT:?}", head.format).into());
-        }
-        let head_row: HeadRow = rmp_serde::from_slice(&head.blob)?;
-        let mut regions = Vec::new();
-        let mut region_versions = BTreeMap::new();
-        for r in rows.iter().filter(|r| r.region != RegionKey::HEAD) {
-            if r.format != REGION_FORMAT {
-                return Err(
-                    format!("region row format {:?} is not {REGION_FORMAT:?}", r.format).into(),
-                );
-            }
-            let id = r.region.region().ok_or("negative region id")?;
-            if id >= head_row.learner.tree.len() {
-                continue;
-            }
-            let mut model: RegionModel = rmp_serde::from_slice(&r.blob)?;
-            model.strip_training();
-            regions.push((id, Arc::new(model)));
-            region_versions.insert(id, r.version);
-        }
-        Ok(SceneModel {
-            learner: Learner::from_parts(head_row.learner, regions),
-            validation: head_row.validation,
-            region_versions,
-            references: RecentReferences::default(),
-        })
-    }
-
     /// The published model of a scene, if any.
     pub fn of(models: &Models, scene_id: SceneId) -> Option<&SceneModel> {
         models.scene(scene_id).map(|s| s.model.as_ref())
@@ -212,6 +178,70 @@ impl SceneModel {
         let recent = &self.validation[self.validation.len().saturating_sub(REANCHOR_WINDOW)..];
         (!recent.is_empty())
             .then(|| recent.iter().map(|v| v.reanchor_rate).sum::<f64>() / recent.len() as f64)
+    }
+}
+
+/// A scene's model read back row by row: each region row is decoded and stripped of its
+/// training state as it arrives, so loading holds one page of rows, not all of them.
+#[derive(Default)]
+struct SceneLoader {
+    head: Option<HeadRow>,
+    regions: Vec<(usize, Arc<RegionModel>)>,
+    region_versions: BTreeMap<usize, i64>,
+    reference_motors: Option<Vec<Pose>>,
+}
+
+impl SceneLoader {
+    fn assemble(self) -> Result<SceneModel, JobError> {
+        let head = self.head.ok_or("the scene's model has no head row")?;
+        let mut learner = Learner::from_parts(head.learner, self.regions);
+        if let Some(refs) = self.reference_motors {
+            learner.set_reference_motors(refs);
+        }
+        Ok(SceneModel {
+            learner,
+            validation: head.validation,
+            region_versions: self.region_versions,
+            references: RecentReferences::default(),
+        })
+    }
+}
+
+impl ModelLoader for SceneLoader {
+    fn add(&mut self, rows: &[StoredModel]) -> Result<(), JobError> {
+        for r in rows {
+            if r.region == RegionKey::HEAD {
+                if r.format != HEAD_FORMAT {
+                    return Err(
+                        format!("model format {:?} is not {HEAD_FORMAT:?}", r.format).into(),
+                    );
+                }
+                self.head = Some(rmp_serde::from_slice(&r.blob)?);
+                continue;
+            }
+            let head = self
+                .head
+                .as_ref()
+                .ok_or("the scene's model has no head row")?;
+            if r.format != REGION_FORMAT {
+                return Err(
+                    format!("region row format {:?} is not {REGION_FORMAT:?}", r.format).into(),
+                );
+            }
+            let id = r.region.region().ok_or("negative region id")?;
+            if id >= head.learner.tree.len() {
+                continue;
+            }
+            let mut model: RegionModel = rmp_serde::from_slice(&r.blob)?;
+            model.strip_training();
+            self.regions.push((id, Arc::new(model)));
+            self.region_versions.insert(id, r.version);
+        }
+        Ok(())
+    }
+
+    fn finish(self: Box<Self>) -> Result<Arc<SceneModel>, JobError> {
+        Ok(Arc::new(self.assemble()?))
     }
 }
 
@@ -503,12 +533,11 @@ impl TrainingJob for LearnerJob {
         })
     }
 
-    fn load(&self, scene: &SceneRow, rows: &[StoredModel]) -> Result<Arc<SceneModel>, JobError> {
-        let mut model = SceneModel::decode(rows)?;
-        if let Some(refs) = reference_motors(scene) {
-            model.learner.set_reference_motors(refs);
-        }
-        Ok(Arc::new(model))
+    fn loader(&self, scene: &SceneRow) -> Result<Box<dyn ModelLoader>, JobError> {
+        Ok(Box::new(SceneLoader {
+            reference_motors: reference_motors(scene),
+            ..SceneLoader::default()
+        }))
     }
 
     fn observe(&self, scene: &str, model: &SceneModel, metrics: &Metrics) {

@@ -133,11 +133,12 @@ pub type JobError = Box<dyn std::error::Error + Send + Sync>;
 pub trait TrainingJob: Send + Sync + 'static {
     fn run(&self, input: JobInput) -> Result<JobOutput, JobError>;
 
-    /// Turns a scene's newest stored rows (a head row and region rows) back into the live
-    /// model (at start-up). An error makes the service relearn the scene from its trials.
-    fn load(&self, _scene: &SceneRow, rows: &[StoredModel]) -> Result<Arc<SceneModel>, JobError> {
-        let formats: Vec<&str> = rows.iter().map(|r| r.format.as_str()).collect();
-        Err(format!("this job cannot load models of formats {formats:?}").into())
+    /// Starts turning a scene's newest stored rows back into the live model (at start-up):
+    /// [`load_published`] hands the loader the rows page by page, the head row first, so a
+    /// scene's rows are never all in memory at once. An error makes the service relearn the
+    /// scene from its trials.
+    fn loader(&self, _scene: &SceneRow) -> Result<Box<dyn ModelLoader>, JobError> {
+        Err("this job cannot load stored models".into())
     }
 
     /// Called after a model was published, to update the job's own metrics.
@@ -149,6 +150,17 @@ pub trait TrainingJob: Send + Sync + 'static {
         Ok(())
     }
 }
+
+/// A scene's model being read back from its stored rows ([`TrainingJob::loader`]).
+pub trait ModelLoader: Send {
+    /// The next rows, in region order (the head, region −1, comes first).
+    fn add(&mut self, rows: &[StoredModel]) -> Result<(), JobError>;
+    /// The model the rows make.
+    fn finish(self: Box<Self>) -> Result<Arc<SceneModel>, JobError>;
+}
+
+/// Model rows read at a time at start-up.
+const LOAD_PAGE: i64 = 32;
 
 impl<F> TrainingJob for F
 where
@@ -171,14 +183,26 @@ pub async fn load_published(
 ) -> Result<(), StoreError> {
     for scene in store.list_scenes().await? {
         models.update(|m| m.with_scene_row(scene.clone()));
-        let rows = store.scene_model_rows(scene.id).await?;
-        if rows.is_empty() {
-            continue;
+        let mut loader = job.loader(&scene);
+        let mut after = RegionKey(i64::MIN);
+        let mut version = None;
+        loop {
+            let page = store
+                .scene_model_rows_page(scene.id, after, LOAD_PAGE)
+                .await?;
+            let Some(last) = page.last() else { break };
+            after = last.region;
+            version = version.max(page.iter().map(|r| r.version).max());
+            if let Ok(l) = &mut loader
+                && let Err(e) = l.add(&page)
+            {
+                loader = Err(e);
+                break;
+            }
         }
-        let version = rows.iter().map(|r| r.version).max().unwrap_or(0);
-        match job.load(&scene, &rows) {
+        let Some(version) = version else { continue };
+        match loader.and_then(|l| l.finish()) {
             Ok(live) => {
-                drop(rows);
                 job.observe(&scene.name, live.as_ref(), metrics);
                 let snapshot = SceneSnapshot {
                     version,

@@ -306,6 +306,12 @@ async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
         .await
         .unwrap();
     assert_eq!(again, expected);
+    // The loaded model keeps no training state: learning on reads it back from the rows.
+    for t in &trials(4, 5) {
+        post_trial(&svc, t).await;
+    }
+    let scene = wait_learnt(&svc, 24, Duration::from_secs(120)).await;
+    let after = scene["model_version"].as_i64().unwrap();
     svc.stop().await;
 
     // A corrupt model row: reported, counted, relearnt from the stored trials.
@@ -313,6 +319,25 @@ async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
         let store = pushlearn::store::Store::open(dir.path(), 1, "polyflap")
             .await
             .unwrap();
+        // Start-up reads the rows in pages: together they are the scene's rows.
+        let scene = pushlearn::store::SceneId(1);
+        let all = store.scene_model_rows(scene).await.unwrap();
+        let mut paged = Vec::new();
+        let mut last = pushlearn::store::RegionKey(i64::MIN);
+        loop {
+            let page = store.scene_model_rows_page(scene, last, 2).await.unwrap();
+            let Some(r) = page.last() else { break };
+            last = r.region;
+            paged.extend(page);
+        }
+        assert!(all.len() > 2, "{} rows", all.len());
+        assert_eq!(paged, all);
+        let runs = store.training_runs(scene, 50).await.unwrap();
+        assert!(
+            runs.iter()
+                .all(|r| r.outcome == pushlearn::store::RunOutcome::Ok),
+            "{runs:?}"
+        );
         sqlx::query("UPDATE models SET blob = x'00ff' WHERE version = ?")
             .bind(after)
             .execute(store.pool())
@@ -326,7 +351,7 @@ async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
         metrics.contains("pushlearn_model_load_failures_total 1"),
         "{metrics}"
     );
-    let scene = wait_learnt(&svc, 20, Duration::from_secs(120)).await;
+    let scene = wait_learnt(&svc, 24, Duration::from_secs(120)).await;
     assert!(scene["model_version"].as_i64().unwrap() > after);
     let r = svc.post(&format!("{SCENE}/predict/step"), &probe).await;
     assert_eq!(r.status(), 200);
