@@ -363,18 +363,9 @@ impl Store {
         &self,
         scene_id: SceneId,
     ) -> Result<Vec<StoredModel>, StoreError> {
-        Ok(sqlx::query_as(
-            "SELECT m.region, m.version, m.format, m.blob FROM models m
-             WHERE m.scene_id = ?1 AND m.version = (
-               SELECT MAX(version) FROM models
-               WHERE scene_id = m.scene_id AND region = m.region AND version <= COALESCE(
-                 (SELECT MAX(version) FROM models WHERE scene_id = ?1 AND region = -1),
-                 version))
-             ORDER BY m.region",
-        )
-        .bind(scene_id)
-        .fetch_all(&self.pool)
-        .await?)
+        // SQLite's LIMIT -1 is no limit.
+        self.scene_model_rows_page(scene_id, RegionKey(i64::MIN), -1)
+            .await
     }
 
     /// A page of [`Store::scene_model_rows`]: the rows of regions above `after` (region keys;
