@@ -191,22 +191,6 @@ struct SceneLoader {
     reference_motors: Option<Vec<Pose>>,
 }
 
-impl SceneLoader {
-    fn assemble(self) -> Result<SceneModel, JobError> {
-        let head = self.head.ok_or("the scene's model has no head row")?;
-        let mut learner = Learner::from_parts(head.learner, self.regions);
-        if let Some(refs) = self.reference_motors {
-            learner.set_reference_motors(refs);
-        }
-        Ok(SceneModel {
-            learner,
-            validation: head.validation,
-            region_versions: self.region_versions,
-            references: RecentReferences::default(),
-        })
-    }
-}
-
 impl ModelLoader for SceneLoader {
     fn add(&mut self, rows: &[StoredModel]) -> Result<(), JobError> {
         for r in rows {
@@ -241,7 +225,17 @@ impl ModelLoader for SceneLoader {
     }
 
     fn finish(self: Box<Self>) -> Result<Arc<SceneModel>, JobError> {
-        Ok(Arc::new(self.assemble()?))
+        let head = self.head.ok_or("the scene's model has no head row")?;
+        let mut learner = Learner::from_parts(head.learner, self.regions);
+        if let Some(refs) = self.reference_motors {
+            learner.set_reference_motors(refs);
+        }
+        Ok(Arc::new(SceneModel {
+            learner,
+            validation: head.validation,
+            region_versions: self.region_versions,
+            references: RecentReferences::default(),
+        }))
     }
 }
 

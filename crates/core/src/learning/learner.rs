@@ -439,23 +439,17 @@ impl Learner {
             .regions
             .get(region)
             .ok_or(LearnError::NoTrainingState { region })?;
-        let mut q_in = model.input_quantizer.clone();
-        let mut q_out = model.output_quantizer.clone();
-        for (mine, theirs) in [
-            (&mut q_in, stored.input_quantizer),
-            (&mut q_out, stored.output_quantizer),
-        ] {
-            match (mine, theirs) {
-                (Some(q), Some(full)) if !q.has_training_state() => q.restore_training(full)?,
-                (Some(_), _) | (None, None) => {}
-                (None, Some(_)) => return Err(quantize::Error::NotTheSame.into()),
+        let restore = |mine: &Option<RobustGng>, theirs: Option<RobustGng>| match (mine, theirs) {
+            (None, None) => Ok(None),
+            (Some(q), _) if q.has_training_state() => Ok(Some(q.clone())),
+            (Some(q), Some(full)) => {
+                let mut q = q.clone();
+                q.restore_training(full).map(|()| Some(q))
             }
-        }
-        if q_in.as_ref().is_some_and(|q| !q.has_training_state())
-            || q_out.as_ref().is_some_and(|q| !q.has_training_state())
-        {
-            return Err(quantize::Error::NotTheSame.into());
-        }
+            _ => Err(quantize::Error::NotTheSame),
+        };
+        let q_in = restore(&model.input_quantizer, stored.input_quantizer)?;
+        let q_out = restore(&model.output_quantizer, stored.output_quantizer)?;
         let model = Arc::make_mut(&mut self.regions[region]);
         model.input_quantizer = q_in;
         model.output_quantizer = q_out;
