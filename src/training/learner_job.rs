@@ -46,6 +46,7 @@ use crate::learning::learner::Learner;
 use crate::learning::model::{LearnerHead, RegionModel, TrialKey, compact};
 use crate::learning::params::LearnerParams;
 use crate::metrics::{Metrics, RegionLabels, SceneLabels};
+use crate::quantize::RobustGng;
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
 use crate::store::{ModelArtifact, QueueReason, RegionKey, SceneId, SceneRow};
 use crate::trial::{Pose, Trial};
@@ -286,10 +287,16 @@ fn restore_training(
         )
         .into());
     }
-    let stored: RegionModel = rmp_serde::from_slice(&row.blob)?;
+    // Only the quantizers are decoded: the row's maps and machines are skipped.
+    #[derive(Deserialize)]
+    struct Quantizers {
+        input_quantizer: Option<RobustGng>,
+        output_quantizer: Option<RobustGng>,
+    }
+    let stored: Quantizers = rmp_serde::from_slice(&row.blob)?;
     model
         .learner
-        .restore_training(region, stored)
+        .restore_training(region, stored.input_quantizer, stored.output_quantizer)
         .map_err(|e| format!("region {region}, row version {version}: {e}"))?;
     Ok(())
 }

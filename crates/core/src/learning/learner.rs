@@ -427,13 +427,14 @@ impl Learner {
         (!self.regions[region].has_training_state()).then_some(region)
     }
 
-    /// Gives `region` its training state back from `stored`, the region's model as it was
-    /// stored before it was stripped. Refused, changing nothing, when `stored` holds other
-    /// quantizers (a row of another version, say).
+    /// Gives `region` its training state back from `input` and `output`, its quantizers as
+    /// they were stored before they were stripped. Refused, changing nothing, when they are
+    /// other quantizers (a row of another version, say).
     pub fn restore_training(
         &mut self,
         region: RegionId,
-        stored: RegionModel,
+        input: Option<RobustGng>,
+        output: Option<RobustGng>,
     ) -> Result<(), LearnError> {
         let model = self
             .regions
@@ -448,8 +449,8 @@ impl Learner {
             }
             _ => Err(quantize::Error::NotTheSame),
         };
-        let q_in = restore(&model.input_quantizer, stored.input_quantizer)?;
-        let q_out = restore(&model.output_quantizer, stored.output_quantizer)?;
+        let q_in = restore(&model.input_quantizer, input)?;
+        let q_out = restore(&model.output_quantizer, output)?;
         let model = Arc::make_mut(&mut self.regions[region]);
         model.input_quantizer = q_in;
         model.output_quantizer = q_out;
@@ -1251,11 +1252,20 @@ mod tests {
                 .find(|&o| o != region && stored[o].input_quantizer.is_some())
                 .unwrap();
             assert!(
-                cold.restore_training(region, stored[other].clone())
-                    .is_err()
+                cold.restore_training(
+                    region,
+                    stored[other].input_quantizer.clone(),
+                    stored[other].output_quantizer.clone()
+                )
+                .is_err()
             );
-            cold.restore_training(region, (*full.regions()[region]).clone())
-                .unwrap();
+            let own = &full.regions()[region];
+            cold.restore_training(
+                region,
+                own.input_quantizer.clone(),
+                own.output_quantizer.clone(),
+            )
+            .unwrap();
             assert_eq!(cold.cold_region(&t.motor_command), None);
             cold.learn(t.clone()).unwrap();
             full.learn(t).unwrap();
