@@ -7,7 +7,7 @@
 //! See `DESIGN.md` in the shared folder and the thesis for the science.
 
 pub use pushlearn_core::{
-    experiments, features, geometry, io, learning, quantize, sim, ssm, trial,
+    experiments, features, geometry, io, learning, parallel, quantize, sim, ssm, trial,
 };
 
 pub mod api;

@@ -21,7 +21,7 @@ impl std::fmt::Display for SceneId {
 
 /// The `region` column of trials, queue, run and model rows: a region of the scene's tree
 /// (≥ 0), or a part of a model that a training job names itself (the learner's head row is
-/// [`RegionKey::HEAD`]).
+/// [`RegionKey::HEAD`], a region's history row [`RegionKey::history_of`] it).
 #[derive(
     Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, sqlx::Type,
 )]
@@ -35,9 +35,22 @@ impl RegionKey {
     /// The row of a scene's model that is not one region's (the learner's head).
     pub const HEAD: RegionKey = RegionKey(-1);
 
-    /// The tree region this key names; `None` for [`RegionKey::HEAD`].
+    /// The tree region this key names; `None` for [`RegionKey::HEAD`] and history rows.
     pub fn region(self) -> Option<RegionId> {
         RegionId::try_from(self.0).ok()
+    }
+
+    /// The row of region `r`'s history alone (−2 − r: below the head, so that a scene's rows
+    /// in key order give the histories, then the head, then the regions).
+    pub fn history_of(r: RegionId) -> RegionKey {
+        RegionKey(-2 - r as i64)
+    }
+
+    /// The region whose history row this key names, if it names one.
+    pub fn history_region(self) -> Option<RegionId> {
+        (-2i64)
+            .checked_sub(self.0)
+            .and_then(|r| RegionId::try_from(r).ok())
     }
 }
 
@@ -62,6 +75,13 @@ mod tests {
     fn region_keys_name_tree_regions_or_the_head() {
         assert_eq!(RegionKey::from(7).region(), Some(7));
         assert_eq!(RegionKey::HEAD.region(), None);
+        assert_eq!(RegionKey::HEAD.history_region(), None);
+        assert_eq!(RegionKey::ROOT.history_region(), None);
+        for r in [0, 1, 511] {
+            let h = RegionKey::history_of(r);
+            assert_eq!((h.region(), h.history_region()), (None, Some(r)));
+            assert!(h < RegionKey::HEAD);
+        }
         assert_eq!(RegionKey::ROOT.region(), Some(0));
         assert_eq!(serde_json::to_string(&SceneId(3)).unwrap(), "3");
     }

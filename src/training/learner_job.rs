@@ -16,6 +16,10 @@
 //! the keys of the trials it learns from), each versioned with the run that wrote it. A batch
 //! writes the head and the rows of the regions it changed, in the transaction that closes its
 //! queue rows; a model is the head plus, per region, the newest row up to the head's version.
+//! A region in which the batch changed only the history (trials routed there that its full
+//! reservoir rejected: the count, the reward history, the prequential errors) gets a history
+//! row instead ([`HISTORY_FORMAT`], a few kilobytes), which overrides the region row's history
+//! when it is the newer of the two.
 //! A job starts from the published model (a cheap clone: regions are shared handles, and one
 //! is copied only when the batch changes it), reads from the store the trials of the regions
 //! it touches, and drops them again before publishing, so memory holds models, not trials.
@@ -43,9 +47,10 @@ use super::{
 };
 use crate::learning::evaluate::{EvalOptions, References, evaluate_with};
 use crate::learning::learner::Learner;
-use crate::learning::model::{LearnerHead, RegionModel, TrialKey, compact};
+use crate::learning::model::{LearnerHead, RegionHistory, RegionModel, TrialKey, compact};
 use crate::learning::params::LearnerParams;
 use crate::metrics::{Metrics, RegionLabels, SceneLabels};
+use crate::parallel::map_pulled;
 use crate::quantize::RobustGng;
 use crate::sim::{ActionSpace, ObjectKind, SceneConfig};
 use crate::store::{ModelArtifact, QueueReason, RegionKey, SceneId, SceneRow};
@@ -55,6 +60,10 @@ use crate::trial::{Pose, Trial};
 pub const HEAD_FORMAT: &str = "pushlearn-scene-v2+msgpack";
 /// The `format` of a region row.
 pub const REGION_FORMAT: &str = "pushlearn-region-v2+msgpack";
+/// The `format` of a region's history row ([`RegionHistory`]), written when a batch changed
+/// only that of the region (trials its full reservoir rejected); it overrides the history in
+/// the region row when it is newer.
+pub const HISTORY_FORMAT: &str = "pushlearn-region-history-v1+msgpack";
 /// The single-row format of earlier versions (the whole learner, every trial's features
 /// included): refused at load time, so its scene is relearnt from the stored trials.
 pub const LEGACY_FORMAT: &str = "pushlearn-learner-v1+msgpack";
@@ -137,6 +146,16 @@ impl SceneModel {
         rmp_serde::to_vec_named(&model)
     }
 
+    /// One region's history row bytes.
+    pub fn encode_history(&self, region: usize) -> Result<Vec<u8>, rmp_serde::encode::Error> {
+        let history = self
+            .learner
+            .region(region)
+            .map(RegionModel::history)
+            .unwrap_or_default();
+        rmp_serde::to_vec_named(&history)
+    }
+
     /// The published model of a scene, if any.
     pub fn of(models: &Models, scene_id: SceneId) -> Option<&SceneModel> {
         models.scene(scene_id).map(|s| s.model.as_ref())
@@ -189,12 +208,26 @@ struct SceneLoader {
     head: Option<HeadRow>,
     regions: Vec<(usize, Arc<RegionModel>)>,
     region_versions: BTreeMap<usize, i64>,
+    /// History rows (they come first in key order), by region, with their versions.
+    histories: BTreeMap<usize, (i64, RegionHistory)>,
     reference_motors: Option<Vec<Pose>>,
 }
 
 impl ModelLoader for SceneLoader {
     fn add(&mut self, rows: &[StoredModel]) -> Result<(), JobError> {
         for r in rows {
+            if let Some(id) = r.region.history_region() {
+                if r.format != HISTORY_FORMAT {
+                    return Err(format!(
+                        "history row format {:?} is not {HISTORY_FORMAT:?}",
+                        r.format
+                    )
+                    .into());
+                }
+                self.histories
+                    .insert(id, (r.version, rmp_serde::from_slice(&r.blob)?));
+                continue;
+            }
             if r.region == RegionKey::HEAD {
                 if r.format != HEAD_FORMAT {
                     return Err(
@@ -225,8 +258,15 @@ impl ModelLoader for SceneLoader {
         Ok(())
     }
 
-    fn finish(self: Box<Self>) -> Result<Arc<SceneModel>, JobError> {
+    fn finish(mut self: Box<Self>) -> Result<Arc<SceneModel>, JobError> {
         let head = self.head.ok_or("the scene's model has no head row")?;
+        for (id, model) in &mut self.regions {
+            if let Some((version, history)) = self.histories.remove(id)
+                && version > self.region_versions[id]
+            {
+                Arc::make_mut(model).set_history(history);
+            }
+        }
         let mut learner = Learner::from_parts(head.learner, self.regions);
         if let Some(refs) = self.reference_motors {
             learner.set_reference_motors(refs);
@@ -299,25 +339,6 @@ fn restore_training(
         .restore_training(region, stored.input_quantizer, stored.output_quantizer)
         .map_err(|e| format!("region {region}, row version {version}: {e}"))?;
     Ok(())
-}
-
-/// Runs `f` over `items` on up to `threads` threads, results in order.
-fn par_map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = threads.clamp(1, items.len().max(1));
-    if threads == 1 {
-        return items.iter().map(f).collect();
-    }
-    let chunk = items.len().div_ceil(threads);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = items
-            .chunks(chunk)
-            .map(|c| s.spawn(|| c.iter().map(&f).collect::<Vec<R>>()))
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("worker thread panicked"))
-            .collect()
-    })
 }
 
 /// The learner's training job.
@@ -426,8 +447,9 @@ impl TrainingJob for LearnerJob {
         }
         if let Some(p) = published {
             let references = model.references.fitted();
-            let points = par_map(&input.trials, self.threads(), |t| {
-                p.validation_point(&t.trial, references)
+            let trials: Vec<&Trial> = input.trials.iter().map(|t| &t.trial).collect();
+            let points = map_pulled(trials, self.threads(), |t| {
+                p.validation_point(t, references)
             });
             model.validation.extend(points.into_iter().flatten());
             compact(&mut model.validation, model.learner.params().history_cap);
@@ -435,6 +457,9 @@ impl TrainingJob for LearnerJob {
         let validate_s = clock.elapsed().as_secs_f64();
         let mut refused = Vec::new();
         let mut count = 0;
+        let threads = self.threads();
+        // The quantizer fits of a batch's trials run side by side, once no later trial of the
+        // batch needs them ([`Learner::learn_deferred`]): a batch mostly touches distinct regions.
         let mut learn = |model: &mut SceneModel, trials: Vec<crate::store::StoredTrial>| {
             for stored in trials {
                 count += 1;
@@ -445,7 +470,11 @@ impl TrainingJob for LearnerJob {
                 }
                 // Trials were validated on arrival; one the learner still refuses (its limits
                 // are configurable separately) is reported, not retried forever.
-                if let Err(e) = model.learner.learn_keyed(stored.id as u64, stored.trial) {
+                if let Err(e) =
+                    model
+                        .learner
+                        .learn_deferred(stored.id as u64, stored.trial, threads)
+                {
                     use crate::learning::learner::LearnError;
                     if matches!(
                         e,
@@ -455,6 +484,10 @@ impl TrainingJob for LearnerJob {
                     }
                     refused.push(format!("trial {}: {e}", stored.id));
                 }
+            }
+            // A fit that fails is reported like a refused trial, as when it ran in line.
+            if let Err(e) = model.learner.fit_deferred(threads) {
+                refused.push(format!("a quantizer fit: {e}"));
             }
             Ok::<(), JobError>(())
         };
@@ -484,10 +517,20 @@ impl TrainingJob for LearnerJob {
         let rebuilt = self.rebuild(&mut model.learner, source)?;
         let extract_s = clock.elapsed().as_secs_f64() - validate_s - learn_s;
         model.learner.drop_resident();
-        let changed = model.learner.take_changed();
-        let mut rows = Vec::with_capacity(changed.len() + 1);
+        let changes = model.learner.take_changed();
+        let mut rows = Vec::with_capacity(changes.regions.len() + changes.histories.len() + 1);
         let mut bytes = 0;
-        for &region in &changed {
+        for &region in &changes.histories {
+            let blob = model.encode_history(region)?;
+            bytes += blob.len();
+            rows.push(ModelArtifact {
+                region: RegionKey::history_of(region),
+                version: input.next_version,
+                format: HISTORY_FORMAT.to_owned(),
+                blob,
+            });
+        }
+        for &region in &changes.regions {
             let blob = model.encode_region(region)?;
             bytes += blob.len();
             rows.push(ModelArtifact {
@@ -510,13 +553,14 @@ impl TrainingJob for LearnerJob {
         model.learner.strip_training();
         let encode_s = clock.elapsed().as_secs_f64() - validate_s - learn_s - extract_s;
         let mut message = format!(
-            "{} trial(s) learnt{}, {} region(s) re-extracted, {} region row(s) written, {} trials \
-             in the learner, {} bytes; seconds: validate {validate_s:.3}, learn {learn_s:.3}, \
-             extract {extract_s:.3}, encode {encode_s:.3}",
+            "{} trial(s) learnt{}, {} region(s) re-extracted, {} region row(s) and {} history \
+             row(s) written, {} trials in the learner, {} bytes; seconds: validate \
+             {validate_s:.3}, learn {learn_s:.3}, extract {extract_s:.3}, encode {encode_s:.3}",
             count - refused.len(),
             if rebuild { " from scratch" } else { "" },
             rebuilt,
-            changed.len(),
+            changes.regions.len(),
+            changes.histories.len(),
             model.learner.trials_learnt(),
             bytes
         );

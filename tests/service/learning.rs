@@ -357,3 +357,88 @@ async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
     assert_eq!(r.status(), 200);
     svc.stop().await;
 }
+
+/// The newest stored model row of a region key: (version, format, bytes), read beside the
+/// running service.
+async fn newest_row(dir: &std::path::Path, key: i64) -> Option<(i64, String, i64)> {
+    let opts = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(dir.join("pushlearn.sqlite3"))
+        .read_only(true);
+    let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
+    let row = sqlx::query_as(
+        "SELECT version, format, LENGTH(blob) FROM models WHERE region = ?
+         ORDER BY version DESC LIMIT 1",
+    )
+    .bind(key)
+    .fetch_optional(&pool)
+    .await
+    .unwrap();
+    pool.close().await;
+    row
+}
+
+async fn region_trials(svc: &TestService) -> u64 {
+    svc.get_json(&format!("{SCENE}/regions")).await["regions"][0]["trials"]
+        .as_u64()
+        .unwrap()
+}
+
+#[tokio::test]
+async fn a_trial_the_reservoir_rejects_writes_a_history_row_that_a_restart_reads() {
+    // One region that keeps 3 trials: from the 4th on, most trials are rejected, and a batch of
+    // rejected trials changes only the region's history.
+    let job = || {
+        Arc::new(LearnerJob::new(LearnerParams {
+            phi: 3,
+            max_region_trials: 3,
+            max_leaves: 1,
+            scaling_trials: 3,
+            ..LearnerParams::default()
+        }))
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    // One trial per batch, until the region's newest write is a history row.
+    let train = trials(40, 7);
+    // The first 3 wait for the normalisation, which they fit.
+    for t in &train[..3] {
+        post_trial(&svc, t).await;
+    }
+    wait_learnt(&svc, 3, Duration::from_secs(60)).await;
+    let mut posted = 3;
+    let (region, history) = loop {
+        assert!(posted < train.len(), "no trial was rejected");
+        post_trial(&svc, &train[posted]).await;
+        posted += 1;
+        wait_learnt(&svc, posted, Duration::from_secs(60)).await;
+        let region = newest_row(dir.path(), 0).await.unwrap();
+        if let Some(h) = newest_row(dir.path(), -2).await.filter(|h| h.0 > region.0) {
+            break (region, h);
+        }
+    };
+    assert!(posted > 3, "{posted}");
+    assert_eq!(history.1, "pushlearn-region-history-v1+msgpack");
+    assert_eq!(region.1, "pushlearn-region-v2+msgpack");
+    assert!(
+        history.2 * 10 < region.2,
+        "a history row of {} bytes, a region row of {}",
+        history.2,
+        region.2
+    );
+    assert_eq!(region_trials(&svc).await, posted as u64);
+    // The region row counts fewer trials than the history row after it: the restart must read
+    // both, and learns on from the region row's training state.
+    svc.stop().await;
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    assert_eq!(region_trials(&svc).await, posted as u64);
+    post_trial(&svc, &train[posted]).await;
+    wait_learnt(&svc, posted + 1, Duration::from_secs(60)).await;
+    assert_eq!(region_trials(&svc).await, posted as u64 + 1);
+    let history = svc.get_json(&format!("{SCENE}/metrics/history")).await;
+    let runs = history["training_runs"].as_array().unwrap();
+    assert!(
+        !runs.is_empty() && runs.iter().all(|r| r["outcome"] == "ok"),
+        "{runs:?}"
+    );
+    svc.stop().await;
+}

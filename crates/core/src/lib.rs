@@ -10,6 +10,7 @@ pub mod features;
 pub mod geometry;
 pub mod io;
 pub mod learning;
+pub mod parallel;
 pub mod quantize;
 pub mod sim;
 pub mod ssm;

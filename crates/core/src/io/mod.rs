@@ -1,3 +1,4 @@
 //! Readers of the command line's file formats, with errors that name the line and field.
 pub mod csv;
+pub mod packed;
 pub mod sequences;

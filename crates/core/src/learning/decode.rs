@@ -101,11 +101,14 @@ impl Default for LocalMapParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LocalMap {
     /// z̄_x (REGRESSOR_DIM).
+    #[serde(with = "crate::io::packed")]
     pub centre: Vec<f64>,
     /// c_x (OUTPUT_DIM).
+    #[serde(with = "crate::io::packed")]
     pub offset: Vec<f64>,
     /// A_x, row-major REGRESSOR_DIM × OUTPUT_DIM; empty when the cell keeps [`LocalMap::gain`]
     /// instead.
+    #[serde(with = "crate::io::packed")]
     pub slope: Vec<f64>,
     /// The slope of a cell with fewer events n than REGRESSOR_DIM, as its exact low-rank
     /// form: the ridge solution shrunk towards the region's slope A_R is
@@ -114,18 +117,23 @@ pub struct LocalMap {
     /// outputs. G is n × OUTPUT_DIM, row-major: a cell of 3 events keeps 18 numbers instead
     /// of 198, the same map up to rounding. Empty: `slope` holds A_x.
     #[serde(default)]
+    #[serde(with = "crate::io::packed")]
     pub gain: Vec<f64>,
     /// Per output dimension, the clamp range (see [`LocalMapParams::clamp_margin`]); empty: none.
     #[serde(default)]
+    #[serde(with = "crate::io::packed")]
     pub lo: Vec<f64>,
     #[serde(default)]
+    #[serde(with = "crate::io::packed")]
     pub hi: Vec<f64>,
     /// The cell's events z_e (row-major, REGRESSOR_DIM each) and their residuals
     /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction (and the
     /// events for a low-rank slope, [`LocalMap::gain`]).
     #[serde(default)]
+    #[serde(with = "crate::io::packed")]
     pub events: Vec<f64>,
     #[serde(default)]
+    #[serde(with = "crate::io::packed")]
     pub residuals: Vec<f64>,
     /// Per event, whether the object was left to itself (its motions o(t−1) and o(t) both
     /// within [`Rest::tolerance`] of no motion: at rest, or settling before the finger touches

@@ -110,6 +110,12 @@ pub struct Learner {
     /// Regions changed since the last [`Learner::take_changed`].
     #[serde(skip)]
     pub(crate) changed: BTreeSet<RegionId>,
+    /// Regions whose history changed since then ([`RegionHistory`](super::model::RegionHistory)).
+    #[serde(skip)]
+    history_changed: BTreeSet<RegionId>,
+    /// Quantizer fits put off by [`Learner::learn_deferred`], in the order they fell due.
+    #[serde(skip)]
+    deferred: Vec<DeferredFit>,
 }
 
 impl PartialEq for Learner {
@@ -123,6 +129,21 @@ impl PartialEq for Learner {
             && self.backlog == other.backlog
             && self.actions == other.actions
             && self.motors == other.motors
+    }
+}
+
+/// What [`Learner::take_changed`] names for a store to write.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Changes {
+    /// Regions whose model changed (the history with it).
+    pub regions: BTreeSet<RegionId>,
+    /// Other regions whose [`RegionHistory`](super::model::RegionHistory) changed.
+    pub histories: BTreeSet<RegionId>,
+}
+
+impl Changes {
+    pub fn is_empty(&self) -> bool {
+        self.regions.is_empty() && self.histories.is_empty()
     }
 }
 
@@ -149,6 +170,8 @@ impl Learner {
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::from([0]),
+            history_changed: BTreeSet::new(),
+            deferred: Vec::new(),
         }
     }
 
@@ -200,6 +223,8 @@ impl Learner {
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::new(),
+            history_changed: BTreeSet::new(),
+            deferred: Vec::new(),
         }
     }
 
@@ -208,9 +233,16 @@ impl Learner {
         &self.regions
     }
 
-    /// Regions changed (learnt, split, re-extracted) since the last call.
-    pub fn take_changed(&mut self) -> BTreeSet<RegionId> {
-        std::mem::take(&mut self.changed)
+    /// Regions changed since the last call: learnt, split or re-extracted, and apart from
+    /// those, regions of which only the history changed (trials their reservoirs rejected).
+    pub fn take_changed(&mut self) -> Changes {
+        debug_assert!(self.deferred.is_empty(), "fits still deferred");
+        let regions = std::mem::take(&mut self.changed);
+        let histories = std::mem::take(&mut self.history_changed)
+            .difference(&regions)
+            .copied()
+            .collect();
+        Changes { regions, histories }
     }
 
     /// Motor commands sampled uniformly from the action space: a region's share of the action
@@ -332,6 +364,26 @@ impl Learner {
 
     /// [`Learner::learn`] under a caller's key (the service's trial id); keys must grow.
     pub fn learn_keyed(&mut self, key: TrialKey, trial: Trial) -> Result<Learnt, LearnError> {
+        let learnt = self.learn_deferred(key, trial, 0);
+        let fitted = self.fit_deferred(0);
+        let learnt = learnt?;
+        fitted?;
+        Ok(learnt)
+    }
+
+    /// [`Learner::learn_keyed`], except that the quantizer fits the trial calls for may be put
+    /// off until [`Learner::fit_deferred`], which runs the fits of many regions side by side.
+    /// The result is the same: a fit is put off with everything it reads, and its region
+    /// neither predicts meanwhile (nor would it with the fit done: its machines are stale) nor
+    /// learns (a trial routed there first runs the deferred fits, on `threads` threads).
+    /// Until `fit_deferred`, ask the learner only for what the next trial needs
+    /// ([`Learner::missing_trials`], [`Learner::cold_region`] and their counterparts).
+    pub fn learn_deferred(
+        &mut self,
+        key: TrialKey,
+        trial: Trial,
+        threads: usize,
+    ) -> Result<Learnt, LearnError> {
         trial.validate(&self.params.limits)?;
         let region = self.tree.route(&trial.motor_command);
         if self.scaling.is_some() {
@@ -353,15 +405,74 @@ impl Learner {
             let backlog = std::mem::take(&mut self.backlog);
             let mut last = None;
             for (k, t) in backlog {
-                last = Some(self.learn_scaled(k, t)?);
+                last = Some(self.learn_scaled(k, t, threads)?);
             }
             return Ok(last.expect("backlog holds at least this trial"));
         }
-        self.learn_scaled(key, trial)
+        self.learn_scaled(key, trial, threads)
     }
 
-    fn learn_scaled(&mut self, key: TrialKey, trial: Trial) -> Result<Learnt, LearnError> {
+    /// Runs the fits [`Learner::learn_deferred`] put off, on up to `threads` threads (0: one per
+    /// quantizer), and records their regions' rewards as each fit would have when it fell due.
+    /// The first error is returned once every fit ran.
+    pub fn fit_deferred(&mut self, threads: usize) -> Result<(), LearnError> {
+        if self.deferred.is_empty() {
+            return Ok(());
+        }
+        let mut fits = std::mem::take(&mut self.deferred);
+        // Two tasks per fit: a region's input and output quantizers are independent.
+        let tasks: Vec<(usize, bool, Option<RobustGng>)> = fits
+            .iter_mut()
+            .enumerate()
+            .flat_map(|(k, f)| [(k, true, f.input.take()), (k, false, f.output.take())])
+            .collect();
+        let fits = &fits;
+        let fitted = crate::parallel::map_pulled(tasks, threads, |(k, is_input, mut q)| {
+            let f = &fits[k];
+            let (data, p, seed) = if is_input {
+                (&f.inputs, &f.job.p_in, f.job.seed_in)
+            } else {
+                (&f.outputs, &f.job.p_out, f.job.seed_out)
+            };
+            let result = FitJob::fit(&mut q, data, p, seed);
+            // The reward is normErrorL of the input quantizer on the region's inputs.
+            let reward = match (&q, is_input && result.is_ok()) {
+                (Some(q), true) => q.norm_error_l(data),
+                _ => f64::NAN,
+            };
+            (q, result, reward)
+        });
+        let mut fitted = fitted.into_iter();
+        let mut first_error = None;
+        for f in fits {
+            let (Some((q_in, r_in, reward)), Some((q_out, r_out, _))) =
+                (fitted.next(), fitted.next())
+            else {
+                unreachable!("two results per fit");
+            };
+            let model = Arc::make_mut(&mut self.regions[f.region]);
+            model.input_quantizer = q_in;
+            model.output_quantizer = q_out;
+            match r_in.and(r_out) {
+                Ok(()) => f.job.record(model, reward),
+                Err(e) => {
+                    first_error.get_or_insert(LearnError::from(e));
+                }
+            }
+        }
+        first_error.map_or(Ok(()), Err)
+    }
+
+    fn learn_scaled(
+        &mut self,
+        key: TrialKey,
+        trial: Trial,
+        threads: usize,
+    ) -> Result<Learnt, LearnError> {
         let region = self.tree.route(&trial.motor_command);
+        if self.deferred.iter().any(|f| f.region == region) {
+            self.fit_deferred(threads)?;
+        }
         self.check_learnable(region)?;
         // Predicted before it is learnt: the error this region's current model makes on it.
         if let Some(e) = progress::prequential_error(self, &trial) {
@@ -370,7 +481,7 @@ impl Learner {
             errors.push(e);
             let excess = errors.len().saturating_sub(keep);
             errors.drain(..excess);
-            self.changed.insert(region);
+            self.history_changed.insert(region);
         }
         let scaling = self
             .scaling
@@ -384,7 +495,8 @@ impl Learner {
         compact(&mut self.motors, self.params.history_cap);
         self.resident.insert(key, Arc::new(prepared));
         if self.admit(region, key) {
-            self.train_quantizers(region)?;
+            let points = self.region_points(region)?;
+            self.defer_fit(region, points);
         } else {
             // The reservoir kept its trials: the quantizers, machines and maps would be refitted
             // on the very data they were fitted on. Only the reward history takes the new error.
@@ -394,7 +506,7 @@ impl Learner {
         let model = &self.regions[region];
         if model.trials.len() >= self.params.phi
             && model.trial_count >= self.params.phi
-            && let Some(children) = self.split_region(region)?
+            && let Some(children) = self.split_region(region, threads)?
         {
             split = Some((region, children));
         }
@@ -478,7 +590,7 @@ impl Learner {
         let seed = self.seed(region, 3);
         let model = Arc::make_mut(&mut self.regions[region]);
         model.trial_count += 1;
-        self.changed.insert(region);
+        self.history_changed.insert(region);
         if model.trials.len() < cap {
             model.trials.push(key);
             return true;
@@ -502,7 +614,7 @@ impl Learner {
         let model = Arc::make_mut(&mut self.regions[region]);
         let norm_error_l = model.rewards.last().map_or(f64::NAN, |r| r.norm_error_l);
         job.record(model, norm_error_l);
-        self.changed.insert(region);
+        self.history_changed.insert(region);
     }
 
     fn region_points(&self, region: RegionId) -> Result<(Points, Points), LearnError> {
@@ -540,14 +652,21 @@ impl Learner {
         mix64(z)
     }
 
-    fn train_quantizers(&mut self, region: RegionId) -> Result<(), LearnError> {
-        let points = self.region_points(region)?;
+    /// Puts off the fit of `region`'s quantizers on `points` (see [`Learner::learn_deferred`]).
+    /// The quantizers wait in the fit, so the region does not predict until it ran.
+    fn defer_fit(&mut self, region: RegionId, (inputs, outputs): (Points, Points)) {
         let job = self.fit_job(region);
         self.changed.insert(region);
-        let mut model = std::mem::take(Arc::make_mut(&mut self.regions[region]));
-        let result = job.run(&mut model, &points);
-        self.regions[region] = Arc::new(model);
-        result
+        let model = Arc::make_mut(&mut self.regions[region]);
+        model.stale = true;
+        self.deferred.push(DeferredFit {
+            region,
+            job,
+            inputs,
+            outputs,
+            input: model.input_quantizer.take(),
+            output: model.output_quantizer.take(),
+        });
     }
 
     /// What fitting a region's quantizers needs besides its model and points.
@@ -595,7 +714,11 @@ impl Learner {
 
     /// Criterion Γ on a full leaf; `None` when its trials cannot be cut (or the tree may not
     /// grow: see the module docs).
-    fn split_region(&mut self, region: RegionId) -> Result<Option<[RegionId; 2]>, LearnError> {
+    fn split_region(
+        &mut self,
+        region: RegionId,
+        threads: usize,
+    ) -> Result<Option<[RegionId; 2]>, LearnError> {
         if self.tree.leaves().count() >= self.params.max_leaves.max(1) {
             return Ok(None);
         }
@@ -607,6 +730,10 @@ impl Learner {
         let Some(choice) = best_split_where(&summaries, self.cut_filter(region)) else {
             return Ok(None);
         };
+        // The children start from the parent's quantizers: its own fit must have run.
+        if self.deferred.iter().any(|f| f.region == region) {
+            self.fit_deferred(threads)?;
+        }
         let Some(children) = self.tree.split(region, choice.split) else {
             return Ok(None);
         };
@@ -619,51 +746,21 @@ impl Learner {
             child.trials.push(k);
             child.trial_count += 1;
         }
-        // The children's quantizers are fitted in parallel: each depends on its own data only.
-        let mut fits = Vec::with_capacity(2);
+        // The children's fits are deferred like any other (and so run in parallel).
         for &child in &children {
-            self.changed.insert(child);
-            let (inputs, outputs) = self.region_points(child)?;
-            let mut model = std::mem::take(Arc::make_mut(&mut self.regions[child]));
+            let points = self.region_points(child)?;
+            let model = Arc::make_mut(&mut self.regions[child]);
             model.rewards = parent.rewards.clone();
             model.errors = parent.errors.clone();
-            let mut q_in = parent.input_quantizer.clone();
-            let mut q_out = parent.output_quantizer.clone();
-            if let Some(q) = &mut q_in {
-                q.prune_dislocated(&inputs);
+            model.input_quantizer = parent.input_quantizer.clone();
+            model.output_quantizer = parent.output_quantizer.clone();
+            if let Some(q) = &mut model.input_quantizer {
+                q.prune_dislocated(&points.0);
             }
-            if let Some(q) = &mut q_out {
-                q.prune_dislocated(&outputs);
+            if let Some(q) = &mut model.output_quantizer {
+                q.prune_dislocated(&points.1);
             }
-            model.input_quantizer = q_in;
-            model.output_quantizer = q_out;
-            fits.push((child, self.fit_job(child), model, (inputs, outputs)));
-        }
-        let results: Vec<(RegionId, RegionModel, Result<(), LearnError>)> =
-            std::thread::scope(|s| {
-                let handles: Vec<_> = fits
-                    .into_iter()
-                    .map(|(child, job, mut model, points)| {
-                        s.spawn(move || {
-                            let r = job.run(&mut model, &points);
-                            (child, model, r)
-                        })
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().expect("quantizer fit panicked"))
-                    .collect()
-            });
-        let mut first_error = None;
-        for (child, model, r) in results {
-            self.regions[child] = Arc::new(model);
-            if let Err(e) = r {
-                first_error.get_or_insert(e);
-            }
-        }
-        if let Some(e) = first_error {
-            return Err(e);
+            self.defer_fit(child, points);
         }
         // The inner region keeps only its history and its count (see the module docs).
         self.regions[region] = Arc::new(RegionModel {
@@ -872,38 +969,12 @@ impl Learner {
         regions: &[RegionId],
         threads: usize,
     ) -> Result<usize, LearnError> {
-        let threads = threads.clamp(1, regions.len().max(1));
-        if threads == 1 {
-            for &r in regions {
-                self.rebuild_machines(r)?;
-            }
-            return Ok(regions.len());
-        }
-        let next = std::sync::atomic::AtomicUsize::new(0);
         let this = &*self;
-        type Extracted = Result<Option<RegionMachines>, LearnError>;
-        let mut results: Vec<(usize, Extracted)> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..threads)
-                .map(|_| {
-                    s.spawn(|| {
-                        let mut out = Vec::new();
-                        loop {
-                            let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                            let Some(&r) = regions.get(k) else { break };
-                            out.push((k, this.extract_machines(r)));
-                        }
-                        out
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .flat_map(|h| h.join().expect("machine extraction panicked"))
-                .collect()
+        let extracted = crate::parallel::map_pulled(regions.to_vec(), threads.max(1), |r| {
+            this.extract_machines(r)
         });
-        results.sort_by_key(|(k, _)| *k);
-        for (k, result) in results {
-            self.set_machines(regions[k], result?);
+        for (&r, result) in regions.iter().zip(extracted) {
+            self.set_machines(r, result?);
         }
         Ok(regions.len())
     }
@@ -988,9 +1059,9 @@ impl Learner {
     }
 }
 
-/// Fitting one region's two quantizers (warm start when they exist) and recording its reward.
-/// The input and output quantizers are independent, so they are fitted on two threads; the
-/// result is the sequential one.
+/// What fitting one region's two quantizers needs besides its model and data, and the
+/// recording of its reward (normErrorL, Def. 15, and the learning progress) once they are fitted.
+#[derive(Clone, Debug)]
 struct FitJob {
     seed_in: u64,
     seed_out: u64,
@@ -1001,38 +1072,39 @@ struct FitJob {
     progress: ProgressParams,
 }
 
+/// A region's quantizer fit put off by [`Learner::learn_deferred`], holding everything it reads
+/// as it was when the fit fell due (the quantizers too), so that running it later gives the
+/// same fit.
+#[derive(Clone, Debug)]
+struct DeferredFit {
+    region: RegionId,
+    job: FitJob,
+    inputs: Points,
+    outputs: Points,
+    input: Option<RobustGng>,
+    output: Option<RobustGng>,
+}
+
 impl FitJob {
-    fn run(&self, model: &mut RegionModel, points: &(Points, Points)) -> Result<(), LearnError> {
-        let (inputs, outputs) = points;
-        let fit =
-            |q: &mut Option<RobustGng>, data: &Points, p: &quantize::Params, seed: u64| match q {
-                Some(q) => {
-                    // A model trained under other parameters (an older default, a changed
-                    // configuration) continues under the current ones where it can: θ and τ
-                    // size its histories, so a quantizer with others keeps its own.
-                    if q.params() != p && q.params().theta == p.theta && q.params().tau == p.tau {
-                        q.set_params(p.clone())?;
-                    }
-                    q.refit(data).map(|_| ())
+    /// Fits `q` on `data`: a warm start when it exists (Algorithm 3), a new quantizer otherwise.
+    fn fit(
+        q: &mut Option<RobustGng>,
+        data: &Points,
+        p: &quantize::Params,
+        seed: u64,
+    ) -> Result<(), quantize::Error> {
+        match q {
+            Some(q) => {
+                // A model trained under other parameters (an older default, a changed
+                // configuration) continues under the current ones where it can: θ and τ
+                // size its histories, so a quantizer with others keeps its own.
+                if q.params() != p && q.params().theta == p.theta && q.params().tau == p.tau {
+                    q.set_params(p.clone())?;
                 }
-                None => RobustGng::fit(data, p, seed).map(|g| *q = Some(g)),
-            };
-        let (q_in, q_out) = (&mut model.input_quantizer, &mut model.output_quantizer);
-        let (r_in, r_out) = std::thread::scope(|s| {
-            let h = s.spawn(|| fit(q_in, inputs, &self.p_in, self.seed_in));
-            let r_out = fit(q_out, outputs, &self.p_out, self.seed_out);
-            (h.join().expect("quantizer fit panicked"), r_out)
-        });
-        r_in?;
-        r_out?;
-        let reward = model
-            .input_quantizer
-            .as_ref()
-            .map(|q| q.norm_error_l(inputs))
-            .unwrap_or(f64::NAN);
-        self.record(model, reward);
-        model.stale = true;
-        Ok(())
+                q.refit(data).map(|_| ())
+            }
+            None => RobustGng::fit(data, p, seed).map(|g| *q = Some(g)),
+        }
     }
 
     /// Appends the region's reward point for this trial.
@@ -1152,6 +1224,7 @@ mod tests {
             ..LearnerParams::default()
         };
         let mut l = learnt(params, 0..3);
+        l.take_changed();
         let (mut rejected, mut admitted) = (0, 0);
         for k in 3..14 {
             let before = l.region(0).unwrap().clone();
@@ -1159,9 +1232,16 @@ mod tests {
             let after = l.region(0).unwrap().clone();
             assert_eq!(after.trial_count, before.trial_count + 1);
             assert_eq!(after.rewards.len(), before.rewards.len() + 1);
+            let changes = l.take_changed();
             if after.trials == before.trials {
                 rejected += 1;
                 assert!(!after.stale, "trial {k}: nothing to re-extract");
+                // Only its history is for the store to write.
+                assert_eq!(changes.regions, BTreeSet::new(), "trial {k}");
+                assert_eq!(changes.histories, BTreeSet::from([0]), "trial {k}");
+                let mut back = before.clone();
+                back.set_history(after.history());
+                assert_eq!(back, after, "trial {k}: the history is all that changed");
                 assert_eq!(after.input_quantizer, before.input_quantizer);
                 assert_eq!(after.output_quantizer, before.output_quantizer);
                 assert_eq!(after.local_maps, before.local_maps);
@@ -1172,7 +1252,10 @@ mod tests {
             } else {
                 admitted += 1;
                 assert!(after.stale, "trial {k}: new data, machines to rebuild");
+                assert_eq!(changes.regions, BTreeSet::from([0]), "trial {k}");
+                assert!(changes.histories.is_empty(), "trial {k}");
                 l.rebuild_stale().unwrap();
+                l.take_changed();
             }
         }
         assert!(
@@ -1298,5 +1381,48 @@ mod tests {
         assert!(a == b, "same seed and trials, same learner");
         let c = learnt(LearnerParams { seed: 9, ..p }, 0..12);
         assert!(a != c, "the seed reaches the quantizers");
+    }
+
+    #[test]
+    fn deferred_fits_run_side_by_side_learn_what_fits_in_line_learn() {
+        // Small regions and reservoirs, so that batches split regions, reject trials and send
+        // several trials to one region (each of which runs the pending fits first).
+        let p = LearnerParams {
+            phi: 6,
+            max_region_trials: 8,
+            ..LearnerParams::default()
+        };
+        let mut inline = Learner::new(p.clone());
+        let mut deferred = Learner::new(p);
+        let (mut splits, mut pending) = (0, 0);
+        for batch in (0..90).collect::<Vec<usize>>().chunks(7) {
+            for &k in batch {
+                let a = inline.learn_keyed(k as u64, sliding(k)).unwrap();
+                let b = deferred.learn_deferred(k as u64, sliding(k), 2).unwrap();
+                assert_eq!(a, b, "trial {k}");
+                splits += usize::from(a.split.is_some());
+            }
+            pending = pending.max(deferred.deferred.len());
+            deferred.fit_deferred(2).unwrap();
+            assert_eq!(inline.take_changed(), deferred.take_changed());
+            inline.rebuild_stale().unwrap();
+            deferred
+                .rebuild_parallel(&deferred.stale_regions(), 2)
+                .unwrap();
+            assert!(
+                inline == deferred,
+                "after the batch ending with trial {batch:?}"
+            );
+        }
+        assert!(
+            splits >= 4 && pending >= 3,
+            "{splits} splits, {pending} fits pending at most"
+        );
+        assert!(
+            inline
+                .regions
+                .iter()
+                .any(|r| r.trial_count > r.trials.len())
+        );
     }
 }

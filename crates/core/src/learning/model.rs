@@ -87,7 +87,32 @@ pub struct RegionModel {
     pub errors: Vec<f64>,
 }
 
+/// The part of a region that a trial its full reservoir rejects changes: how many trials were
+/// routed to it, its reward history and its prequential errors. A store can keep it in a row of
+/// its own, so that such a trial writes a few kilobytes instead of the region's whole model.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegionHistory {
+    pub trial_count: usize,
+    pub rewards: Vec<RewardPoint>,
+    pub errors: Vec<f64>,
+}
+
 impl RegionModel {
+    pub fn history(&self) -> RegionHistory {
+        RegionHistory {
+            trial_count: self.trial_count,
+            rewards: self.rewards.clone(),
+            errors: self.errors.clone(),
+        }
+    }
+
+    /// Takes a newer history (see [`RegionHistory`]) than the one it was stored with.
+    pub fn set_history(&mut self, h: RegionHistory) {
+        self.trial_count = h.trial_count;
+        self.rewards = h.rewards;
+        self.errors = h.errors;
+    }
+
     /// Whether the region has current machines to predict with.
     pub fn predicts(&self) -> bool {
         !self.stale

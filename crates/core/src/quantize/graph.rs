@@ -92,24 +92,32 @@ pub(super) struct Edge {
 pub(super) struct Graph {
     pub(super) dim: usize,
     /// Prototypes, row-major.
+    #[serde(with = "crate::io::packed")]
     pub(super) w: Vec<f64>,
     /// Symmetric adjacency lists (each edge stored at both ends with the same age).
     pub(super) edges: Vec<Vec<Edge>>,
     /// Restricting distances d_k (Eqs. 14–15).
+    #[serde(with = "crate::io::packed")]
     pub(super) restrict: Vec<f64>,
     /// Ring buffers of the last θ+τ+1 inverse errors of each node (Eq. 10).
+    #[serde(with = "crate::io::packed")]
     pub(super) hist: Vec<f64>,
     pub(super) hist_cap: usize,
     pub(super) hist_pos: Vec<u32>,
     pub(super) hist_len: Vec<u32>,
     /// Running sums of the current (lags 0..=θ) and previous (lags τ..=τ+θ) windows,
     /// recomputed exactly whenever a ring wraps around.
+    #[serde(with = "crate::io::packed")]
     pub(super) sum_now: Vec<f64>,
+    #[serde(with = "crate::io::packed")]
     pub(super) sum_before: Vec<f64>,
     /// Cached factor of Eq. 11 (in [0.1, 1]) from each node's current history.
+    #[serde(with = "crate::io::packed")]
     pub(super) rate: Vec<f64>,
     /// Window means of 1/max(|x_k − w_k|, offset) and of x_k − w_k (Eq. 17), row-major.
+    #[serde(with = "crate::io::packed")]
     pub(super) vec_inv: Vec<f64>,
+    #[serde(with = "crate::io::packed")]
     pub(super) vec_signed: Vec<f64>,
     pub(super) vec_count: Vec<u32>,
     /// Wins since the last evaluation (a node left without edges is only deleted when it

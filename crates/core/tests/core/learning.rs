@@ -270,6 +270,6 @@ fn head_and_region_rows_reassemble_the_learner() {
         again.add_resident(key, &trials[key as usize]);
     }
     again.learn_keyed(99, trials[0].clone()).unwrap();
-    let changed = again.take_changed();
+    let changed = again.take_changed().regions;
     assert!(!changed.is_empty() && changed.len() <= 3, "{changed:?}");
 }
