@@ -305,9 +305,13 @@ async fn run_off_runtime<T: Send + 'static>(
     }
 }
 
-/// When a group may run: after its debounce (bounded by the maximal delay), and not before
+/// When a group may run: after its debounce (bounded by the maximal delay), at once when a
+/// full batch is waiting (waiting longer gathers nothing: the batch is capped), and not before
 /// its retry time.
 fn due_ms(g: &PendingGroup, config: &TrainingConfig) -> i64 {
+    if g.count >= i64::from(config.max_batch) {
+        return g.not_before_ms;
+    }
     let debounced = g.newest_ms.saturating_add(config.debounce_ms as i64);
     let capped = g.oldest_ms.saturating_add(config.max_delay_ms as i64);
     debounced.min(capped).max(g.not_before_ms)
@@ -546,6 +550,14 @@ mod tests {
         assert_eq!(due_ms(&group(1000, 5900, 0), &c), 6000);
         // A failed group waits for its retry time.
         assert_eq!(due_ms(&group(1000, 1200, 9000), &c), 9000);
+        // A full batch runs at once (a busy robot keeps the queue full, never quiet), retries
+        // excepted.
+        let full = |not_before| PendingGroup {
+            count: 10,
+            ..group(1000, 1200, not_before)
+        };
+        assert_eq!(due_ms(&full(0), &c), 0);
+        assert_eq!(due_ms(&full(9000), &c), 9000);
     }
 
     #[test]
