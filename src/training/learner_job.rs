@@ -520,35 +520,31 @@ impl TrainingJob for LearnerJob {
         let changes = model.learner.take_changed();
         let mut rows = Vec::with_capacity(changes.regions.len() + changes.histories.len() + 1);
         let mut bytes = 0;
-        for &region in &changes.histories {
-            let blob = model.encode_history(region)?;
+        let mut push = |region: RegionKey, format: &str, blob: Vec<u8>| {
             bytes += blob.len();
             rows.push(ModelArtifact {
-                region: RegionKey::history_of(region),
+                region,
                 version: input.next_version,
-                format: HISTORY_FORMAT.to_owned(),
+                format: format.to_owned(),
                 blob,
             });
+        };
+        for &region in &changes.histories {
+            push(
+                RegionKey::history_of(region),
+                HISTORY_FORMAT,
+                model.encode_history(region)?,
+            );
         }
         for &region in &changes.regions {
-            let blob = model.encode_region(region)?;
-            bytes += blob.len();
-            rows.push(ModelArtifact {
-                region: RegionKey::from(region),
-                version: input.next_version,
-                format: REGION_FORMAT.to_owned(),
-                blob,
-            });
+            push(
+                RegionKey::from(region),
+                REGION_FORMAT,
+                model.encode_region(region)?,
+            );
             model.region_versions.insert(region, input.next_version);
         }
-        let head = model.encode_head()?;
-        bytes += head.len();
-        rows.push(ModelArtifact {
-            region: RegionKey::HEAD,
-            version: input.next_version,
-            format: HEAD_FORMAT.to_owned(),
-            blob: head,
-        });
+        push(RegionKey::HEAD, HEAD_FORMAT, model.encode_head()?);
         // The rows hold the full state; the published model only what predictions need.
         model.learner.strip_training();
         let encode_s = clock.elapsed().as_secs_f64() - validate_s - learn_s - extract_s;
