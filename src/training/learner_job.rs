@@ -458,8 +458,8 @@ impl TrainingJob for LearnerJob {
         let mut refused = Vec::new();
         let mut count = 0;
         let threads = self.threads();
-        // The quantizer fits of a batch's trials run side by side, once no later trial of the
-        // batch needs them ([`Learner::learn_deferred`]): a batch mostly touches distinct regions.
+        // The quantizer fits of a batch's trials run side by side, up to the next trial that
+        // needs one of them ([`Learner::learn_deferred`]); a region's own fits stay in order.
         let mut learn = |model: &mut SceneModel, trials: Vec<crate::store::StoredTrial>| {
             for stored in trials {
                 count += 1;

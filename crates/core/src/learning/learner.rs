@@ -34,8 +34,9 @@
 //!   tree. A region that may not split keeps learning (on its reservoir).
 //! - Reward histories and the action log are compacted ([`compact`]) past `history_cap`.
 //! - Regions are behind `Arc`s: cloning a learner shares every region, and changing one copies
-//!   only that one; [`Learner::take_changed`] names the regions changed since the last call, so
-//!   a store writes only those.
+//!   only that one; [`Learner::take_changed`] names the regions changed since the last call,
+//!   and apart those whose history alone changed, so a store writes only those (and of the
+//!   latter only the history).
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 
