@@ -101,8 +101,8 @@ impl Default for LocalMapParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LocalMap {
     /// z̄_x (REGRESSOR_DIM).
-    #[serde(with = "crate::io::packed")]
-    pub centre: Vec<f64>,
+    #[serde(with = "crate::io::packed32")]
+    pub centre: Vec<f32>,
     /// c_x (OUTPUT_DIM).
     #[serde(with = "crate::io::packed")]
     pub offset: Vec<f64>,
@@ -117,8 +117,8 @@ pub struct LocalMap {
     /// outputs. G is n × OUTPUT_DIM, row-major: a cell of 3 events keeps 18 numbers instead
     /// of 198, the same map up to rounding. Empty: `slope` holds A_x.
     #[serde(default)]
-    #[serde(with = "crate::io::packed")]
-    pub gain: Vec<f64>,
+    #[serde(with = "crate::io::packed32")]
+    pub gain: Vec<f32>,
     /// Per output dimension, the clamp range (see [`LocalMapParams::clamp_margin`]); empty: none.
     #[serde(default)]
     #[serde(with = "crate::io::packed")]
@@ -130,11 +130,11 @@ pub struct LocalMap {
     /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction (and the
     /// events for a low-rank slope, [`LocalMap::gain`]).
     #[serde(default)]
-    #[serde(with = "crate::io::packed")]
-    pub events: Vec<f64>,
+    #[serde(with = "crate::io::packed32")]
+    pub events: Vec<f32>,
     #[serde(default)]
-    #[serde(with = "crate::io::packed")]
-    pub residuals: Vec<f64>,
+    #[serde(with = "crate::io::packed32")]
+    pub residuals: Vec<f32>,
     /// Per event, whether the object was left to itself (its motions o(t−1) and o(t) both
     /// within [`Rest::tolerance`] of no motion: at rest, or settling before the finger touches
     /// it); empty: no event is. Such an event's slot in `residuals` holds its output o_e, and it
@@ -165,13 +165,32 @@ impl Rest {
     }
 }
 
+/// How a map keeps the numbers that grow with its events (events, residuals, low-rank gain,
+/// centre): an f32 is exact to 6·10⁻⁸ of the value, far below any scale the maps resolve (the
+/// event correction's bandwidth is 0.02 in normalised units), and it halves what is most of a
+/// region's memory and of its stored row. Arithmetic stays in f64.
+fn single(v: f64) -> f32 {
+    v as f32
+}
+
+/// ‖z_e − z‖² with z_e as a map keeps it.
+fn squared_distance(ze: &[f32], z: &[f64]) -> f64 {
+    ze.iter()
+        .zip(z)
+        .map(|(a, b)| {
+            let d = f64::from(*a) - b;
+            d * d
+        })
+        .sum()
+}
+
 /// The event correction: with w_e = exp(−‖z − z_e‖² / 2h²) and W = Σ w_e, the kernel-weighted
 /// residuals of the moving events Σ_{moving} w_e r_e / W, the rest events' outputs
 /// Σ_{rest} w_e o_e / W and their share of the weight ρ = Σ_{rest} w_e / W; zeros without
 /// events (or h = 0). Without rest events the first is Σ w_e r_e / Σ w_e.
 fn event_correction(
-    events: &[f64],
-    residuals: &[f64],
+    events: &[f32],
+    residuals: &[f32],
     at_rest: &[bool],
     z: &[f64],
     h: f64,
@@ -193,7 +212,7 @@ fn event_correction(
     let mut min = f64::INFINITY;
     for (e, d) in d2.iter_mut().enumerate() {
         let ze = &events[e * REGRESSOR_DIM..(e + 1) * REGRESSOR_DIM];
-        *d = ze.iter().zip(z).map(|(a, b)| (a - b) * (a - b)).sum();
+        *d = squared_distance(ze, z);
         min = min.min(*d);
     }
     if !min.is_finite() {
@@ -218,7 +237,7 @@ fn event_correction(
             .iter_mut()
             .zip(&residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM])
         {
-            *o += w * r;
+            *o += w * f64::from(*r);
         }
     }
     out.iter_mut().for_each(|o| *o /= total);
@@ -259,7 +278,7 @@ impl LocalMap {
             region_slope
         };
         for (k, (zk, ck)) in z.iter().zip(&self.centre).enumerate() {
-            let d = zk - ck;
+            let d = zk - f64::from(*ck);
             if d == 0.0 {
                 continue;
             }
@@ -278,10 +297,13 @@ impl LocalMap {
                 .iter()
                 .zip(&self.centre)
                 .zip(z)
-                .map(|((e, c), zk)| (e - c) * (zk - c))
+                .map(|((&e, &c), zk)| {
+                    let c = f64::from(c);
+                    (f64::from(e) - c) * (zk - c)
+                })
                 .sum();
             for (ok, gk) in o.iter_mut().zip(g) {
-                *ok += p * gk;
+                *ok += p * f64::from(*gk);
             }
         }
         o
@@ -385,7 +407,7 @@ impl Moments {
     fn centred(&self, margin: &[f64]) -> LocalMap {
         let n = self.n as f64;
         LocalMap {
-            centre: (&self.sz / n).iter().copied().collect(),
+            centre: (&self.sz / n).iter().map(|&v| v as f32).collect(),
             offset: (&self.so / n).iter().copied().collect(),
             slope: Vec::new(),
             gain: Vec::new(),
@@ -411,7 +433,9 @@ impl Moments {
         }
         let mut map = self.centred(margin);
         let k = events.len();
-        let zc = DMatrix::from_fn(k, REGRESSOR_DIM, |e, i| events[e].0[i] - map.centre[i]);
+        let zc = DMatrix::from_fn(k, REGRESSOR_DIM, |e, i| {
+            f64::from(single(events[e].0[i])) - f64::from(map.centre[i])
+        });
         let oc = DMatrix::from_fn(k, OUTPUT_DIM, |e, j| events[e].1[j] - map.offset[j]);
         let mut gram = &zc * zc.transpose();
         let lambda = ridge * self.n as f64;
@@ -421,12 +445,15 @@ impl Moments {
         let gain = gram.cholesky()?.solve(&(oc - &zc * prior));
         map.gain = (0..k)
             .flat_map(|e| (0..OUTPUT_DIM).map(move |j| (e, j)))
-            .map(|(e, j)| gain[(e, j)])
+            .map(|(e, j)| gain[(e, j)] as f32)
             .collect();
         if map.gain.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        map.events = events.iter().flat_map(|(z, _)| z.iter().copied()).collect();
+        map.events = events
+            .iter()
+            .flat_map(|(z, _)| z.iter().map(|&v| single(v)))
+            .collect();
         Some(map)
     }
 
@@ -540,14 +567,15 @@ impl LocalMaps {
                     let p = m.affine(z, &region.slope);
                     // A low-rank cell holds its events already.
                     if m.gain.is_empty() {
-                        m.events.extend_from_slice(z);
+                        m.events.extend(z.iter().map(|&v| single(v)));
                     }
                     let prev = &z[INPUT_DIM + STATE_DIM..INPUT_DIM + STATE_DIM + OUTPUT_DIM];
                     let still = rest.is_some_and(|r| r.holds(prev) && r.holds(o));
                     if still {
-                        m.residuals.extend_from_slice(o);
+                        m.residuals.extend(o.iter().map(|&v| single(v)));
                     } else {
-                        m.residuals.extend(p.iter().zip(o).map(|(p, o)| o - p));
+                        m.residuals
+                            .extend(p.iter().zip(o).map(|(p, o)| single(o - p)));
                     }
                     if rest.is_some() {
                         m.at_rest.push(still);
@@ -555,10 +583,15 @@ impl LocalMaps {
                 }
             }
             // Cells without a rest event keep no flags (nor the models saved before them).
+            // The rest lose the spare capacity of growing: a published model keeps its maps
+            // for as long as it serves, and they are most of its memory.
             for m in nodes.iter_mut().flatten() {
                 if !m.at_rest.iter().any(|&r| r) {
-                    m.at_rest.clear();
+                    m.at_rest = Vec::new();
                 }
+                m.events.shrink_to_fit();
+                m.residuals.shrink_to_fit();
+                m.at_rest.shrink_to_fit();
             }
         }
 
@@ -604,7 +637,7 @@ impl LocalMaps {
         let mut min = f64::INFINITY;
         for (c, m) in cells.iter().enumerate() {
             for (e, ze) in m.events.chunks_exact(REGRESSOR_DIM).enumerate() {
-                let d: f64 = ze.iter().zip(z).map(|(a, b)| (a - b) * (a - b)).sum();
+                let d = squared_distance(ze, z);
                 min = min.min(d);
                 d2.push((c, e, d));
             }
@@ -630,11 +663,11 @@ impl LocalMaps {
             let r = &cells[c].residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM];
             if cells[c].at_rest.get(e).copied().unwrap_or(false) {
                 for j in 0..OUTPUT_DIM {
-                    o[j] += w * r[j];
+                    o[j] += w * f64::from(r[j]);
                 }
             } else {
                 for j in 0..OUTPUT_DIM {
-                    o[j] += w * (affine[c][j] + r[j]);
+                    o[j] += w * (affine[c][j] + f64::from(r[j]));
                 }
             }
             if cells[c].lo.len() == OUTPUT_DIM && cells[c].hi.len() == OUTPUT_DIM {
@@ -775,8 +808,9 @@ mod tests {
             for _ in 0..10 {
                 let z: Vec<f64> = (0..REGRESSOR_DIM).map(|_| 2.0 * next()).collect();
                 let (a, b) = (full.affine(&z, &[]), low.affine(&z, &prior_flat));
+                // The same map up to the f32 in which a cell keeps its events and gain.
                 for j in 0..OUTPUT_DIM {
-                    assert!((a[j] - b[j]).abs() < 1e-9, "n = {n}: {a:?} against {b:?}");
+                    assert!((a[j] - b[j]).abs() < 1e-6, "n = {n}: {a:?} against {b:?}");
                 }
             }
         }
@@ -906,6 +940,12 @@ mod tests {
         let affine = fit(0.0);
         let sharp = fit(0.02);
         let wide = fit(1e6);
+        // 41 events grew the cell's arrays one at a time; what a published model keeps is
+        // exactly their size.
+        let cell = sharp.nodes[0].as_ref().unwrap();
+        assert_eq!(cell.events.len(), 41 * REGRESSOR_DIM);
+        assert_eq!(cell.events.capacity(), cell.events.len());
+        assert_eq!(cell.residuals.capacity(), cell.residuals.len());
         assert!(worst(&affine) > 0.1, "{}", worst(&affine));
         assert!(worst(&sharp) < 0.03, "{}", worst(&sharp));
         let mut z = vec![0.0; REGRESSOR_DIM];

@@ -842,7 +842,7 @@ impl Learner {
         let model = Arc::make_mut(&mut self.regions[region]);
         model.trajectory = Some(m.trajectory);
         model.concept = Some(m.concept);
-        model.local_maps = m.local_maps;
+        model.local_maps = m.local_maps.map(Arc::new);
         model.motors = m.motors;
         model.stale = false;
         model.version += 1;
@@ -938,7 +938,7 @@ impl Learner {
                 .map(|&k| self.prepared(r, k).map(|p| p.motor))
                 .collect::<Result<Vec<_>, _>>()?;
             let model = Arc::make_mut(&mut self.regions[r]);
-            model.local_maps = maps;
+            model.local_maps = maps.map(Arc::new);
             model.motors = motors;
             self.changed.insert(r);
         }
@@ -1350,6 +1350,12 @@ mod tests {
                 own.output_quantizer.clone(),
             )
             .unwrap();
+            // The copy made to learn there shares the maps that its re-extraction replaces.
+            let maps = |l: &Learner| l.regions()[region].local_maps.clone().expect("maps");
+            assert!(
+                Arc::ptr_eq(&maps(&before), &maps(&cold)),
+                "restoring the state copied the region's maps"
+            );
             assert_eq!(cold.cold_region(&t.motor_command), None);
             cold.learn(t.clone()).unwrap();
             full.learn(t).unwrap();

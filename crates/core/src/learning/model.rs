@@ -2,6 +2,8 @@
 //! machines, local maps, the keys of its trials, bounded histories), and the [`LearnerHead`]
 //! beside them (parameters, scaling, region tree, action log). Histories are bounded by
 //! [`compact`] (DESIGN §9).
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use super::decode::LocalMaps;
@@ -68,9 +70,11 @@ pub struct RegionModel {
     pub output_quantizer: Option<RobustGng>,
     pub trajectory: Option<Machine>,
     pub concept: Option<Machine>,
-    /// Local linear maps of the output per input node (refitted with the machines).
+    /// Local linear maps of the output per input node (refitted with the machines). Shared:
+    /// they are most of a region's memory, and a job that copies the region to learn a trial
+    /// there replaces them when it re-extracts, so the copy need not hold a second set.
     #[serde(default)]
-    pub local_maps: Option<LocalMaps>,
+    pub local_maps: Option<Arc<LocalMaps>>,
     /// The motor commands of the trials the machines were extracted from: where in the action
     /// space the model has data ([`super::learner::Learner::predicting_region`]).
     #[serde(default)]

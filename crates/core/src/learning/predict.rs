@@ -160,7 +160,7 @@ fn model<'a>(
                 q_out,
                 trajectory,
                 concept,
-                maps: m.local_maps.as_ref(),
+                maps: m.local_maps.as_deref(),
             },
             scaling,
         )),
