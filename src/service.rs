@@ -77,7 +77,6 @@ impl Service {
     }
 
     pub async fn start(self) -> Result<RunningService, StartError> {
-        crate::training::tune_allocator();
         let config = self.config;
         let listen = config.server.listen;
         if config.auth.tokens.is_empty() && !listen.ip().is_loopback() {

@@ -260,23 +260,6 @@ pub struct Worker {
     pub shutdown: watch::Receiver<bool>,
 }
 
-/// Makes glibc serve every allocation above 128 KiB with a mapping of its own, returned to
-/// the operating system when freed. Its default raises that threshold up to 32 MiB as large
-/// blocks are freed, after which a batch's large transients (trials read back, a region's
-/// events gathered for a fit, rows encoded) come from the heap and leave holes among the
-/// long-lived models that `malloc_trim` cannot return: in a soak at 22,000 trials the service
-/// held 290–330 MiB resident with the default and 247–272 MiB with this, at the same
-/// learning rate and prediction latency (README, "Running for weeks"). Limiting the number of
-/// arenas instead saved as much but made prediction p99 about 1 ms worse, the handlers then
-/// sharing locks with the training threads. A no-op elsewhere.
-pub fn tune_allocator() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only sets a parameter of the allocator, under the allocator's lock.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
-    }
-}
-
 /// Returns the heap memory freed since the last call to the operating system (glibc keeps it
 /// otherwise: after a model's rows were decoded, or a batch's trials read back and dropped,
 /// the resident size would stay at its high-water mark). A no-op elsewhere.
