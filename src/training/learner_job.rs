@@ -33,8 +33,9 @@
 //! over time that the dashboard draws without holding out trials the robot paid for. The model
 //! is the one serving when the batch started: mid-batch, the learner's machines are stale.
 //!
-//! Persistence: MessagePack (`rmp-serde`, named fields) rather than JSON: it keeps an f64 in 9
-//! bytes, exactly, NaN included.
+//! Persistence: MessagePack (`rmp-serde`, named fields) rather than JSON, the models' float
+//! arrays as byte strings (`io::packed`: f64 exact, NaN included; `io::packed32` for the local
+//! maps' per-event arrays, which the maps keep in f32).
 use std::collections::BTreeMap;
 use std::sync::Arc;
 

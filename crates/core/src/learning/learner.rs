@@ -35,8 +35,8 @@
 //! - Reward histories and the action log are compacted ([`compact`]) past `history_cap`.
 //! - Regions are behind `Arc`s: cloning a learner shares every region, and changing one copies
 //!   only that one; [`Learner::take_changed`] names the regions changed since the last call,
-//!   and apart those whose history alone changed, so a store writes only those (and of the
-//!   latter only the history).
+//!   and separately those whose history alone changed, so a store writes only those (and of
+//!   the latter only the history).
 use std::collections::{BTreeSet, HashMap};
 use std::sync::Arc;
 
