@@ -4,7 +4,8 @@
 //!
 //! String symbols form an alphabet in order of first appearance. Vector inputs and outputs are
 //! quantized with RobustGNG. By default its parameters adapt to each column's data (κ = 1,
-//! ε = 10⁻⁴ × the data's spread, λ = min(|D|, 1,000); `ssm::quantizer::auto_params`), so the
+//! ε = 10⁻⁴ and the distance offset 10⁻² × the data's spread, λ = min(|D|, 1,000);
+//! `quantize::Params::auto`), so the
 //! first try works in any units; `--preset robot` gives the thesis's robot presets (input κ 1,
 //! ε 10⁻³; output κ 10, ε 10⁻⁴, absolute), `--preset synthetic` its synthetic one, and the κ/ε
 //! options override either. The robot presets were measured to fail on a §6.1 automaton at

@@ -3,7 +3,7 @@
 use crate::experiments::synthetic::{self, Distribution, RunResult};
 use crate::experiments::voronoi_svg;
 use crate::io::csv::parse_points;
-use crate::quantize::{Params, RobustGng};
+use crate::quantize::{Params, Points, RobustGng};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use std::io::Write;
@@ -12,6 +12,10 @@ use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum QuantizePreset {
+    /// Adapted to the data: the synthetic schedule with κ 1, ε 1e-4 and the distance offset
+    /// 1e-2 times the data's spread (root mean of the per-dimension variances), so the result
+    /// does not depend on the data's units or offset.
+    Auto,
     /// Thesis §4.2: η_s1 0.3, η_n 0.001, T_e 3, T_m 200, α 50, τ 30, θ 50, κ 1, ε 1e-4.
     Synthetic,
     /// Robot input spaces: η_s1 0.8, T_e 1, T_m 100, κ 1, ε 1e-3.
@@ -21,8 +25,9 @@ pub enum QuantizePreset {
 }
 
 impl QuantizePreset {
-    pub fn params(self) -> Params {
+    pub fn params(self, points: &Points) -> Params {
         match self {
+            QuantizePreset::Auto => Params::auto(points.as_slice(), points.dim()),
             QuantizePreset::Synthetic => Params::synthetic(),
             QuantizePreset::RobotInput => Params::robot_input(),
             QuantizePreset::RobotOutput => Params::robot_output(),
@@ -39,8 +44,8 @@ pub struct QuantizeArgs {
     /// Seed of the quantizer's random number generator (same seed, same result).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Parameter preset (thesis defaults).
-    #[arg(long, value_enum, default_value_t = QuantizePreset::Synthetic)]
+    /// Parameter preset: adapted to the data, or the thesis's absolute presets.
+    #[arg(long, value_enum, default_value_t = QuantizePreset::Auto)]
     pub preset: QuantizePreset,
     /// κ, weight of the error length in MDL (Eq. 20) [default: from the preset].
     #[arg(long)]
@@ -67,7 +72,7 @@ pub fn run_quantize(args: &QuantizeArgs) -> Result<()> {
         .with_context(|| format!("cannot read {}", args.input.display()))?;
     let points =
         parse_points(&text).with_context(|| format!("bad input in {}", args.input.display()))?;
-    let mut params = args.preset.params();
+    let mut params = args.preset.params(&points);
     if let Some(k) = args.kappa {
         params.kappa = k;
     }
@@ -148,6 +153,16 @@ pub struct SyntheticArgs {
     /// Also write every run's result as JSON lines to this file.
     #[arg(long, value_name = "FILE.jsonl")]
     pub json: Option<PathBuf>,
+    /// RobustGNG parameters: the thesis's per distribution, or `auto`, the data-adapted
+    /// defaults of `pushlearn quantize`.
+    #[arg(long, value_enum, default_value_t = SyntheticParams::Thesis)]
+    pub params: SyntheticParams,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SyntheticParams {
+    Thesis,
+    Auto,
 }
 
 pub fn run_synthetic(args: &SyntheticArgs) -> Result<()> {
@@ -171,7 +186,13 @@ pub fn run_synthetic(args: &SyntheticArgs) -> Result<()> {
         for d in &dists {
             let mut runs = Vec::new();
             for run in 0..args.runs {
-                let (r, data, q) = synthetic::run_once(d, noisy, run, args.seed);
+                let (r, data, q) = synthetic::run_once(
+                    d,
+                    noisy,
+                    run,
+                    args.seed,
+                    args.params == SyntheticParams::Auto,
+                );
                 eprintln!(
                     "distribution {} {} run {}: {} clusters, MSE {:.5}, {:.3} s, {} epochs",
                     d.id,

@@ -160,10 +160,9 @@ fn synthetic_experiment_prints_tables_and_plots() {
     assert!(!bad.status.success());
 }
 
-/// The thesis's distribution 9: an 11 × 11 grid (spacing 1, σ = 0.1), 5,000 points. With its
-/// defaults `quantize` must find the 121 clusters (λ = |D| used to stop at 10–14 nodes).
-#[test]
-fn defaults_find_the_121_clusters_of_the_thesis_grid() {
+/// The thesis's distribution 9: an 11 × 11 grid (spacing 1, σ = 0.1), 5,000 points, as CSV,
+/// every coordinate multiplied by `scale` and shifted by `shift`.
+fn grid_csv(scale: f64, shift: f64) -> String {
     let mut csv = String::from("x,y\n");
     // A fixed LCG and Box–Muller keep the data independent of any RNG crate's versions.
     let mut state: u64 = 9;
@@ -179,11 +178,16 @@ fn defaults_find_the_121_clusters_of_the_thesis_grid() {
         let r = (-2.0 * u1.ln()).sqrt() * 0.1;
         let a = 2.0 * std::f64::consts::PI * u2;
         let (x, y) = ((c % 11) as f64 + r * a.cos(), (c / 11) as f64 + r * a.sin());
-        csv.push_str(&format!("{x},{y}\n"));
+        csv.push_str(&format!("{},{}\n", x * scale + shift, y * scale + shift));
     }
+    csv
+}
+
+/// `quantize` with its defaults on [`grid_csv`]: the summary.
+fn quantize_grid(scale: f64, shift: f64) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("grid.csv");
-    std::fs::write(&input, csv).unwrap();
+    std::fs::write(&input, grid_csv(scale, shift)).unwrap();
     let out = pushlearn(&[
         "quantize",
         "--input",
@@ -196,7 +200,14 @@ fn defaults_find_the_121_clusters_of_the_thesis_grid() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// With its defaults `quantize` must find the grid's 121 clusters (λ = |D| used to stop at 10–14
+/// nodes).
+#[test]
+fn defaults_find_the_121_clusters_of_the_thesis_grid() {
+    let v = quantize_grid(1.0, 0.0);
     let nodes = v["nodes"].as_u64().unwrap();
     assert!(
         (110..=130).contains(&nodes),
@@ -205,4 +216,15 @@ fn defaults_find_the_121_clusters_of_the_thesis_grid() {
     // One prototype per cluster: the error is the clusters' own spread (2σ² = 0.02), not the
     // grid's.
     assert!(v["mse"].as_f64().unwrap() < 0.1, "{v}");
+}
+
+/// The defaults adapt to the data's units: the same grid in thousandths, far from the origin,
+/// gives the same quantizer (the thesis's absolute ε and distance offset gave 2 nodes there).
+#[test]
+fn defaults_do_not_depend_on_the_data_units() {
+    let unit = quantize_grid(1.0, 0.0);
+    let milli = quantize_grid(1e-3, 40.0);
+    assert_eq!(milli["nodes"], unit["nodes"], "{milli}");
+    let ratio = milli["mse"].as_f64().unwrap() / unit["mse"].as_f64().unwrap();
+    assert!((ratio / 1e-6 - 1.0).abs() < 1e-3, "MSE ratio {ratio}");
 }

@@ -205,7 +205,7 @@ pub enum QuantizerChoice {
     /// quantizer's errors.
     Oracle,
     /// RobustGNG with the data-adapted parameters that `pushlearn extract` uses by default
-    /// (`ssm::quantizer::auto_params`).
+    /// (`quantize::Params::auto`).
     Auto,
 }
 

@@ -257,17 +257,25 @@ pub fn run_seeds(base: u64, dist: usize, noisy: bool, run: usize) -> (u64, u64) 
 }
 
 /// Run one distribution once; returns the result, the data and the quantizer (for plots).
+/// `adapted`: fit with [`Params::auto`] (the defaults of `pushlearn quantize`) instead of the
+/// thesis's parameters for the distribution.
 pub fn run_once(
     d: &Distribution,
     noisy: bool,
     run: usize,
     base_seed: u64,
+    adapted: bool,
 ) -> (RunResult, Points, RobustGng) {
     let (data_seed, gng_seed) = run_seeds(base_seed, d.id, noisy, run);
     let mut rng = ChaCha8Rng::seed_from_u64(data_seed);
     let (data, outlier) = d.generate_labeled(noisy, &mut rng);
+    let params = if adapted {
+        Params::auto(data.as_slice(), data.dim())
+    } else {
+        d.params()
+    };
     let t0 = Instant::now();
-    let q = RobustGng::fit(&data, &d.params(), gng_seed).expect("valid preset and data");
+    let q = RobustGng::fit(&data, &params, gng_seed).expect("valid preset and data");
     let seconds = t0.elapsed().as_secs_f64();
     let r = RunResult {
         distribution: d.id,
@@ -287,7 +295,7 @@ pub fn run_once(
         },
         seconds,
         epochs: q.epochs(),
-        stable: q.epochs() < d.params().max_epochs,
+        stable: q.epochs() < params.max_epochs,
     };
     (r, data, q)
 }

@@ -56,6 +56,32 @@ pub struct Params {
 /// events) are unaffected.
 pub const DEFAULT_LAMBDA_CAP: usize = 1000;
 
+/// ε of [`Params::auto`] relative to the data's [`spread`]: the synthetic preset's 10⁻⁴ on the
+/// thesis's unit-scale data sets.
+pub const AUTO_EPSILON: f64 = 1e-4;
+
+/// The spread of row-major points: the root mean of the per-dimension variances. 0 for fewer
+/// than two points or identical points.
+pub fn spread(rows: &[f64], dim: usize) -> f64 {
+    let n = rows.len().checked_div(dim).unwrap_or(0);
+    if n < 2 || dim == 0 {
+        return 0.0;
+    }
+    let mut mean = vec![0.0; dim];
+    for r in rows.chunks_exact(dim) {
+        for (m, v) in mean.iter_mut().zip(r) {
+            *m += v / n as f64;
+        }
+    }
+    let mut var = 0.0;
+    for r in rows.chunks_exact(dim) {
+        for (m, v) in mean.iter().zip(r) {
+            var += (v - m) * (v - m);
+        }
+    }
+    (var / (n * dim) as f64).sqrt()
+}
+
 /// One error per broken rule, naming the field.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
@@ -86,6 +112,46 @@ pub enum ParamError {
 }
 
 impl Params {
+    /// RobustGNG parameters adapted to the data, so that a first try works whatever its units:
+    /// the synthetic schedule with κ = 1, scaled to the data's [`spread`] (see
+    /// [`Params::scaled_to`]; ε = [`AUTO_EPSILON`] × spread).
+    ///
+    /// κ = 1: error and model bits weigh the same, the MDL principle without a bias. κ = 10 (the
+    /// thesis's robot output preset, chosen there for fine motion symbols) makes splitting a
+    /// Gaussian cluster pay: halving it along one axis saves ~0.7·κ bits per point against
+    /// N·log2((M+1)/M) ≈ 1.44·N/M bits of model, so with κ = 10 the output quantizer of a §6.1
+    /// automaton kept splitting until K·M ≈ N (634 symbols for 1,000 points, one CrySSMEx
+    /// state) where κ = 1 finds its four transitions. λ already adapts to the size
+    /// (min(|D|, [`DEFAULT_LAMBDA_CAP`])).
+    pub fn auto(rows: &[f64], dim: usize) -> Self {
+        Params {
+            kappa: 1.0,
+            ..Params::synthetic()
+        }
+        .scaled_to(spread(rows, dim))
+    }
+
+    /// These parameters for data of the given spread, the presets' ε and distance offset being
+    /// meant for unit-scale data: both are in the data's units, and nothing else is.
+    ///
+    /// MDL (Eq. 20) is scale-free except through ε: every error length is log2(|x − w| / ε) and
+    /// K is d·⌈log2(ν/ε)⌉, so a fixed ε on data c times larger shifts both by log2 c, and an ε
+    /// near the data's own spread floors every error at 1 bit and merges clusters. The offset
+    /// added to distances before they are inverted (Eqs. 12–15) swamps every distance of data
+    /// much smaller than it. Scaling both makes the fit invariant to the data's units and offset
+    /// (`quantize` on the 11 × 11 grid gave 2 nodes at a 10⁻³ scale and 70 at 10⁶ with the
+    /// synthetic preset's absolute values). A spread of 0 or not finite leaves them as they are.
+    pub fn scaled_to(self, spread: f64) -> Self {
+        if !(spread > 0.0 && spread.is_finite()) {
+            return self;
+        }
+        Params {
+            epsilon: self.epsilon * spread,
+            distance_offset: self.distance_offset * spread,
+            ..self
+        }
+    }
+
     /// The thesis's parameters for the synthetic data sets (§4.2).
     pub fn synthetic() -> Self {
         Params {
@@ -172,6 +238,28 @@ impl Params {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auto_scales_only_the_data_units_and_ignores_a_degenerate_spread() {
+        // Two points 2·10⁻³ apart: spread 10⁻³.
+        let p = Params::auto(&[5.0, 5.002], 1);
+        let base = Params {
+            kappa: 1.0,
+            ..Params::synthetic()
+        };
+        assert!((p.epsilon / (base.epsilon * 1e-3) - 1.0).abs() < 1e-9);
+        assert!((p.distance_offset / (base.distance_offset * 1e-3) - 1.0).abs() < 1e-9);
+        assert_eq!(
+            Params {
+                epsilon: base.epsilon,
+                distance_offset: base.distance_offset,
+                ..p
+            },
+            base
+        );
+        assert_eq!(Params::auto(&[3.0, 3.0], 1), base);
+        assert_eq!(base.clone().scaled_to(f64::NAN), base);
+    }
 
     #[test]
     fn presets_are_valid_and_match_the_thesis() {

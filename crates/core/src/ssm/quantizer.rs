@@ -84,8 +84,9 @@ impl SymbolQuantizer for NearestPrototype {
 /// Which RobustGNG preset a vector quantizer starts from (DESIGN §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GngPreset {
-    /// Adapted to the data (the default of `pushlearn extract`, see [`auto_params`]): the
-    /// synthetic schedule, κ = 1 and ε = [`AUTO_EPSILON`] × the data's spread.
+    /// Adapted to the data (the default of `pushlearn extract`, see
+    /// [`crate::quantize::Params::auto`]): the synthetic schedule, κ = 1, ε and the distance
+    /// offset scaled to the data's spread.
     Auto,
     /// Synthetic data (η_s1 = 0.3, T_e = 3, T_m = 200, κ = 1, ε = 1e-4).
     Synthetic,
@@ -93,60 +94,6 @@ pub enum GngPreset {
     RobotInput,
     /// Robot output spaces (κ = 10, ε = 1e-4).
     RobotOutput,
-}
-
-/// ε of [`GngPreset::Auto`] relative to the data's spread: the synthetic preset's 10⁻⁴ on the
-/// thesis's unit-scale data sets.
-pub const AUTO_EPSILON: f64 = 1e-4;
-
-/// The spread of row-major points: the root mean of the per-dimension variances. 0 for fewer
-/// than two points or identical points.
-pub fn spread(rows: &[f64], dim: usize) -> f64 {
-    let n = rows.len().checked_div(dim).unwrap_or(0);
-    if n < 2 || dim == 0 {
-        return 0.0;
-    }
-    let mut mean = vec![0.0; dim];
-    for r in rows.chunks_exact(dim) {
-        for (m, v) in mean.iter_mut().zip(r) {
-            *m += v / n as f64;
-        }
-    }
-    let mut var = 0.0;
-    for r in rows.chunks_exact(dim) {
-        for (m, v) in mean.iter().zip(r) {
-            var += (v - m) * (v - m);
-        }
-    }
-    (var / (n * dim) as f64).sqrt()
-}
-
-/// RobustGNG parameters adapted to the data, so that the first try works whatever its units.
-///
-/// MDL (Eq. 20) is scale-free except through ε: every error length is log2(|x − w| / ε) and K
-/// is d·⌈log2(ν/ε)⌉, so multiplying the data by c with a fixed ε only shifts both by log2 c — but
-/// an ε near the data's own spread floors every error at 1 bit and merges clusters (a fixed
-/// ε = 10⁻³ on data of spread 10⁻³ gave one input symbol). ε is therefore [`AUTO_EPSILON`]
-/// times the [`spread`], which makes the fit invariant to the data's scale and offset.
-///
-/// κ = 1: error and model bits weigh the same, the MDL principle without a bias. κ = 10 (the
-/// thesis's robot output preset, chosen there for fine motion symbols) makes splitting a
-/// Gaussian cluster pay: halving it along one axis saves ~0.7·κ bits per point against
-/// N·log2((M+1)/M) ≈ 1.44·N/M bits of model, so with κ = 10 the output quantizer of a §6.1
-/// automaton kept splitting until K·M ≈ N (634 symbols for 1,000 points, one CrySSMEx state)
-/// where κ = 1 finds its four transitions. λ already adapts to the size (min(|D|, 1,000),
-/// [`crate::quantize::params::DEFAULT_LAMBDA_CAP`]).
-pub fn auto_params(rows: &[f64], dim: usize) -> crate::quantize::Params {
-    let s = spread(rows, dim);
-    crate::quantize::Params {
-        kappa: 1.0,
-        epsilon: if s > 0.0 && s.is_finite() {
-            AUTO_EPSILON * s
-        } else {
-            AUTO_EPSILON
-        },
-        ..crate::quantize::Params::synthetic()
-    }
 }
 
 /// Why a vector quantizer could not be fitted.
@@ -167,7 +114,7 @@ pub fn fit_robust_gng(
 ) -> Result<NearestPrototype, QuantizerError> {
     use crate::quantize::{Params, Points, RobustGng};
     let mut params = match preset {
-        GngPreset::Auto => auto_params(rows, dim),
+        GngPreset::Auto => Params::auto(rows, dim),
         GngPreset::Synthetic => Params::synthetic(),
         GngPreset::RobotInput => Params::robot_input(),
         GngPreset::RobotOutput => Params::robot_output(),
