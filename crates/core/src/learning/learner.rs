@@ -42,6 +42,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::carry::CarryStats;
 use super::decode::{self, LocalMapParams, LocalMaps};
 use super::model::{
     ActionRecord, LearnerHead, RegionMachines, RegionModel, RewardPoint, TrialKey, compact,
@@ -102,6 +103,9 @@ pub struct Learner {
     pub(crate) backlog: Vec<(TrialKey, Trial)>,
     pub(crate) actions: Vec<ActionRecord>,
     pub(crate) motors: Vec<(usize, Pose)>,
+    /// The sums behind the residual carry ρ ([`super::carry`]).
+    #[serde(default)]
+    pub(crate) carry: CarryStats,
     /// Features of the trials the reservoirs name, while they are in memory.
     #[serde(skip)]
     pub(crate) resident: HashMap<TrialKey, Arc<Prepared>>,
@@ -130,6 +134,7 @@ impl PartialEq for Learner {
             && self.backlog == other.backlog
             && self.actions == other.actions
             && self.motors == other.motors
+            && self.carry == other.carry
     }
 }
 
@@ -168,6 +173,7 @@ impl Learner {
             backlog: Vec::new(),
             actions: Vec::new(),
             motors: Vec::new(),
+            carry: CarryStats::default(),
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::from([0]),
@@ -194,6 +200,7 @@ impl Learner {
             backlog: self.backlog.clone(),
             actions: self.actions.clone(),
             motors: self.motors.clone(),
+            carry: self.carry,
         }
     }
 
@@ -221,6 +228,7 @@ impl Learner {
             backlog: head.backlog,
             actions: head.actions,
             motors: head.motors,
+            carry: head.carry,
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::new(),
@@ -483,6 +491,9 @@ impl Learner {
             let excess = errors.len().saturating_sub(keep);
             errors.drain(..excess);
             self.history_changed.insert(region);
+        }
+        if let Some(residuals) = self.map_residuals(&trial) {
+            self.carry.add_trial(&residuals);
         }
         let scaling = self
             .scaling

@@ -9,9 +9,11 @@
 //!   trial's normalised features while the learner needs them are in `prepared`.
 //! - [`model`]: what a learner is made of as a store keeps it: region models and the head.
 //! - [`decode`]: local linear maps of the output per input node (the precise decoding).
+//! - [`carry`]: how much of the maps' error on a push's last step a one-step prediction adds.
 //! - [`predict`]: one-step, long-term (Eq. 38) and concept predictions in physical units.
 //! - [`evaluate`], [`stats`]: errors against the persistence and constant-velocity baselines.
 //! - [`reference`](mod@reference): k-NN one-step and nearest-actions long-term references (yardsticks).
+pub mod carry;
 pub mod decode;
 pub mod evaluate;
 pub mod learner;

@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::carry::CarryStats;
 use super::decode::LocalMaps;
 use super::params::LearnerParams;
 use super::policy::Mode;
@@ -175,4 +176,7 @@ pub struct LearnerHead {
     /// (position in learning order, 1-based; motor command) of the latest learnt trials,
     /// compacted like every history.
     pub motors: Vec<(usize, Pose)>,
+    /// The sums behind the residual carry ([`super::carry`]).
+    #[serde(default)]
+    pub carry: CarryStats,
 }

@@ -218,6 +218,7 @@ impl LearnerParams {
             ("region_ridge", maps.region_ridge),
             ("clamp_margin", maps.clamp_margin),
             ("bandwidth", maps.bandwidth),
+            ("residual_carry", maps.residual_carry),
         ] {
             if !non_negative(value) {
                 return Err(E::LocalMaps { name, value });

@@ -378,14 +378,75 @@ fn local_linear(
     current: &Pose,
     ctx: &StepContext,
 ) -> Pose {
-    let o = m
+    local_linear_carried(scaling, m, current, ctx, None)
+}
+
+/// [`local_linear`] plus `carry`, a correction of the normalised motion.
+fn local_linear_carried(
+    scaling: &FeatureScaling,
+    m: &Model<'_>,
+    current: &Pose,
+    ctx: &StepContext,
+    carry: Option<&[f64; OUTPUT_DIM]>,
+) -> Pose {
+    let mut o = m
         .maps
         .map(|maps| maps.predict(ctx.x, &ctx.z))
         .unwrap_or([0.0; OUTPUT_DIM]);
+    if let Some(c) = carry {
+        for (ok, ck) in o.iter_mut().zip(c) {
+            *ok += ck;
+        }
+    }
     let raw = scaling.output.invert(&o);
     let mut motion = [0.0; 6];
     motion.copy_from_slice(&raw);
     apply_motion(current, &motion)
+}
+
+/// The local map's error o(t) − ô(t) (normalised) on step t of an observed history (t ≥ 1:
+/// b(t−1), b(t) and b(t+1) are needed).
+fn map_residual(
+    maps: &LocalMaps,
+    m: &Model<'_>,
+    scaling: &FeatureScaling,
+    motor: &Pose,
+    steps: &[Step],
+    t: usize,
+) -> [f64; OUTPUT_DIM] {
+    let ctx = step_context(
+        scaling,
+        m.q_in,
+        motor,
+        &steps[t].finger,
+        &steps[t + 1].finger,
+        &steps[t - 1].object,
+        &steps[t].object,
+    );
+    let predicted = maps.predict(ctx.x, &ctx.z);
+    let mut seen = motion(&steps[t].object, &steps[t + 1].object);
+    scaling.output.apply_in_place(&mut seen);
+    std::array::from_fn(|k| seen[k] - predicted[k])
+}
+
+/// ρ times the local map's error on the last observed step, ρ·(o(t−1) − ô(t−1)), normalised,
+/// with the learner's ρ ([`super::carry`]). `None` with fewer than three steps, without maps, or
+/// when every ρ is 0.
+fn last_residual(
+    l: &Learner,
+    m: &Model<'_>,
+    scaling: &FeatureScaling,
+    motor: &Pose,
+    steps: &[Step],
+) -> Option<[f64; OUTPUT_DIM]> {
+    let rho = l.carry.rho(l.params().local_maps.residual_carry);
+    let maps = m.maps?;
+    let t = steps.len().checked_sub(1).filter(|&t| t >= 2)?;
+    if rho.iter().all(|&r| r == 0.0) {
+        return None;
+    }
+    let r = map_residual(maps, m, scaling, motor, steps, t - 1);
+    Some(std::array::from_fn(|k| rho[k] * r[k]))
 }
 
 /// The observed history with its last `causal_window` object poses filtered when the scene's
@@ -457,6 +518,18 @@ fn filtered_history(
 }
 
 impl Learner {
+    /// The errors of the local maps of the region that predicts `trial` on each of its steps
+    /// 1..n−1 (normalised, see [`super::carry`]); `None` when it cannot predict with maps yet.
+    pub(crate) fn map_residuals(&self, trial: &Trial) -> Option<Vec<[f64; OUTPUT_DIM]>> {
+        let (m, scaling) = model(self, &trial.motor_command).ok()?;
+        let maps = m.maps?;
+        let steps = &trial.steps;
+        let r = (1..steps.len().saturating_sub(1))
+            .map(|t| map_residual(maps, &m, scaling, &trial.motor_command, steps, t))
+            .collect();
+        Some(r)
+    }
+
     /// One-step prediction after the observed `steps` (at least two: b(t−1) and b(t)).
     /// The finger's next pose a(t+1) is taken as its last step repeated.
     pub fn predict_step(&self, motor: &Pose, steps: &[Step]) -> Result<StepForecast, PredictError> {
@@ -543,10 +616,13 @@ impl Learner {
             }
         };
         let (pred, reanchored) = step_or_reanchor(m.trajectory, &d, &s, x);
+        let carry = last_residual(self, &m, scaling, motor, steps);
         let Some(pred) = pred else {
             // No state knows x: the local map still does (it needs no transition).
             let object = match (decoding, m.maps) {
-                (Decoding::LocalLinear, Some(_)) => local_linear(scaling, &m, &current, &ctx),
+                (Decoding::LocalLinear, Some(_)) => {
+                    local_linear_carried(scaling, &m, &current, &ctx, carry.as_ref())
+                }
                 _ => current,
             };
             return Ok(StepForecast {
@@ -558,7 +634,12 @@ impl Learner {
                 reanchored,
             });
         };
-        let object = decode(decoding, scaling, &m, &current, &ctx, &pred);
+        let object = match (decoding, &carry) {
+            (Decoding::LocalLinear, Some(c)) => {
+                local_linear_carried(scaling, &m, &current, &ctx, Some(c))
+            }
+            _ => decode(decoding, scaling, &m, &current, &ctx, &pred),
+        };
         let outputs = pred
             .outputs
             .iter()
@@ -806,6 +887,7 @@ fn still_concept() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learning::carry::CarryStats;
     use crate::learning::decode::LocalMapParams;
     use crate::learning::params::LearnerParams;
     use crate::learning::testdata::{STEPS, sliding, speed};
@@ -967,6 +1049,63 @@ mod tests {
         }
         l.rebuild_stale().unwrap();
         l
+    }
+
+    /// A push whose object slips under the finger: it moves at 50–100% of the finger's speed
+    /// once touched, the share set by the trial.
+    fn slipping(k: usize) -> Trial {
+        let mut t = sliding(k);
+        let share = 0.5 + 0.1 * ((k * 7) % 6) as f64;
+        for s in &mut t.steps {
+            s.object[0] *= share;
+        }
+        t
+    }
+
+    #[test]
+    fn a_one_step_prediction_adds_the_chosen_share_of_the_last_steps_error() {
+        let mut l = trained_with(15, sliding, LocalMapParams::default());
+        // Trained on objects that move with the finger, asked about one that slips: the maps
+        // are off on its pushed steps.
+        let t = slipping(41);
+        let s = 12;
+        let predict = |l: &Learner, upto: usize| {
+            l.predict_step_next(
+                &t.motor_command,
+                &t.steps[..=upto],
+                Some(&t.steps[upto + 1].finger),
+            )
+            .unwrap()
+            .object
+        };
+        l.carry = CarryStats::default();
+        assert_eq!(l.carry.rho(1.0), [0.0; OUTPUT_DIM]);
+        let plain = predict(&l, s);
+        let last_error = t.steps[s].object[0] - predict(&l, s - 1)[0];
+        assert!(last_error.abs() > 1e-6, "{last_error}");
+        // Errors that persisted along earlier pushes choose ρ = 1 for the positions, 0.5 at most.
+        for _ in 0..5 {
+            l.carry.add_trial(&[[0.3; OUTPUT_DIM]; 10]);
+        }
+        assert_eq!(l.carry.rho(1.0), [1.0; OUTPUT_DIM]);
+        let carried = predict(&l, s);
+        assert!(
+            (carried[0] - plain[0] - last_error).abs() < 1e-10,
+            "{carried:?} {plain:?}"
+        );
+        l.params.local_maps.residual_carry = 0.5;
+        let half = predict(&l, s);
+        assert!((half[0] - plain[0] - 0.5 * last_error).abs() < 1e-10);
+        // Long-term predictions observe no error: unchanged.
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let rollout = l
+            .predict_trajectory(&t.motor_command, &t.steps[0].object, &finger)
+            .unwrap();
+        l.carry = CarryStats::default();
+        let plain_rollout = l
+            .predict_trajectory(&t.motor_command, &t.steps[0].object, &finger)
+            .unwrap();
+        assert_eq!(rollout.objects, plain_rollout.objects);
     }
 
     /// A push whose object first settles: it sinks 0.5 mm between b(0) and b(1) (as a
