@@ -260,6 +260,28 @@ pub struct Worker {
     pub shutdown: watch::Receiver<bool>,
 }
 
+/// Caps glibc's malloc arenas at one per core (its default is eight per core), unless
+/// `MALLOC_ARENA_MAX` says otherwise: with an arena per thread that ever contended, the
+/// short-lived transients of training runs (trials read back, a region's events gathered for a
+/// fit, rows encoded) leave holes among the long-lived models in many arenas, which
+/// `malloc_trim` cannot return. In the 20,000-trial soak on 2 cores the service ended at
+/// 446 MiB resident with the default, after a jump of about 100 MiB between 16,000 and 19,000
+/// trials that every soak showed, and at 299 MiB with two arenas, learning as fast (10.6
+/// against 10.0 trials/s) but with the prediction p99 about 1 ms higher (the handlers share
+/// arenas with the training threads). README, "Running for weeks". Call it before the runtime
+/// starts its threads. A no-op elsewhere.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let arenas = libc::c_int::try_from(cores).unwrap_or(libc::c_int::MAX);
+        // SAFETY: mallopt only sets a parameter of the allocator, under the allocator's lock.
+        unsafe {
+            libc::mallopt(libc::M_ARENA_MAX, arenas);
+        }
+    }
+}
+
 /// Returns the heap memory freed since the last call to the operating system (glibc keeps it
 /// otherwise: after a model's rows were decoded, or a batch's trials read back and dropped,
 /// the resident size would stay at its high-water mark). A no-op elsewhere.

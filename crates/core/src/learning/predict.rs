@@ -13,6 +13,9 @@
 //!   ([`super::decode`], [`Decoding::LocalLinear`]), which needs no transition of the machine;
 //!   the machine's output distribution is still reported, and the output-prototype (Λ_o⁻¹) and
 //!   state-vector (Λ_s⁻¹) decodings remain selectable.
+//! - Residual carry: a one-step prediction adds ρ times the local map's error on the last
+//!   observed step, ρ chosen by the learner from its prequential errors ([`super::carry`]): on
+//!   a scene whose physics vary per trial the error of a push persists from step to step.
 //! - Noisy trackers: when the scene's estimated noise turns the filters on
 //!   ([`crate::features::filter`]), a one-step query's recent history is first filtered by a
 //!   predictor-corrector built on the same local maps (see `filtered_history`).
