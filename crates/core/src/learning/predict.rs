@@ -358,9 +358,10 @@ fn decode(
     current: &Pose,
     ctx: &StepContext,
     pred: &StepPrediction,
+    carry: Option<&[f64; OUTPUT_DIM]>,
 ) -> Pose {
     match decoding {
-        Decoding::LocalLinear if m.maps.is_some() => local_linear(scaling, m, current, ctx),
+        Decoding::LocalLinear if m.maps.is_some() => local_linear(scaling, m, current, ctx, carry),
         Decoding::OutputPrototypes | Decoding::LocalLinear => {
             apply_motion(current, &expected_motion(scaling, m.q_out, &pred.outputs))
         }
@@ -374,18 +375,9 @@ fn decode(
     }
 }
 
-/// The current pose composed with the local map's motion (the maps must exist).
+/// The current pose composed with the local map's motion (the maps must exist), plus `carry`, a
+/// correction of the normalised motion ([`last_residual`]).
 fn local_linear(
-    scaling: &FeatureScaling,
-    m: &Model<'_>,
-    current: &Pose,
-    ctx: &StepContext,
-) -> Pose {
-    local_linear_carried(scaling, m, current, ctx, None)
-}
-
-/// [`local_linear`] plus `carry`, a correction of the normalised motion.
-fn local_linear_carried(
     scaling: &FeatureScaling,
     m: &Model<'_>,
     current: &Pose,
@@ -489,7 +481,7 @@ fn filtered_history(
             &out[t - 2].object,
             &out[t - 1].object,
         );
-        let pred = local_linear(scaling, m, &out[t - 1].object, &ctx);
+        let pred = local_linear(scaling, m, &out[t - 1].object, &ctx, None);
         let obs = steps[t].object;
         let d: [f64; 6] = std::array::from_fn(|k| {
             if k < 3 {
@@ -619,12 +611,14 @@ impl Learner {
             }
         };
         let (pred, reanchored) = step_or_reanchor(m.trajectory, &d, &s, x);
-        let carry = last_residual(self, &m, scaling, motor, steps);
+        let carry = (decoding == Decoding::LocalLinear)
+            .then(|| last_residual(self, &m, scaling, motor, steps))
+            .flatten();
         let Some(pred) = pred else {
             // No state knows x: the local map still does (it needs no transition).
             let object = match (decoding, m.maps) {
                 (Decoding::LocalLinear, Some(_)) => {
-                    local_linear_carried(scaling, &m, &current, &ctx, carry.as_ref())
+                    local_linear(scaling, &m, &current, &ctx, carry.as_ref())
                 }
                 _ => current,
             };
@@ -637,12 +631,7 @@ impl Learner {
                 reanchored,
             });
         };
-        let object = match (decoding, &carry) {
-            (Decoding::LocalLinear, Some(c)) => {
-                local_linear_carried(scaling, &m, &current, &ctx, Some(c))
-            }
-            _ => decode(decoding, scaling, &m, &current, &ctx, &pred),
-        };
+        let object = decode(decoding, scaling, &m, &current, &ctx, &pred, carry.as_ref());
         let outputs = pred
             .outputs
             .iter()
@@ -720,8 +709,10 @@ impl Learner {
             let (pred, re) = step_or_reanchor(m.trajectory, &d, &s, x);
             reanchored += usize::from(re);
             let next = match (&pred, decoding, m.maps) {
-                (_, Decoding::LocalLinear, Some(_)) => local_linear(scaling, &m, &current, &ctx),
-                (Some(p), ..) => decode(decoding, scaling, &m, &current, &ctx, p),
+                (_, Decoding::LocalLinear, Some(_)) => {
+                    local_linear(scaling, &m, &current, &ctx, None)
+                }
+                (Some(p), ..) => decode(decoding, scaling, &m, &current, &ctx, p, None),
                 (None, ..) => current,
             };
             entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
@@ -1006,6 +997,7 @@ mod tests {
             &current,
             &ctx,
             &pred,
+            None,
         );
         let mut o = [0.0; OUTPUT_DIM];
         for (y, p) in [(ys[0], 0.25), (ys[1], 0.75)] {
@@ -1025,13 +1017,21 @@ mod tests {
             next: StateDist::single(q),
             ..pred
         };
-        let got = decode(Decoding::StateVectors, scaling, &m, &[9.0; 6], &ctx, &pred);
+        let got = decode(
+            Decoding::StateVectors,
+            scaling,
+            &m,
+            &[9.0; 6],
+            &ctx,
+            &pred,
+            None,
+        );
         let want = scaling.state.invert(m.trajectory.state_vector(q));
         for k in 0..6 {
             assert!((got[k] - want[k]).abs() < 1e-12);
         }
         // The object moves at its own speed: the local map, fed the observed velocity, knows it.
-        let got = local_linear(scaling, &m, &current, &ctx);
+        let got = local_linear(scaling, &m, &current, &ctx, None);
         let truth = t.steps[11].object[0];
         assert!(
             (got[0] - truth).abs() < 0.05 * speed(3),
