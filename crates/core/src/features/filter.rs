@@ -11,12 +11,22 @@
 //!   noise deviations from it is replaced by it), then a local quadratic least-squares fit (Savitzky–Golay) over a centred
 //!   window of 2h + 1 poses, shortened symmetrically at the ends.
 //! - For a query's observed history (causal: only the past is known) the filter needs a model of
-//!   the motion, and the learner has one: `learning::predict` runs a fixed-gain predictor-corrector
-//!   over the last `causal_window` poses, its predictions from the region's local maps, each
-//!   observation pulled towards by `gain` unless it is farther than `gate` noise deviations (an
+//!   the motion, and the learner has one: `learning::predict` runs a predictor-corrector over the
+//!   last `causal_window` poses, its predictions from the region's local maps, each observation
+//!   pulled towards by a gain unless it is farther than `gate` deviations of the innovation (an
 //!   outlier, ignored). Measured on 30 noisy simulated pushes, a causal local linear fit of the
 //!   last 8 poses was worse than the raw poses (4.4 mm against 1.8 mm): it lags behind every
 //!   acceleration, and extrapolations from noisy poses make a poor gate.
+//! - The gain and the gate adapt to how well the maps predict this push ([`Innovations`]), as
+//!   an innovation-based adaptive Kalman filter does (Mehra 1970; Mohamed & Schwarz 1999): the
+//!   innovation d = observation − prediction has variance S = P + R, the model's error P plus
+//!   the tracker's R. S is estimated from the push's own recent innovations, the gain is the
+//!   Kalman gain 1 − R/S (at least `gain`), and the gate is `gate` deviations √S of the
+//!   innovation (it starts at S₀ = R/(1 − gain), the variance the minimum gain assumes). Where the maps
+//!   are right (a slide) this is the fixed-gain filter; where they are not (a polyflap falling
+//!   over turns up to 18° per step, far more than a region's handful of trials shows its maps)
+//!   the observations are trusted and are not mistaken for outliers, which a gate in tracker
+//!   deviations alone did, replacing good observations by bad predictions.
 //!
 //! Whether to filter at all is decided from the data ([`NoiseLevel::estimate`]): the robust
 //! standard deviation of the second differences of positions, 1.4826·median|Δ²p|/√6, is the
@@ -83,8 +93,12 @@ pub struct FilterParams {
     /// Gain of the causal filter's correction towards each observation (0: trust the model,
     /// 1: trust the tracker).
     pub gain: f64,
-    /// Outlier gate, in noise standard deviations from the running median.
+    /// Outlier gate, in noise standard deviations from the running median (the causal filter:
+    /// in standard deviations of its innovations, see [`Innovations`]).
     pub gate: f64,
+    /// Weight α of the newest squared innovation in the causal filter's estimate of their
+    /// variance S (an exponential mean); 0 keeps S at its start, the gain at `gain`.
+    pub innovation_weight: f64,
 }
 
 impl Default for FilterParams {
@@ -100,6 +114,10 @@ impl Default for FilterParams {
             // apart for white noise): 6σ keeps good poses and still catches the centimetre
             // outliers of a lost track.
             gate: 6.0,
+            // A memory of about three poses: a fall's innovations grow within two steps. On
+            // the noisy varied scene (300 trials, 150 validation trials) 0.15 / 0.3 / 0.5 gave
+            // one-step 2.271° / 2.186° / 2.167° (fixed gain: 2.545°); README, "Sixth round".
+            innovation_weight: 0.3,
         }
     }
 }
@@ -109,6 +127,57 @@ impl FilterParams {
     pub fn active(&self, noise: Option<&NoiseLevel>) -> bool {
         self.enabled
             .unwrap_or_else(|| noise.is_some_and(|n| n.position > self.min_noise))
+    }
+}
+
+/// The causal filter's running estimate of its innovations' variance S, per coordinate group
+/// (positions, angles), and the gain and gate it implies (see the module docs).
+#[derive(Clone, Copy, Debug)]
+pub struct Innovations {
+    /// The tracker's noise variance R per group.
+    noise: [f64; 2],
+    /// The estimate of S per group.
+    variance: [f64; 2],
+    min_gain: f64,
+    weight: f64,
+}
+
+impl Innovations {
+    /// Starts where the gain is `params.gain`: S = R / (1 − gain).
+    pub fn new(noise: &NoiseLevel, params: &FilterParams) -> Innovations {
+        let noise = [
+            noise.position.max(1e-9).powi(2),
+            noise.angle.max(1e-9).powi(2),
+        ];
+        let min_gain = params.gain.clamp(0.0, 1.0);
+        let start = 1.0 / (1.0 - min_gain).max(1e-3);
+        Innovations {
+            noise,
+            variance: [noise[0] * start, noise[1] * start],
+            min_gain,
+            weight: params.innovation_weight.clamp(0.0, 1.0),
+        }
+    }
+
+    /// Adds an innovation that passed the gate (positions, then angles).
+    pub fn update(&mut self, d: &[f64; 6]) {
+        for (g, v) in self.variance.iter_mut().enumerate() {
+            let d2 = d[3 * g..3 * g + 3].iter().map(|x| x * x).sum::<f64>() / 3.0;
+            *v = (1.0 - self.weight) * *v + self.weight * d2;
+        }
+    }
+
+    /// The gain of coordinate k: 1 − R/S, within [`FilterParams::gain`, 1].
+    pub fn gain(&self, k: usize) -> f64 {
+        let g = k / 3;
+        (1.0 - self.noise[g] / self.variance[g]).clamp(self.min_gain, 1.0)
+    }
+
+    /// The innovations' spread √S of coordinate k in tracker deviations √R (at least 1): the
+    /// causal gate is `gate` innovation deviations, `gate` × this tracker deviations.
+    pub fn widening(&self, k: usize) -> f64 {
+        let g = k / 3;
+        (self.variance[g] / self.noise[g]).sqrt().max(1.0)
     }
 }
 
@@ -389,5 +458,56 @@ mod tests {
                 q[0]
             );
         }
+    }
+
+    #[test]
+    fn innovations_at_the_tracker_noise_keep_the_minimum_gain_and_larger_ones_trust_the_tracker() {
+        let noise = NoiseLevel {
+            position: 0.001,
+            angle: 0.01,
+        };
+        let params = FilterParams::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        // Maps as good as the minimum gain assumes: innovations of variance R / (1 − gain).
+        let spread = 1.0 / (1.0 - params.gain).sqrt();
+        let mut good = Innovations::new(&noise, &params);
+        let (mut gain, mut widening) = (0.0, 0.0);
+        let n = 2000;
+        for _ in 0..n {
+            let d: [f64; 6] = std::array::from_fn(|k| {
+                let sd = if k < 3 { noise.position } else { noise.angle };
+                Normal::new(0.0, sd * spread).unwrap().sample(&mut rng)
+            });
+            good.update(&d);
+            gain += good.gain(0) + good.gain(3);
+            widening += good.widening(0) + good.widening(3);
+        }
+        let (gain, widening) = (gain / (2 * n) as f64, widening / (2 * n) as f64);
+        assert!(gain < params.gain + 0.1, "mean gain {gain}");
+        assert!(
+            (widening - spread).abs() < 0.2,
+            "mean widening {widening} against {spread}"
+        );
+        // Maps five tracker deviations off (a fall they have not seen): the observation wins and
+        // is not gated as an outlier; the positions are judged apart from the angles.
+        let mut off = Innovations::new(&noise, &params);
+        for _ in 0..20 {
+            off.update(&[0.005, -0.005, 0.005, 0.0, 0.0, 0.0]);
+        }
+        assert!(off.gain(0) > 0.95, "{}", off.gain(0));
+        assert!((off.widening(1) - 5.0).abs() < 0.05, "{}", off.widening(1));
+        assert_eq!(off.gain(4), params.gain);
+        assert_eq!(off.widening(4), 1.0);
+        // Weight 0: the fixed-gain filter, whatever the innovations.
+        let mut fixed = Innovations::new(
+            &noise,
+            &FilterParams {
+                innovation_weight: 0.0,
+                ..params
+            },
+        );
+        fixed.update(&[0.05; 6]);
+        assert!((fixed.gain(0) - params.gain).abs() < 1e-12);
+        assert!((fixed.widening(0) - spread).abs() < 1e-12);
     }
 }

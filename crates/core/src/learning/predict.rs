@@ -34,6 +34,7 @@ use super::model::RegionModel;
 use super::params::{ConceptDecoding, Decoding, RegionChoice};
 use super::prepared::finger_step;
 use super::regions::RegionId;
+use crate::features::filter::Innovations;
 use crate::features::{self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
 use crate::geometry::{apply_motion, motion};
 use crate::quantize::RobustGng;
@@ -448,12 +449,13 @@ fn last_residual(
 /// tracker is noisy (see [`crate::features::filter`]); `None` when it is not, or when the region
 /// has no local maps to predict with.
 ///
-/// A fixed-gain predictor-corrector: from the two previous estimates and the finger, the local
-/// map predicts the pose (as in a one-step prediction); the estimate is the prediction moved by
-/// `gain` towards the observation, or the prediction alone when the observation is an outlier
-/// (farther than the gate in some coordinate). Two outliers in a row mean the track jumped (or
-/// the model is wrong): the estimate is reset to the observation. The filter starts from the
-/// raw poses at the window's start, whose errors decay as (1 − gain)^k.
+/// A predictor-corrector: from the two previous estimates and the finger, the local map
+/// predicts the pose (as in a one-step prediction); the estimate is the prediction moved by the
+/// gain towards the observation, or the prediction alone when the observation is an outlier
+/// (farther than the gate in some coordinate). Gain and gate adapt to the push's innovations
+/// ([`Innovations`]). Two outliers in a row mean the track jumped (or the model is wrong): the
+/// estimate is reset to the observation. The filter starts from the raw poses at the window's
+/// start, whose errors decay as (1 − gain)^k.
 fn filtered_history(
     l: &Learner,
     m: &Model<'_>,
@@ -469,6 +471,7 @@ fn filtered_history(
     let n = steps.len();
     let start = n.saturating_sub(filter.causal_window.max(3));
     let lim = crate::features::filter::limits(noise, filter);
+    let mut innovations = Innovations::new(noise, filter);
     let mut out = steps.to_vec();
     let mut rejected = 0;
     for t in start + 2..n {
@@ -490,11 +493,18 @@ fn filtered_history(
                 crate::geometry::angle_diff(pred[k], obs[k])
             }
         });
-        let outlier = d.iter().zip(&lim).any(|(d, l)| d.abs() > *l);
+        let outlier = d
+            .iter()
+            .zip(&lim)
+            .enumerate()
+            .any(|(k, (d, l))| d.abs() > l * innovations.widening(k));
+        if !outlier {
+            innovations.update(&d);
+        }
         out[t].object = if !outlier {
             rejected = 0;
             std::array::from_fn(|k| {
-                let v = pred[k] + filter.gain * d[k];
+                let v = pred[k] + innovations.gain(k) * d[k];
                 if k < 3 {
                     v
                 } else {
