@@ -9,7 +9,11 @@
 //!   coordinate (positions, and Euler angles unwrapped along the trial), an outlier gate
 //!   against the median of the neighbours' linear predictions (a sample farther than `gate`
 //!   noise deviations from it is replaced by it), then a local quadratic least-squares fit (Savitzky–Golay) over a centred
-//!   window of 2h + 1 poses, shortened symmetrically at the ends.
+//!   window of 2h + 1 poses, shortened symmetrically at the ends. The width is chosen per trial
+//!   and coordinate by Mallows' Cp (1973) with the scene's estimated noise σ²: the h of least
+//!   RSS(h) + 2σ²·tr H(h), H the smoother's hat matrix, an unbiased estimate of the smoothed
+//!   poses' squared error. A slide's steady motion takes a wide window; the few poses of a fall
+//!   (a polyflap turning up to 18° per step, then stopping on the table) a narrow one.
 //! - For a query's observed history (causal: only the past is known) the filter needs a model of
 //!   the motion, and the learner has one: `learning::predict` runs a predictor-corrector over the
 //!   last `causal_window` poses, its predictions from the region's local maps, each observation
@@ -86,7 +90,8 @@ pub struct FilterParams {
     pub enabled: Option<bool>,
     /// Position noise (m) above which the filters turn on by themselves.
     pub min_noise: f64,
-    /// Half-width h of the training smoother's window (2h + 1 poses).
+    /// Largest half-width h of the training smoother's window (2h + 1 poses); the width is
+    /// chosen below it by Mallows' Cp (see the module docs).
     pub half_window: usize,
     /// Poses of a query's history that the causal filter runs over.
     pub causal_window: usize,
@@ -107,7 +112,10 @@ impl Default for FilterParams {
             enabled: None,
             // 0.05 mm: ten times below a good tracker's jitter, far above a simulator's.
             min_noise: 5e-5,
-            half_window: 4,
+            // Noisy scenes, 300 trials seed 3, 200 validation trials: a fixed h = 4 (before)
+            // gave long-term 4.99 / 7.85 mm (fixed / varied scene), a fixed h = 12 4.84 / 7.93,
+            // Cp up to 8 / 12 / 20 3.52 / 3.29 / 3.33 and 7.80 / 7.77 / 7.78; README, "Sixth round".
+            half_window: 12,
             causal_window: 12,
             gain: 0.4,
             // The gate compares a pose with extrapolations from its noisy neighbours (≈ 2.4σ
@@ -317,6 +325,30 @@ pub fn limits(noise: &NoiseLevel, params: &FilterParams) -> [f64; 6] {
     [p, p, p, a, a, a]
 }
 
+/// Local quadratic least squares over a centred window of 2h + 1 samples (Savitzky–Golay),
+/// shortened symmetrically at the ends.
+fn savitzky_golay(x: &[f64], h: usize) -> Vec<f64> {
+    let n = x.len();
+    let u: Vec<f64> = (0..n).map(|t| t as f64).collect();
+    (0..n)
+        .map(|t| {
+            let r = h.min(t).min(n - 1 - t);
+            let (lo, hi) = (t - r, t + r + 1);
+            poly_fit_at(&u[lo..hi], &x[lo..hi], 2, t as f64)
+        })
+        .collect()
+}
+
+/// The weight of the centre sample in a quadratic least-squares fit over 2r + 1 equally spaced
+/// samples, evaluated at the centre (the diagonal of the Savitzky–Golay hat matrix).
+fn centre_weight(r: usize) -> f64 {
+    if r == 0 {
+        return 1.0;
+    }
+    let m = r as f64;
+    3.0 * (3.0 * m * m + 3.0 * m - 1.0) / ((2.0 * m + 3.0) * (2.0 * m + 1.0) * (2.0 * m - 1.0))
+}
+
 fn rewrap(v: f64, k: usize) -> f64 {
     if k < 3 {
         v
@@ -335,17 +367,19 @@ pub fn smooth_trial(trial: &Trial, noise: &NoiseLevel, params: &FilterParams) ->
     }
     let lim = limits(noise, params);
     let mut s = series(&poses);
-    let h = params.half_window;
     for (k, x) in s.iter_mut().enumerate() {
         gate(x, lim[k], false);
-        let u: Vec<f64> = (0..n).map(|t| t as f64).collect();
-        let smoothed: Vec<f64> = (0..n)
-            .map(|t| {
-                let r = h.min(t).min(n - 1 - t);
-                let (lo, hi) = (t - r, t + r + 1);
-                poly_fit_at(&u[lo..hi], &x[lo..hi], 2, t as f64)
+        let variance = (lim[k] / params.gate).powi(2);
+        let smoothed = (1..=params.half_window.max(1))
+            .map(|h| {
+                let y = savitzky_golay(x, h);
+                let rss: f64 = y.iter().zip(x.iter()).map(|(a, b)| (a - b).powi(2)).sum();
+                let trace: f64 = (0..n).map(|t| centre_weight(h.min(t).min(n - 1 - t))).sum();
+                (rss + 2.0 * variance * trace, y)
             })
-            .collect();
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, y)| y)
+            .unwrap_or_else(|| x.clone());
         for (t, v) in smoothed.into_iter().enumerate() {
             out.steps[t].object[k] = rewrap(v, k);
         }
@@ -509,5 +543,58 @@ mod tests {
         fixed.update(&[0.05; 6]);
         assert!((fixed.gain(0) - params.gain).abs() < 1e-12);
         assert!((fixed.widening(0) - spread).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_window_is_wide_on_a_steady_motion_and_narrow_at_a_fall() {
+        let sigma = 0.001;
+        let noise = NoiseLevel {
+            position: sigma,
+            angle: sigma,
+        };
+        let params = FilterParams::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let jitter = Normal::new(0.0, sigma).unwrap();
+        let n = 45;
+        // x slides at 2 mm per step; roll rests, falls with an acceleration of 0.3σ per step²
+        // for 8 steps, and stops dead on the table.
+        let truth: Vec<Pose> = (0..n)
+            .map(|t| {
+                let a = t.clamp(20, 28) as f64 - 20.0;
+                [0.002 * t as f64, 0.0, 0.0, 0.5 * 3e-4 * a * a, 0.0, 0.0]
+            })
+            .collect();
+        let noisy: Vec<Pose> = truth
+            .iter()
+            .map(|p| {
+                let mut p = *p;
+                p[0] += jitter.sample(&mut rng);
+                p[3] += jitter.sample(&mut rng);
+                p
+            })
+            .collect();
+        let out = smooth_trial(&trial(noisy.clone()), &noise, &params);
+        let chosen: Vec<Pose> = out.steps.iter().map(|s| s.object).collect();
+        let column = |poses: &[Pose], k: usize| poses.iter().map(|p| p[k]).collect::<Vec<_>>();
+        let error = |y: &[f64], k: usize, range: std::ops::Range<usize>| {
+            range
+                .clone()
+                .map(|t| (y[t] - truth[t][k]).abs())
+                .sum::<f64>()
+                / range.len() as f64
+        };
+        // The slide: the chosen window beats the old fixed h = 4 (and the raw poses).
+        let slide = error(&column(&chosen, 0), 0, 0..n);
+        let h4 = error(&savitzky_golay(&column(&noisy, 0), 4), 0, 0..n);
+        assert!(slide < 0.8 * h4, "chosen {slide} against h = 4 {h4}");
+        // Around the stop a window as wide on the roll would blur the fall into the rest.
+        let stop = 24..33;
+        let fall = error(&column(&chosen, 3), 3, stop.clone());
+        let wide = error(
+            &savitzky_golay(&column(&noisy, 3), params.half_window),
+            3,
+            stop,
+        );
+        assert!(fall < 0.7 * wide, "chosen {fall} against h = 12 {wide}");
     }
 }
