@@ -8,12 +8,13 @@
 //! - [`smooth_trial`], for training (non-causal, the whole trial is known): per pose
 //!   coordinate (positions, and Euler angles unwrapped along the trial), an outlier gate
 //!   against the median of the neighbours' linear predictions (a sample farther than `gate`
-//!   noise deviations from it is replaced by it), then a local quadratic least-squares fit (Savitzky–Golay) over a centred
-//!   window of 2h + 1 poses, shortened symmetrically at the ends. The width is chosen per trial
-//!   and coordinate by Mallows' Cp (1973) with the scene's estimated noise σ²: the h of least
-//!   RSS(h) + 2σ²·tr H(h), H the smoother's hat matrix, an unbiased estimate of the smoothed
-//!   poses' squared error. A slide's steady motion takes a wide window; the few poses of a fall
-//!   (a polyflap turning up to 18° per step, then stopping on the table) a narrow one.
+//!   noise deviations from it is replaced by it), then a local quadratic least-squares fit
+//!   (Savitzky–Golay) over a centred window of 2h + 1 poses, shortened symmetrically at the
+//!   ends. The width is chosen per trial and coordinate by Mallows' Cp (1973) with the scene's
+//!   estimated noise σ²: the h of least RSS(h) + 2σ²·tr H(h), H the smoother's hat matrix, an
+//!   unbiased estimate of the smoothed poses' squared error. A slide's steady motion takes a
+//!   wide window; the few poses of a fall (a polyflap turning up to 18° per step, then
+//!   stopping on the table) a narrow one.
 //! - For a query's observed history (causal: only the past is known) the filter needs a model of
 //!   the motion, and the learner has one: `learning::predict` runs a predictor-corrector over the
 //!   last `causal_window` poses, its predictions from the region's local maps, each observation
@@ -26,11 +27,12 @@
 //!   innovation d = observation − prediction has variance S = P + R, the model's error P plus
 //!   the tracker's R. S is estimated from the push's own recent innovations, the gain is the
 //!   Kalman gain 1 − R/S (at least `gain`), and the gate is `gate` deviations √S of the
-//!   innovation (it starts at S₀ = R/(1 − gain), the variance the minimum gain assumes). Where the maps
-//!   are right (a slide) this is the fixed-gain filter; where they are not (a polyflap falling
-//!   over turns up to 18° per step, far more than a region's handful of trials shows its maps)
-//!   the observations are trusted and are not mistaken for outliers, which a gate in tracker
-//!   deviations alone did, replacing good observations by bad predictions.
+//!   innovation (S starts at R/(1 − gain), the variance the minimum gain assumes). Where the
+//!   maps are right (a slide) this is the fixed-gain filter; where they are not (a polyflap
+//!   falling over turns up to 18° per step, far more than a region's handful of trials shows
+//!   its maps) the observations are trusted and are not mistaken for outliers, which a gate in
+//!   tracker deviations alone did, replacing good observations by bad predictions. The
+//!   innovation that reveals the error counts in its own gain.
 //!
 //! Whether to filter at all is decided from the data ([`NoiseLevel::estimate`]): the robust
 //! standard deviation of the second differences of positions, 1.4826·median|Δ²p|/√6, is the

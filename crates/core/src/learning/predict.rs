@@ -498,10 +498,8 @@ fn filtered_history(
             .zip(&lim)
             .enumerate()
             .any(|(k, (d, l))| d.abs() > l * innovations.widening(k));
-        if !outlier {
-            innovations.update(&d);
-        }
         out[t].object = if !outlier {
+            innovations.update(&d);
             rejected = 0;
             std::array::from_fn(|k| {
                 let v = pred[k] + innovations.gain(k) * d[k];
