@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::features::{OUTPUT_DIM, OUTPUT_POSITION_DIM};
 
-/// The values of ρ a region chooses from.
+/// The values of ρ the learner chooses from (one per scene and group).
 pub const CANDIDATES: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 
 /// Weight of the older sums per trial learnt: about the last 1 / (1 − DECAY) = 33 trials count.
