@@ -108,6 +108,12 @@ pub struct TrainingConfig {
     /// handling, so predictions do not queue behind it.
     #[serde(default = "default_training_nice")]
     pub nice: i32,
+    /// Run the training threads under SCHED_IDLE (Linux), preempted at once by any other
+    /// thread, instead of at `nice`: for a machine that serves predictions and little else.
+    /// Where other processes keep the cores busy (a robot's tracker), an idle-class thread
+    /// gets almost no CPU and learning stalls, so it is off by default.
+    #[serde(default)]
+    pub idle: bool,
     /// Threads a training job uses for its per-region work (0: one per core).
     #[serde(default)]
     pub threads: usize,

@@ -293,24 +293,42 @@ pub fn release_free_memory() {
     }
 }
 
-/// Runs a training job on a thread of its own at a lower priority (`nice`), so request
-/// handling keeps the cores it needs; the threads the job starts inherit the priority.
+/// Lowers the calling thread's priority as `config` says; a failure leaves it as it was.
+fn lower_priority(config: &TrainingConfig) {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: neither call has memory-safety preconditions; on Linux, pid 0 and who 0
+        // with PRIO_PROCESS name the calling thread, not the process.
+        unsafe {
+            if config.idle {
+                let param = libc::sched_param { sched_priority: 0 };
+                if libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0 {
+                    return;
+                }
+            }
+            if config.nice > 0 {
+                libc::setpriority(libc::PRIO_PROCESS, 0, config.nice.min(19));
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = config;
+}
+
+/// Runs a training job on a thread of its own at a lower priority, so request handling keeps
+/// the cores it needs; the threads the job starts inherit it. With `idle` (Linux) the thread
+/// runs under SCHED_IDLE: the kernel preempts it as soon as any other thread wakes, where a
+/// niced thread may finish its time slice first (EEVDF slices are ~3 ms; README, "Running for
+/// weeks": the prediction p99 fell by about 1 ms). Otherwise it runs at `nice`.
 async fn run_off_runtime<T: Send + 'static>(
-    nice: i32,
+    config: TrainingConfig,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<T, String> {
     let (tx, rx) = tokio::sync::oneshot::channel();
     let spawned = std::thread::Builder::new()
         .name("pushlearn-training".into())
         .spawn(move || {
-            #[cfg(target_os = "linux")]
-            if nice > 0 {
-                // SAFETY: setpriority has no memory-safety preconditions; on Linux, who = 0
-                // with PRIO_PROCESS names the calling thread. A failure leaves the priority.
-                unsafe {
-                    libc::setpriority(libc::PRIO_PROCESS, 0, nice.min(19));
-                }
-            }
+            lower_priority(&config);
             let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
         });
     if let Err(e) = spawned {
@@ -448,7 +466,7 @@ impl Worker {
         let started_ms = now_ms();
         let clock = Instant::now();
         let job = self.job.clone();
-        let result = run_off_runtime(self.config.nice, move || job.run(input)).await;
+        let result = run_off_runtime(self.config, move || job.run(input)).await;
         let seconds = clock.elapsed().as_secs_f64();
         let run = RunRecord {
             scene_id: g.scene_id,
@@ -513,14 +531,17 @@ impl Worker {
             .training_batch_items
             .observe(items.len() as f64);
         // Publish only after the commit: a reader never sees a model that is not durable.
+        let mut replaced = None;
         if let Some(live) = live {
             self.job.observe(&scene_name, live.as_ref(), &self.metrics);
             let snapshot = SceneSnapshot {
                 version: next_version,
                 model: live,
             };
-            self.models
-                .update(|m| m.with_scene(g.scene_id, snapshot.clone()));
+            replaced = Some(
+                self.models
+                    .update(|m| m.with_scene(g.scene_id, snapshot.clone())),
+            );
             self.metrics
                 .model_version
                 .get_or_create(&RegionLabels {
@@ -529,9 +550,20 @@ impl Worker {
                 })
                 .set(next_version);
         }
-        release_free_memory();
+        // Freeing the replaced model (the old versions of the regions the batch changed:
+        // thousands of allocations) and trimming the heap take milliseconds on a large model;
+        // on a runtime worker they held up the requests queued behind them.
+        let (free_seconds, trim_seconds) = tokio::task::spawn_blocking(move || {
+            let clock = Instant::now();
+            drop(replaced);
+            let freed = clock.elapsed();
+            release_free_memory();
+            (freed.as_secs_f64(), (clock.elapsed() - freed).as_secs_f64())
+        })
+        .await
+        .unwrap_or_default();
         tracing::info!(scene = %scene_name, region = g.region.0, items = items.len(),
-            seconds, outcome = label, "training run finished");
+            seconds, free_seconds, trim_seconds, outcome = label, "training run finished");
         Ok(())
     }
 }
@@ -547,8 +579,41 @@ mod tests {
             max_attempts: 3,
             max_batch: 10,
             nice: 0,
+            idle: false,
             threads: 0,
         }
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_training_thread_runs_idle_class_or_at_its_nice_value() {
+        let on_thread = |c: TrainingConfig| {
+            std::thread::spawn(move || {
+                lower_priority(&c);
+                // SAFETY: plain queries of the calling thread's scheduling.
+                unsafe {
+                    *libc::__errno_location() = 0;
+                    let nice = libc::getpriority(libc::PRIO_PROCESS, 0);
+                    (libc::sched_getscheduler(0), nice)
+                }
+            })
+            .join()
+            .unwrap()
+        };
+        let idle = TrainingConfig {
+            idle: true,
+            nice: 10,
+            ..config()
+        };
+        assert_eq!(on_thread(idle).0, libc::SCHED_IDLE);
+        let niced = TrainingConfig {
+            idle: false,
+            nice: 7,
+            ..config()
+        };
+        let (policy, nice) = on_thread(niced);
+        assert_eq!(policy, libc::SCHED_OTHER);
+        assert_eq!(nice, 7);
     }
 
     fn group(oldest: i64, newest: i64, not_before: i64) -> PendingGroup {

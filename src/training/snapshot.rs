@@ -36,9 +36,10 @@ impl<T> Snapshot<T> {
     }
 
     /// Derives the next value from the current one (read-copy-update; `f` may run more than
-    /// once if another publisher wins a race, so it must be free of side effects).
-    pub fn update(&self, f: impl Fn(&T) -> T) {
-        self.current.rcu(|cur| Arc::new(f(cur)));
+    /// once if another publisher wins a race, so it must be free of side effects). Returns the
+    /// value it replaced, so that the caller chooses the thread that frees it.
+    pub fn update(&self, f: impl Fn(&T) -> T) -> Arc<T> {
+        self.current.rcu(|cur| Arc::new(f(cur)))
     }
 }
 
