@@ -103,7 +103,7 @@ pub async fn next_action(
     };
     let choice = policy::choose(
         &regions,
-        |r| learner.and_then(|l| l.reward(r)),
+        |r, share| learner.and_then(|l| l.reward_in_share(r, Some(share))),
         epsilon,
         &mut rng,
     )

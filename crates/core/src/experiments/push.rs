@@ -249,7 +249,7 @@ impl PushExperiment {
                     let score = |k: usize| outcomes.score(&candidates[k], neighbours);
                     let choice = policy::choose_scored(
                         &regions,
-                        |r| learner.reward(r),
+                        |r, share| learner.reward_in_share(r, Some(share)),
                         (within == Within::Uncertain).then_some(&score as &dyn Fn(usize) -> f64),
                         learner.params().policy.epsilon,
                         &mut rng,

@@ -1006,14 +1006,21 @@ impl Learner {
     /// The current reward of a leaf, for the policy: its learning progress (the default) or
     /// the normErrorL of its input quantizer (thesis), as `params.policy.reward` says.
     pub fn reward(&self, region: RegionId) -> Option<f64> {
+        self.reward_in_share(region, None)
+    }
+
+    /// [`Self::reward`] for a leaf holding `share` of the action space (see
+    /// [`progress::reward_in_share`]; normErrorL ignores it).
+    pub fn reward_in_share(&self, region: RegionId, share: Option<f64>) -> Option<f64> {
         let model = self.regions.get(region)?;
         let policy = &self.params.policy;
         match policy.reward {
             RewardKind::NormErrorL => model.reward(),
-            RewardKind::LearningProgress => progress::reward(
+            RewardKind::LearningProgress => progress::reward_in_share(
                 &model.errors,
                 model.trial_count,
                 self.learnt,
+                share,
                 &policy.progress,
             ),
         }

@@ -16,6 +16,8 @@
 //!   (issue 11) the caller scores the candidates ([`super::uncertainty`]) and the greedy
 //!   choice takes the region's highest-scored one instead; the random choice stays uniform.
 //! - Equal rewards go to the lowest region id, so that the choice is reproducible.
+use std::collections::HashMap;
+
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -84,11 +86,13 @@ impl Default for PolicyParams {
 }
 
 /// Chooses among candidates already routed to their regions (`candidate_regions[k]` is the
-/// region of candidate k). `reward(region)` is the region's reward, `None` if it has none yet.
+/// region of candidate k). `reward(region, share)` is the region's reward, `None` if it has
+/// none yet; `share` is the fraction of the candidates that fall in the region, which, the
+/// candidates being drawn uniformly, estimates its share of the action space.
 /// Returns `None` only for an empty candidate list.
 pub fn choose(
     candidate_regions: &[RegionId],
-    reward: impl Fn(RegionId) -> Option<f64>,
+    reward: impl Fn(RegionId, f64) -> Option<f64>,
     epsilon: f64,
     rng: &mut impl Rng,
 ) -> Option<Choice> {
@@ -99,7 +103,7 @@ pub fn choose(
 /// candidates (ties: the first drawn) when a score is given.
 pub fn choose_scored(
     candidate_regions: &[RegionId],
-    reward: impl Fn(RegionId) -> Option<f64>,
+    reward: impl Fn(RegionId, f64) -> Option<f64>,
     score: Option<&dyn Fn(usize) -> f64>,
     epsilon: f64,
     rng: &mut impl Rng,
@@ -107,6 +111,13 @@ pub fn choose_scored(
     if candidate_regions.is_empty() {
         return None;
     }
+    // Each region's share of the uniform candidates: its share of the action space.
+    let mut counts: HashMap<RegionId, usize> = HashMap::new();
+    for &r in candidate_regions {
+        *counts.entry(r).or_default() += 1;
+    }
+    let all = candidate_regions.len() as f64;
+    let reward = |r: RegionId| reward(r, counts.get(&r).copied().unwrap_or(0) as f64 / all);
     // Draw the coin even when ε is 0 or 1, so that the random stream does not depend on ε.
     let explore = rng.random::<f64>() < epsilon;
     let pick = rng.random_range(0..candidate_regions.len());
@@ -173,7 +184,7 @@ mod tests {
             if !regions.contains(&1) {
                 continue;
             }
-            let c = choose(&regions, |r| Some(rewards[r]), 0.0, &mut rng).unwrap();
+            let c = choose(&regions, |r, _| Some(rewards[r]), 0.0, &mut rng).unwrap();
             assert_eq!(c.region, 1);
             assert_eq!(c.mode, Mode::Greedy);
             assert_eq!(regions[c.candidate], 1);
@@ -182,10 +193,21 @@ mod tests {
     }
 
     #[test]
+    fn the_reward_sees_each_region_share_of_the_candidates() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        // Region 0 holds 3 of the 4 candidates, region 1 one.
+        let regions = [0, 0, 1, 0];
+        let c = choose(&regions, |_, share| Some(-share), 0.0, &mut rng).unwrap();
+        assert_eq!((c.region, c.reward), (1, Some(-0.25)));
+        let c = choose(&regions, |_, share| Some(share), 0.0, &mut rng).unwrap();
+        assert_eq!((c.region, c.reward), (0, Some(0.75)));
+    }
+
+    #[test]
     fn untrained_regions_come_first() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let regions = [0, 1, 2, 1];
-        let c = choose(&regions, |r| (r != 2).then_some(9.0), 0.0, &mut rng).unwrap();
+        let c = choose(&regions, |r, _| (r != 2).then_some(9.0), 0.0, &mut rng).unwrap();
         assert_eq!((c.region, c.candidate, c.reward), (2, 2, None));
     }
 
@@ -195,15 +217,16 @@ mod tests {
         let regions = [0, 1, 1, 0, 1, 0];
         let score = |k: usize| [9.0, 1.0, 3.0, 99.0, 2.0, 7.0][k];
         // Region 1 has the best reward; its candidates 1, 2, 4 score 1, 3, 2.
-        let c = choose_scored(&regions, |r| Some(r as f64), Some(&score), 0.0, &mut rng).unwrap();
+        let c =
+            choose_scored(&regions, |r, _| Some(r as f64), Some(&score), 0.0, &mut rng).unwrap();
         assert_eq!((c.region, c.candidate), (1, 2));
         // Without a score: the first drawn of the region.
-        let c = choose(&regions, |r| Some(r as f64), 0.0, &mut rng).unwrap();
+        let c = choose(&regions, |r, _| Some(r as f64), 0.0, &mut rng).unwrap();
         assert_eq!((c.region, c.candidate), (1, 1));
         // The random choice ignores the score.
         let picks: Vec<usize> = (0..60)
             .map(|_| {
-                choose_scored(&regions, |r| Some(r as f64), Some(&score), 1.0, &mut rng)
+                choose_scored(&regions, |r, _| Some(r as f64), Some(&score), 1.0, &mut rng)
                     .unwrap()
                     .candidate
             })
@@ -219,7 +242,7 @@ mod tests {
         let regions: Vec<RegionId> = (0..18).collect();
         let mut counts = [0usize; 18];
         for _ in 0..18_000 {
-            let c = choose(&regions, |r| Some(r as f64), 1.0, &mut rng).unwrap();
+            let c = choose(&regions, |r, _| Some(r as f64), 1.0, &mut rng).unwrap();
             assert_eq!(c.mode, Mode::Random);
             counts[c.candidate] += 1;
         }
@@ -234,10 +257,13 @@ mod tests {
         let regions = [0, 1];
         let random = (0..10_000)
             .filter(|_| {
-                choose(&regions, |_| Some(1.0), 0.3, &mut rng).unwrap().mode == Mode::Random
+                choose(&regions, |_, _| Some(1.0), 0.3, &mut rng)
+                    .unwrap()
+                    .mode
+                    == Mode::Random
             })
             .count();
         assert!((2800..=3200).contains(&random), "{random}");
-        assert_eq!(choose(&[], |_| None, 0.3, &mut rng), None);
+        assert_eq!(choose(&[], |_, _| None, 0.3, &mut rng), None);
     }
 }

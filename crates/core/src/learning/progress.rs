@@ -12,14 +12,19 @@
 //! trial is learnt) are e_1 … e_2w, oldest first:
 //!
 //!   LP = mean(e_1 … e_w) − mean(e_(w+1) … e_2w)            (the decrease, IAC's Eq. for LP)
-//!   reward = max(LP, 0) / ē + c · sqrt(ln(N) / n)
+//!   reward = max(LP, 0) / ē + c · sqrt(ln(N) · N·v / n)
 //!
 //! with ē the mean of the window (so that the progress is relative: regions with large and
-//! small errors compare), N the learner's trials and n the region's. With fewer than 2w errors
-//! the window halves are whatever is there (at least one error each); a region with fewer than
-//! 2 errors has no reward yet and ranks first ([`super::policy`]). The exploration term is
-//! UCB1's; c = 0.1 by default, small beside a progress of tens of percent, but enough that a
-//! region unvisited for long comes back into play.
+//! small errors compare), N the learner's trials, n the region's and v its share of the action
+//! space (the share of the policy's uniform candidates that fall in it). With fewer than 2w
+//! errors the window halves are whatever is there (at least one error each); a region with
+//! fewer than 2 errors has no reward yet and ranks first ([`super::policy`]). The exploration
+//! term is UCB1's with the visits counted against the N·v that random pushes would have put in
+//! the region: UCB1 on n alone (session 8 to 12) let the greedy choice dig into one corner of
+//! the action space, splitting it again and again while the rest stayed coarse, and active
+//! learning lost to random pushes on the deterministic scene at every size (README, issue 11).
+//! c = 1 by default (0.1 and 0.3 were measured); without a share (the reward history) the
+//! term is c · sqrt(ln(N) / n).
 use serde::{Deserialize, Serialize};
 
 use super::evaluate::add;
@@ -52,7 +57,7 @@ impl Default for ProgressParams {
     fn default() -> Self {
         ProgressParams {
             window: 10,
-            exploration: 0.1,
+            exploration: 1.0,
         }
     }
 }
@@ -83,10 +88,29 @@ pub fn reward(
     total_trials: usize,
     params: &ProgressParams,
 ) -> Option<f64> {
+    reward_in_share(errors, region_trials, total_trials, None, params)
+}
+
+/// [`reward`] for a region holding `share` of the action space (the share of the policy's
+/// uniform candidates that fall in it): the exploration term counts the region's trials
+/// against the N·share that random pushes would have put there, c·sqrt(ln N · N·share / n),
+/// so a region visited less densely than random pushes would visit it comes back into play
+/// whatever its size. Without a share it is UCB1's c·sqrt(ln N / n).
+pub fn reward_in_share(
+    errors: &[f64],
+    region_trials: usize,
+    total_trials: usize,
+    share: Option<f64>,
+    params: &ProgressParams,
+) -> Option<f64> {
     let lp = progress(errors, params.window)?;
     let n = region_trials.max(1) as f64;
     let total = (total_trials.max(1) as f64).max(n);
-    Some(lp + params.exploration * (total.ln() / n).sqrt())
+    let visits = match share {
+        Some(v) if v > 0.0 => n / (total * v),
+        _ => n,
+    };
+    Some(lp + params.exploration * (total.ln() / visits).sqrt())
 }
 
 /// The one-step NRMSE (normalised state space, all 6 dimensions) of `trial` under the learner's
@@ -145,7 +169,31 @@ mod tests {
         let rare = reward(&e, 5, 1000, &p).unwrap();
         let common = reward(&e, 500, 1000, &p).unwrap();
         assert!(rare > common, "{rare} {common}");
-        assert!((rare - 0.1 * (1000f64.ln() / 5.0).sqrt()).abs() < 1e-12);
+        assert!((rare - p.exploration * (1000f64.ln() / 5.0).sqrt()).abs() < 1e-12);
         assert_eq!(reward(&[1.0], 5, 10, &p), None);
+    }
+
+    #[test]
+    fn exploration_counts_visits_against_the_region_share() {
+        let p = ProgressParams::default();
+        let e = [1.0, 1.0, 1.0, 1.0];
+        // At the density random pushes give (n = N·share) the term is c·sqrt(ln N).
+        let at_random = reward_in_share(&e, 100, 1000, Some(0.1), &p).unwrap();
+        assert!(
+            (at_random - p.exploration * 1000f64.ln().sqrt()).abs() < 1e-12,
+            "{at_random}"
+        );
+        // The same visits in a region twice as large: visited half as densely, more reward.
+        let larger = reward_in_share(&e, 100, 1000, Some(0.2), &p).unwrap();
+        assert!((larger / at_random - 2f64.sqrt()).abs() < 1e-12);
+        // No share (or an empty one): UCB1 on the visits alone, as `reward`.
+        assert_eq!(
+            reward_in_share(&e, 100, 1000, None, &p),
+            reward(&e, 100, 1000, &p)
+        );
+        assert_eq!(
+            reward_in_share(&e, 100, 1000, Some(0.0), &p),
+            reward(&e, 100, 1000, &p)
+        );
     }
 }
