@@ -18,7 +18,9 @@
 //!   normErrorL series do): the region that cell belonged to at t, as of its last trial.
 //! - `reward` is what the greedy choice maximises (`reward_kind`): learning progress with its
 //!   exploration term, or normErrorL; `error` is the mean of the region's last prequential
-//!   one-step NRMSEs (each trial predicted before it was learnt).
+//!   one-step NRMSEs (each trial predicted before it was learnt). The history records the
+//!   exploration term on the region's trials alone (UCB1's c·sqrt(ln N / n)): the share of the
+//!   action space that the greedy choice also weighs is known only when it chooses.
 //! - Scenes whose object the simulator does not know have no action space: 422
 //!   `no_action_space`, as for `actions/next`. Before the first model: 200 with no cells.
 use axum::extract::State;
