@@ -20,7 +20,7 @@
 //! errors the window halves are whatever is there (at least one error each); a region with
 //! fewer than 2 errors has no reward yet and ranks first ([`super::policy`]). The exploration
 //! term is UCB1's with the visits counted against the N·v that random pushes would have put in
-//! the region: UCB1 on n alone (session 8 to 12) let the greedy choice dig into one corner of
+//! the region: UCB1 on n alone (the previous default) let the greedy choice dig into one corner of
 //! the action space, splitting it again and again while the rest stayed coarse, and active
 //! learning lost to random pushes on the deterministic scene at every size (README, issue 11).
 //! c = 1 by default (0.1 and 0.3 were measured); without a share (the reward history) the
