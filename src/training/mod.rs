@@ -551,8 +551,9 @@ impl Worker {
                 .set(next_version);
         }
         // Freeing the replaced model (the old versions of the regions the batch changed:
-        // thousands of allocations) and trimming the heap take milliseconds on a large model;
-        // on a runtime worker they held up the requests queued behind them.
+        // thousands of allocations) and trimming the heap take milliseconds on a large model:
+        // blocking work, kept off the runtime's workers (moving it off them did not measurably
+        // change the prediction p99; README, "Running for weeks").
         let (free_seconds, trim_seconds) = tokio::task::spawn_blocking(move || {
             let clock = Instant::now();
             drop(replaced);
