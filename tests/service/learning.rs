@@ -391,6 +391,7 @@ async fn a_trial_the_reservoir_rejects_writes_a_history_row_that_a_restart_reads
         Arc::new(LearnerJob::new(LearnerParams {
             phi: 3,
             max_region_trials: 3,
+            refit_share: 0.0,
             max_leaves: 1,
             scaling_trials: 3,
             ..LearnerParams::default()
@@ -440,5 +441,78 @@ async fn a_trial_the_reservoir_rejects_writes_a_history_row_that_a_restart_reads
         !runs.is_empty() && runs.iter().all(|r| r["outcome"] == "ok"),
         "{runs:?}"
     );
+    svc.stop().await;
+}
+
+/// The newest row of `key` (a region, or a history row's key), decoded.
+async fn newest_blob<T: serde::de::DeserializeOwned>(dir: &std::path::Path, key: i64) -> (i64, T) {
+    let opts = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(dir.join("pushlearn.sqlite3"))
+        .read_only(true);
+    let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
+    let (version, blob): (i64, Vec<u8>) = sqlx::query_as(
+        "SELECT version, blob FROM models WHERE region = ? ORDER BY version DESC LIMIT 1",
+    )
+    .bind(key)
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    pool.close().await;
+    (version, rmp_serde::from_slice(&blob).unwrap())
+}
+
+#[tokio::test]
+async fn trials_a_full_reservoir_takes_without_a_refit_are_kept_across_a_restart() {
+    // One region of 3 trials that never refits once full: every trial after the 3rd writes only
+    // its history row, which then carries the reservoir's keys. The keys must be the library
+    // learner's for the same trials, before and after a restart.
+    use pushlearn::learning::learner::Learner;
+    use pushlearn::learning::model::{RegionHistory, RegionModel};
+    let params = LearnerParams {
+        phi: 3,
+        max_region_trials: 3,
+        refit_share: 1000.0,
+        max_leaves: 1,
+        scaling_trials: 3,
+        ..LearnerParams::default()
+    };
+    let job = || Arc::new(LearnerJob::new(params.clone()));
+    let mut library = Learner::new(params.clone());
+    let dir = tempfile::tempdir().unwrap();
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    let train = trials(24, 11);
+    let mut learn = |k: usize| {
+        // The service names a trial by its row id: 1, 2, … in the order they were posted.
+        library.learn_keyed(k as u64 + 1, train[k].clone()).unwrap();
+        library.region(0).unwrap().trials.clone()
+    };
+    let mut expected = Vec::new();
+    for (k, t) in train[..16].iter().enumerate() {
+        post_trial(&svc, t).await;
+        // The first 3 wait for the normalisation, which they fit.
+        if k >= 2 {
+            wait_learnt(&svc, k + 1, Duration::from_secs(60)).await;
+        }
+        expected = learn(k);
+    }
+    let (region_version, region): (i64, RegionModel) = newest_blob(dir.path(), 0).await;
+    let (history_version, history): (i64, RegionHistory) = newest_blob(dir.path(), -2).await;
+    assert!(history_version > region_version);
+    assert_eq!(history.trials.as_ref(), Some(&expected));
+    assert_ne!(
+        region.trials, expected,
+        "no trial entered the reservoir after its last fit"
+    );
+    assert!(history.unfitted > 0);
+    svc.stop().await;
+    let svc = TestService::start_with(config(dir.path()), job()).await;
+    for (k, t) in train.iter().enumerate().skip(16) {
+        post_trial(&svc, t).await;
+        wait_learnt(&svc, k + 1, Duration::from_secs(60)).await;
+        expected = learn(k);
+    }
+    let (_, history): (i64, RegionHistory) = newest_blob(dir.path(), -2).await;
+    assert_eq!(history.trials.as_ref(), Some(&expected));
+    assert_eq!(region_trials(&svc).await, train.len() as u64);
     svc.stop().await;
 }

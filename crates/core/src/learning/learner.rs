@@ -28,6 +28,9 @@
 //!   and experiment use), the service drops them after each batch
 //!   ([`Learner::drop_resident`]) and reloads a region's trials from its store before touching
 //!   the region ([`Learner::missing_trials`], [`Learner::add_resident`]).
+//! - A region that holds more trials than it would split at refits once the trials that
+//!   entered it since its last fit make up `refit_share` of its trials, not for each: until
+//!   then they only change its keys (a history row for a store).
 //! - A region splits only if both children keep at least `min_region_share` of the action
 //!   space, measured on reference motor commands sampled from it
 //!   ([`Learner::set_reference_motors`]); without references, only `max_leaves` bounds the
@@ -506,12 +509,12 @@ impl Learner {
         self.motors.push((self.learnt, motor));
         compact(&mut self.motors, self.params.history_cap);
         self.resident.insert(key, Arc::new(prepared));
-        if self.admit(region, key) {
+        if self.admit(region, key) && !self.put_off_refit(region) {
             let points = self.region_points(region)?;
             self.defer_fit(region, points);
         } else {
-            // The reservoir kept its trials: the quantizers, machines and maps would be refitted
-            // on the very data they were fitted on. Only the reward history takes the new error.
+            // The reservoir kept its trials, or took one without a refit yet: the quantizers,
+            // machines and maps stay as they are. Only the reward history takes the new error.
             self.record_reward(region);
         }
         let mut split = None;
@@ -598,7 +601,7 @@ impl Learner {
     /// reservoir sample (Algorithm R): the n-th trial replaces a random kept one with
     /// probability max/n. Whether the region's trials changed.
     fn admit(&mut self, region: RegionId, key: TrialKey) -> bool {
-        let cap = self.params.max_region_trials.max(self.params.phi).max(1);
+        let cap = self.reservoir_cap();
         let seed = self.seed(region, 3);
         let model = Arc::make_mut(&mut self.regions[region]);
         model.trial_count += 1;
@@ -617,6 +620,25 @@ impl Learner {
             self.resident.remove(&key);
             false
         }
+    }
+
+    fn reservoir_cap(&self) -> usize {
+        self.params.max_region_trials.max(self.params.phi).max(1)
+    }
+
+    /// Counts a trial `region` just took; whether its refit waits for more
+    /// ([`LearnerParams::refit_share`]). The keys changed, so the store writes them, with the
+    /// count, in the history row.
+    fn put_off_refit(&mut self, region: RegionId) -> bool {
+        let share = self.params.refit_share.max(0.0);
+        let model = Arc::make_mut(&mut self.regions[region]);
+        let due = ((share * model.trials.len() as f64).floor() as usize).max(1);
+        model.unfitted += 1;
+        if model.unfitted < due {
+            return true;
+        }
+        model.unfitted = 0;
+        false
     }
 
     /// A reward point for a trial that did not change the region's data: normErrorL as at the
@@ -671,6 +693,7 @@ impl Learner {
         self.changed.insert(region);
         let model = Arc::make_mut(&mut self.regions[region]);
         model.stale = true;
+        model.unfitted = 0;
         self.deferred.push(DeferredFit {
             region,
             job,
@@ -686,8 +709,7 @@ impl Learner {
         // The shorter warm start is for a region that learns from a full reservoir: one trial
         // replaces one of `max_region_trials`, the data barely moves, and the minimum is
         // already there. A region still growing (below the cap) keeps the thesis's T_m.
-        let cap = self.params.max_region_trials.max(self.params.phi).max(1);
-        let full = self.regions[region].trials.len() >= cap;
+        let full = self.regions[region].trials.len() >= self.reservoir_cap();
         let warm = |p: &quantize::Params| quantize::Params {
             warm_t_m: if full { p.warm_t_m } else { None },
             ..p.clone()
@@ -1238,6 +1260,7 @@ mod tests {
         let params = LearnerParams {
             phi: 3,
             max_region_trials: 3,
+            refit_share: 0.0,
             max_leaves: 1,
             scaling_trials: 3,
             ..LearnerParams::default()
@@ -1280,6 +1303,63 @@ mod tests {
         assert!(
             rejected >= 2 && admitted >= 1,
             "{rejected} rejected, {admitted} admitted"
+        );
+    }
+
+    #[test]
+    fn a_full_reservoir_refits_once_refit_share_of_its_trials_entered_it() {
+        // One region of 3 trials that refits every 3rd trial it takes, beside one that refits
+        // on each: the same reservoir, and between refits only the keys and history change.
+        let params = |refit_share| LearnerParams {
+            phi: 3,
+            max_region_trials: 3,
+            refit_share,
+            max_leaves: 1,
+            scaling_trials: 3,
+            ..LearnerParams::default()
+        };
+        let mut every = learnt(params(0.0), 0..3);
+        let mut third = learnt(params(1.0), 0..3);
+        third.take_changed();
+        let (mut put_off, mut refits) = (0, 0);
+        for k in 3..30 {
+            let before = third.region(0).unwrap().clone();
+            every.learn(sliding(k)).unwrap();
+            third.learn(sliding(k)).unwrap();
+            let after = third.region(0).unwrap().clone();
+            assert_eq!(after.trials, every.region(0).unwrap().trials, "trial {k}");
+            let changes = third.take_changed();
+            if after.trials == before.trials {
+                continue;
+            }
+            if before.unfitted + 1 < 3 {
+                put_off += 1;
+                assert_eq!(after.unfitted, before.unfitted + 1, "trial {k}");
+                assert!(
+                    !after.stale,
+                    "trial {k}: the machines stand until the refit"
+                );
+                assert_eq!(changes.regions, BTreeSet::new(), "trial {k}");
+                assert_eq!(changes.histories, BTreeSet::from([0]), "trial {k}");
+                let mut back = before.clone();
+                back.set_history(after.history());
+                assert_eq!(
+                    back, after,
+                    "trial {k}: keys and history are all that changed"
+                );
+            } else {
+                refits += 1;
+                assert_eq!(after.unfitted, 0, "trial {k}");
+                assert!(after.stale, "trial {k}: refitted, machines to rebuild");
+                assert_ne!(after.input_quantizer, before.input_quantizer, "trial {k}");
+                assert_eq!(changes.regions, BTreeSet::from([0]), "trial {k}");
+                third.rebuild_stale().unwrap();
+                third.take_changed();
+            }
+        }
+        assert!(
+            put_off >= 2 && refits >= 1,
+            "{put_off} put off, {refits} refits"
         );
     }
 

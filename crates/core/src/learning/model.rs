@@ -90,16 +90,28 @@ pub struct RegionModel {
     /// their parent's.
     #[serde(default)]
     pub errors: Vec<f64>,
+    /// Trials the region took since its quantizers were last fitted (see
+    /// [`super::params::LearnerParams::refit_share`]).
+    #[serde(default)]
+    pub unfitted: usize,
 }
 
 /// The part of a region that a trial its full reservoir rejects changes: how many trials were
-/// routed to it, its reward history and its prequential errors. A store can keep it in a row of
-/// its own, so that such a trial writes a few kilobytes instead of the region's whole model.
+/// routed to it, its reward history and its prequential errors; and the part a trial it
+/// admits without a refit changes (its trials' keys and the count of such trials, see
+/// [`super::params::LearnerParams::refit_share`]). A store can keep it in a row of its own,
+/// so that such a trial writes a few kilobytes instead of the region's whole model.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RegionHistory {
     pub trial_count: usize,
     pub rewards: Vec<RewardPoint>,
     pub errors: Vec<f64>,
+    /// `None` in rows written before admissions could go without a refit: the region row's
+    /// trials stand.
+    #[serde(default)]
+    pub trials: Option<Vec<TrialKey>>,
+    #[serde(default)]
+    pub unfitted: usize,
 }
 
 impl RegionModel {
@@ -108,6 +120,8 @@ impl RegionModel {
             trial_count: self.trial_count,
             rewards: self.rewards.clone(),
             errors: self.errors.clone(),
+            trials: Some(self.trials.clone()),
+            unfitted: self.unfitted,
         }
     }
 
@@ -116,6 +130,10 @@ impl RegionModel {
         self.trial_count = h.trial_count;
         self.rewards = h.rewards;
         self.errors = h.errors;
+        if let Some(trials) = h.trials {
+            self.trials = trials;
+            self.unfitted = h.unfitted;
+        }
     }
 
     /// Whether the region has current machines to predict with.

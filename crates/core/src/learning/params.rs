@@ -37,6 +37,14 @@ pub struct LearnerParams {
     pub seed: u64,
     /// Trials a region learns from at most (a reservoir sample beyond that).
     pub max_region_trials: usize,
+    /// A region refits its quantizers (and then its machines and maps) once the trials that
+    /// entered it since its last fit make up this share of its trials, not for each one
+    /// (at least one: 1/6 refits a reservoir of 30 every 5th trial it takes, a region of
+    /// 12–17 every 2nd, below 12 on every trial, as the thesis does). A region that holds
+    /// more than φ trials is one that may not split; there one trial barely moves the data,
+    /// while the refit and the row a store rewrites for it cost as much as on the first.
+    /// 0: refit on every trial.
+    pub refit_share: f64,
     /// Smallest share of the action space (of the reference motor commands) a split may leave
     /// to either child.
     pub min_region_share: f64,
@@ -85,6 +93,7 @@ impl Default for LearnerParams {
             concept_decoding: ConceptDecoding::default(),
             seed: 0,
             max_region_trials: 30,
+            refit_share: 1.0 / 6.0,
             min_region_share: 1.0 / 512.0,
             max_leaves: 1024,
             history_cap: 1000,
@@ -147,6 +156,8 @@ pub enum LearnerParamError {
     MinRegionShare(f64),
     #[error("max_leaves must be at least 1")]
     MaxLeaves,
+    #[error("refit_share must be a finite number ≥ 0, got {0}")]
+    RefitShare(f64),
     #[error("history_cap must be at least 2, got {0}")]
     HistoryCap(usize),
     #[error("policy.epsilon must be in [0, 1], got {0}")]
@@ -188,6 +199,9 @@ impl LearnerParams {
         }
         if self.max_leaves == 0 {
             return Err(E::MaxLeaves);
+        }
+        if !non_negative(self.refit_share) {
+            return Err(E::RefitShare(self.refit_share));
         }
         if self.history_cap < 2 {
             return Err(E::HistoryCap(self.history_cap));
