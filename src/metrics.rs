@@ -66,6 +66,7 @@ pub struct Metrics {
     pub training_runs: Family<OutcomeLabels, Counter>,
     pub training_duration_seconds: Histogram,
     pub training_batch_items: Histogram,
+    pub model_bytes_written: Counter,
     pub queue_depth: Gauge,
     pub model_version: Family<RegionLabels, Gauge>,
     pub norm_error_l: Family<RegionLabels, FloatGauge>,
@@ -120,6 +121,12 @@ impl Metrics {
             "training_batch_items",
             "Queue rows handled by one training job (debouncing merges them)",
             training_batch_items.clone(),
+        );
+        let model_bytes_written = Counter::default();
+        registry.register(
+            "model_bytes_written",
+            "Bytes of model rows (encoded) that training runs committed to the store",
+            model_bytes_written.clone(),
         );
         let queue_depth = Gauge::default();
         registry.register(
@@ -180,6 +187,7 @@ impl Metrics {
             training_runs,
             training_duration_seconds,
             training_batch_items,
+            model_bytes_written,
             queue_depth,
             model_version,
             norm_error_l,

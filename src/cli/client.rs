@@ -145,6 +145,13 @@ impl ApiClient {
         self.send(self.http.get(self.url(path))).await
     }
 
+    /// GETs a text resource (`/metrics`): its status and body.
+    pub async fn get_text(&self, path: &str) -> reqwest::Result<(reqwest::StatusCode, String)> {
+        let response = self.authorise(self.http.get(self.url(path))).send().await?;
+        let status = response.status();
+        Ok((status, response.text().await?))
+    }
+
     /// POSTs a raw JSON body.
     pub async fn post_body(&self, path: &str, body: Vec<u8>) -> reqwest::Result<Reply> {
         self.send(

@@ -9,7 +9,10 @@
 //!
 //! - trials learnt (the scene's `trials_learnt`) and the learning rate over the interval;
 //! - bytes the server process wrote to storage per trial learnt over the interval
-//!   (`write_bytes` of `/proc/PID/io`: database, WAL and checkpoints together), with `--pid`;
+//!   (`write_bytes` of `/proc/PID/io`: database, WAL and checkpoints together), with `--pid`
+//!   (the kernel counts a page once when it is first dirtied, so a page rewritten before it
+//!   reached the disk counts once: a lower bound that depends on the pace), and the bytes of
+//!   model rows the service encoded and committed per trial (`GET /metrics`), which is exact;
 //! - the store's size (database + WAL files, with `--data-dir`) and its ratio to the trials'
 //!   own JSON (the bytes of the trial bodies posted by this run plus, at the start, the trials
 //!   already stored, counted at this run's mean trial size);
@@ -82,6 +85,10 @@ pub struct SoakRow {
     pub trials_learnt: i64,
     pub learnt_per_s: f64,
     pub bytes_written_per_trial: Option<f64>,
+    /// Bytes of model rows the service encoded and committed per trial learnt over the interval
+    /// (`pushlearn_model_bytes_written_total`): what it asked the store to write, exact, where
+    /// `bytes_written_per_trial` counts each page once when it is first dirtied.
+    pub row_bytes_per_trial: Option<f64>,
     pub store_mib: Option<f64>,
     pub store_over_json: Option<f64>,
     pub rss_mib: Option<f64>,
@@ -128,6 +135,18 @@ fn load_avg() -> Option<f64> {
         .next()?
         .parse()
         .ok()
+}
+
+/// The service's count of model-row bytes written, from `GET /metrics`; `None` if the
+/// metrics are not reachable.
+async fn row_bytes_written(client: &ApiClient) -> Option<u64> {
+    let (status, text) = client.get_text("/metrics").await.ok()?;
+    if !status.is_success() {
+        return None;
+    }
+    text.lines()
+        .find_map(|l| l.strip_prefix("pushlearn_model_bytes_written_total "))
+        .and_then(|v| v.trim().parse().ok())
 }
 
 async fn scene_json(client: &ApiClient, path: &str) -> anyhow::Result<Value> {
@@ -281,15 +300,17 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
     let mut last_learnt = start_learnt;
     let mut last_t = 0.0;
     let mut last_written = args.pid.and_then(|p| proc_field(p, "io", "write_bytes:"));
+    let mut last_rows = row_bytes_written(&client).await;
     let mut tick = tokio::time::interval(Duration::from_secs(args.every));
     tick.tick().await;
     if !args.json {
         println!(
-            "{:>7} {:>8} {:>9} {:>12} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
+            "{:>7} {:>8} {:>9} {:>12} {:>11} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
             "seconds",
             "learnt",
             "learnt/s",
             "bytes/trial",
+            "rows/trial",
             "store MiB",
             "store/J",
             "RSS MiB",
@@ -317,11 +338,16 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
         let scene = scene_json(&client, &scene_path).await?;
         let learnt = scene["trials_learnt"].as_i64().unwrap_or(0);
         let written = args.pid.and_then(|p| proc_field(p, "io", "write_bytes:"));
+        let row_bytes = row_bytes_written(&client).await;
         let d_learnt = learnt - last_learnt;
-        let bytes_written_per_trial = match (written, last_written) {
-            (Some(w), Some(l)) if d_learnt > 0 => Some((w - l) as f64 / d_learnt as f64),
+        let per_trial = |now: Option<u64>, before: Option<u64>| match (now, before) {
+            (Some(w), Some(l)) if d_learnt > 0 => {
+                Some(w.saturating_sub(l) as f64 / d_learnt as f64)
+            }
             _ => None,
         };
+        let bytes_written_per_trial = per_trial(written, last_written);
+        let row_bytes_per_trial = per_trial(row_bytes, last_rows);
         let (p50, p99, n, no_model, json_bytes, posted) = {
             let mut sh = shared.lock().await;
             let h = sh.latencies.as_mut().expect("histogram");
@@ -350,6 +376,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
             trials_learnt: learnt,
             learnt_per_s: d_learnt as f64 / (t - last_t).max(1e-9),
             bytes_written_per_trial,
+            row_bytes_per_trial,
             store_mib: store.map(|b| b as f64 / (1 << 20) as f64),
             store_over_json: store
                 .filter(|_| json_total > 0.0)
@@ -371,11 +398,12 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
             println!("{}", serde_json::to_string(&row)?);
         } else {
             println!(
-                "{:>7.0} {:>8} {:>9.2} {:>12} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
+                "{:>7.0} {:>8} {:>9.2} {:>12} {:>11} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
                 row.seconds,
                 row.trials_learnt,
                 row.learnt_per_s,
                 f(row.bytes_written_per_trial, 0),
+                f(row.row_bytes_per_trial, 0),
                 f(row.store_mib, 1),
                 f(row.store_over_json, 2),
                 f(row.rss_mib, 1),
@@ -391,6 +419,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
         last_learnt = learnt;
         last_t = t;
         last_written = written;
+        last_rows = row_bytes;
         if learnt >= target
             || failed.is_some()
             || (args.max_seconds > 0 && t >= args.max_seconds as f64)

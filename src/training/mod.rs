@@ -482,6 +482,7 @@ impl Worker {
             max_attempts: self.config.max_attempts as i64,
             retry_at_ms: now_ms() + backoff_ms(attempts, &self.config),
         };
+        let mut row_bytes = 0;
         let (outcome, live) = match result {
             Ok(Ok(out)) => {
                 let (rows, replace_all, live) = match out.model {
@@ -498,6 +499,10 @@ impl Worker {
                     ),
                     None => (Vec::new(), false, None),
                 };
+                row_bytes = rows
+                    .iter()
+                    .map(|r: &ModelArtifact| r.blob.len() as u64)
+                    .sum();
                 (
                     BatchOutcome::Done {
                         models: rows,
@@ -526,6 +531,9 @@ impl Worker {
                 outcome: label.to_owned(),
             })
             .inc();
+        if label == "ok" {
+            self.metrics.model_bytes_written.inc_by(row_bytes);
+        }
         self.metrics.training_duration_seconds.observe(seconds);
         self.metrics
             .training_batch_items

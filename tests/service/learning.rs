@@ -504,6 +504,29 @@ async fn trials_a_full_reservoir_takes_without_a_refit_are_kept_across_a_restart
         "no trial entered the reservoir after its last fit"
     );
     assert!(history.unfitted > 0);
+    // The service's count of the row bytes it wrote covers at least the rows still stored.
+    let metrics = svc.get("/metrics").await.text().await.unwrap();
+    let counted: i64 = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("pushlearn_model_bytes_written_total "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no model_bytes_written in {metrics}"));
+    let stored: i64 = {
+        let opts = sqlx::sqlite::SqliteConnectOptions::new()
+            .filename(dir.path().join("pushlearn.sqlite3"))
+            .read_only(true);
+        let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
+        let (n,): (i64,) = sqlx::query_as("SELECT SUM(LENGTH(blob)) FROM models")
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+        pool.close().await;
+        n
+    };
+    assert!(
+        stored > 0 && counted >= stored,
+        "{counted} bytes counted, {stored} stored"
+    );
     svc.stop().await;
     let svc = TestService::start_with(config(dir.path()), job()).await;
     for (k, t) in train.iter().enumerate().skip(16) {
