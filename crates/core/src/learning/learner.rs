@@ -641,8 +641,9 @@ impl Learner {
         false
     }
 
-    /// A reward point for a trial that did not change the region's data: normErrorL as at the
-    /// last fit (the same quantizer on the same points), error and progress from the new errors.
+    /// A reward point for a trial that did not change the region's data, or whose refit is put
+    /// off: normErrorL as at the last fit (the same quantizer, on the points it was fitted on),
+    /// error and progress from the new errors.
     fn record_reward(&mut self, region: RegionId) {
         let job = self.fit_job(region);
         let model = Arc::make_mut(&mut self.regions[region]);
