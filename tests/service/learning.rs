@@ -360,11 +360,16 @@ async fn a_restart_loads_the_model_and_a_corrupt_row_is_relearnt() {
 
 /// The newest stored model row of a region key: (version, format, bytes), read beside the
 /// running service.
-async fn newest_row(dir: &std::path::Path, key: i64) -> Option<(i64, String, i64)> {
+/// The service's database, opened read-only beside it.
+async fn read_only(dir: &std::path::Path) -> sqlx::SqlitePool {
     let opts = sqlx::sqlite::SqliteConnectOptions::new()
         .filename(dir.join("pushlearn.sqlite3"))
         .read_only(true);
-    let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
+    sqlx::SqlitePool::connect_with(opts).await.unwrap()
+}
+
+async fn newest_row(dir: &std::path::Path, key: i64) -> Option<(i64, String, i64)> {
+    let pool = read_only(dir).await;
     let row = sqlx::query_as(
         "SELECT version, format, LENGTH(blob) FROM models WHERE region = ?
          ORDER BY version DESC LIMIT 1",
@@ -446,10 +451,7 @@ async fn a_trial_the_reservoir_rejects_writes_a_history_row_that_a_restart_reads
 
 /// The newest row of `key` (a region, or a history row's key), decoded.
 async fn newest_blob<T: serde::de::DeserializeOwned>(dir: &std::path::Path, key: i64) -> (i64, T) {
-    let opts = sqlx::sqlite::SqliteConnectOptions::new()
-        .filename(dir.join("pushlearn.sqlite3"))
-        .read_only(true);
-    let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
+    let pool = read_only(dir).await;
     let (version, blob): (i64, Vec<u8>) = sqlx::query_as(
         "SELECT version, blob FROM models WHERE region = ? ORDER BY version DESC LIMIT 1",
     )
@@ -512,10 +514,7 @@ async fn trials_a_full_reservoir_takes_without_a_refit_are_kept_across_a_restart
         .and_then(|v| v.trim().parse().ok())
         .unwrap_or_else(|| panic!("no model_bytes_written in {metrics}"));
     let stored: i64 = {
-        let opts = sqlx::sqlite::SqliteConnectOptions::new()
-            .filename(dir.path().join("pushlearn.sqlite3"))
-            .read_only(true);
-        let pool = sqlx::SqlitePool::connect_with(opts).await.unwrap();
+        let pool = read_only(dir.path()).await;
         let (n,): (i64,) = sqlx::query_as("SELECT SUM(LENGTH(blob)) FROM models")
             .fetch_one(&pool)
             .await
