@@ -482,7 +482,6 @@ impl Worker {
             max_attempts: self.config.max_attempts as i64,
             retry_at_ms: now_ms() + backoff_ms(attempts, &self.config),
         };
-        let mut row_bytes = 0;
         let (outcome, live) = match result {
             Ok(Ok(out)) => {
                 let (rows, replace_all, live) = match out.model {
@@ -499,10 +498,6 @@ impl Worker {
                     ),
                     None => (Vec::new(), false, None),
                 };
-                row_bytes = rows
-                    .iter()
-                    .map(|r: &ModelArtifact| r.blob.len() as u64)
-                    .sum();
                 (
                     BatchOutcome::Done {
                         models: rows,
@@ -518,7 +513,11 @@ impl Worker {
         };
         self.store.finish_batch(&run, &outcome).await?;
         let label = match &outcome {
-            BatchOutcome::Done { .. } => "ok",
+            BatchOutcome::Done { models, .. } => {
+                let bytes = models.iter().map(|r| r.blob.len() as u64).sum();
+                self.metrics.model_bytes_written.inc_by(bytes);
+                "ok"
+            }
             BatchOutcome::Failed { message, .. } => {
                 tracing::warn!(scene = %scene_name, region = g.region.0, attempts = attempts + 1,
                     %message, "training job failed");
@@ -531,9 +530,6 @@ impl Worker {
                 outcome: label.to_owned(),
             })
             .inc();
-        if label == "ok" {
-            self.metrics.model_bytes_written.inc_by(row_bytes);
-        }
         self.metrics.training_duration_seconds.observe(seconds);
         self.metrics
             .training_batch_items

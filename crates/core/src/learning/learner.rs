@@ -28,9 +28,10 @@
 //!   and experiment use), the service drops them after each batch
 //!   ([`Learner::drop_resident`]) and reloads a region's trials from its store before touching
 //!   the region ([`Learner::missing_trials`], [`Learner::add_resident`]).
-//! - A region that holds more trials than it would split at refits once the trials that
-//!   entered it since its last fit make up `refit_share` of its trials, not for each: until
-//!   then they only change its keys (a history row for a store).
+//! - A region refits once the trials that entered it since its last fit make up
+//!   `refit_share` of its trials, not for each (with the default, only regions well past φ,
+//!   which may not split, put a refit off): until then they only change its keys (a history
+//!   row for a store).
 //! - A region splits only if both children keep at least `min_region_share` of the action
 //!   space, measured on reference motor commands sampled from it
 //!   ([`Learner::set_reference_motors`]); without references, only `max_leaves` bounds the

@@ -42,7 +42,8 @@ pub struct LearnerParams {
     /// (at least one: 1/6 refits a reservoir of 30 every 5th trial it takes, a region of
     /// 12–17 every 2nd, below 12 on every trial, as the thesis does). A region that holds
     /// more than φ trials is one that may not split; there one trial barely moves the data,
-    /// while the refit and the row a store rewrites for it cost as much as on the first.
+    /// while the refit and the row a store rewrites for it cost as much as on the first. A
+    /// share above 1/φ would put refits off in regions that still split.
     /// 0: refit on every trial.
     pub refit_share: f64,
     /// Smallest share of the action space (of the reference motor commands) a split may leave
