@@ -107,12 +107,14 @@ impl Default for LocalMapParams {
 /// One node's affine map.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LocalMap {
-    /// z̄_x (REGRESSOR_DIM).
-    #[serde(with = "crate::io::packed32")]
-    pub centre: Vec<f32>,
-    /// c_x (OUTPUT_DIM).
-    #[serde(with = "crate::io::packed")]
-    pub offset: Vec<f64>,
+    /// z̄_x. The fixed-size parts of a map are held inline: a region's maps are most of a
+    /// model's memory, and four small allocations per node (95,000 nodes at 20,000 trials) cost
+    /// their headers and scatter long-lived chunks among a training run's temporaries.
+    #[serde(with = "crate::io::fixed::f32s")]
+    pub centre: [f32; REGRESSOR_DIM],
+    /// c_x.
+    #[serde(with = "crate::io::fixed::f64s")]
+    pub offset: [f64; OUTPUT_DIM],
     /// A_x, row-major REGRESSOR_DIM × OUTPUT_DIM; empty when the cell keeps [`LocalMap::gain`]
     /// instead.
     #[serde(with = "crate::io::packed")]
@@ -126,13 +128,14 @@ pub struct LocalMap {
     #[serde(default)]
     #[serde(with = "crate::io::packed32")]
     pub gain: Vec<f32>,
-    /// Per output dimension, the clamp range (see [`LocalMapParams::clamp_margin`]); empty: none.
+    /// Per output dimension, the clamp range (see [`LocalMapParams::clamp_margin`]); `None`:
+    /// none.
     #[serde(default)]
-    #[serde(with = "crate::io::packed")]
-    pub lo: Vec<f64>,
+    #[serde(with = "crate::io::fixed::optional_f64s")]
+    pub lo: Option<[f64; OUTPUT_DIM]>,
     #[serde(default)]
-    #[serde(with = "crate::io::packed")]
-    pub hi: Vec<f64>,
+    #[serde(with = "crate::io::fixed::optional_f64s")]
+    pub hi: Option<[f64; OUTPUT_DIM]>,
     /// The cell's events z_e (row-major, REGRESSOR_DIM each) and their residuals
     /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction (and the
     /// events for a low-rank slope, [`LocalMap::gain`]).
@@ -277,8 +280,7 @@ impl LocalMap {
     /// c + A(z − z̄), A the cell's slope (with a low-rank one, `region_slope` plus its
     /// correction).
     fn affine(&self, z: &[f64], region_slope: &[f64]) -> [f64; OUTPUT_DIM] {
-        let mut o = [0.0; OUTPUT_DIM];
-        o.copy_from_slice(&self.offset);
+        let mut o = self.offset;
         let slope = if self.gain.is_empty() {
             &self.slope
         } else {
@@ -324,8 +326,8 @@ impl LocalMap {
                 *ok = *ck;
             }
         }
-        if self.lo.len() == OUTPUT_DIM && self.hi.len() == OUTPUT_DIM {
-            for ((ok, lo), hi) in o.iter_mut().zip(&self.lo).zip(&self.hi) {
+        if let (Some(lo), Some(hi)) = (&self.lo, &self.hi) {
+            for ((ok, lo), hi) in o.iter_mut().zip(lo).zip(hi) {
                 *ok = ok.clamp(*lo, *hi);
             }
         }
@@ -414,12 +416,12 @@ impl Moments {
     fn centred(&self, margin: &[f64]) -> LocalMap {
         let n = self.n as f64;
         LocalMap {
-            centre: (&self.sz / n).iter().map(|&v| v as f32).collect(),
-            offset: (&self.so / n).iter().copied().collect(),
+            centre: std::array::from_fn(|i| (self.sz[i] / n) as f32),
+            offset: std::array::from_fn(|j| self.so[j] / n),
             slope: Vec::new(),
             gain: Vec::new(),
-            lo: self.lo.iter().zip(margin).map(|(l, m)| l - m).collect(),
-            hi: self.hi.iter().zip(margin).map(|(h, m)| h + m).collect(),
+            lo: Some(std::array::from_fn(|j| self.lo[j] - margin[j])),
+            hi: Some(std::array::from_fn(|j| self.hi[j] + margin[j])),
             events: Vec::new(),
             residuals: Vec::new(),
             at_rest: Vec::new(),
@@ -560,8 +562,12 @@ impl LocalMaps {
                 };
                 if m.n < params.clamp_min_events {
                     let p = OUTPUT_POSITION_DIM;
-                    map.lo[..p].copy_from_slice(&region.lo[..p]);
-                    map.hi[..p].copy_from_slice(&region.hi[..p]);
+                    if let (Some(lo), Some(hi), Some(rlo), Some(rhi)) =
+                        (&mut map.lo, &mut map.hi, &region.lo, &region.hi)
+                    {
+                        lo[..p].copy_from_slice(&rlo[..p]);
+                        hi[..p].copy_from_slice(&rhi[..p]);
+                    }
                 }
                 Some(map)
             })
@@ -677,10 +683,10 @@ impl LocalMaps {
                     o[j] += w * (affine[c][j] + f64::from(r[j]));
                 }
             }
-            if cells[c].lo.len() == OUTPUT_DIM && cells[c].hi.len() == OUTPUT_DIM {
+            if let (Some(clo), Some(chi)) = (&cells[c].lo, &cells[c].hi) {
                 for j in 0..OUTPUT_DIM {
-                    lo[j] = lo[j].min(cells[c].lo[j]);
-                    hi[j] = hi[j].max(cells[c].hi[j]);
+                    lo[j] = lo[j].min(clo[j]);
+                    hi[j] = hi[j].max(chi[j]);
                 }
             }
         }
@@ -826,12 +832,12 @@ mod tests {
     #[test]
     fn an_overflowing_query_falls_back_to_the_cell_mean() {
         let map = LocalMap {
-            centre: vec![0.0; REGRESSOR_DIM],
-            offset: vec![0.5; OUTPUT_DIM],
+            centre: [0.0; REGRESSOR_DIM],
+            offset: [0.5; OUTPUT_DIM],
             slope: vec![1.0; REGRESSOR_DIM * OUTPUT_DIM],
             gain: Vec::new(),
-            lo: Vec::new(),
-            hi: Vec::new(),
+            lo: None,
+            hi: None,
             events: Vec::new(),
             residuals: Vec::new(),
             at_rest: Vec::new(),
