@@ -30,7 +30,8 @@ pub fn routes() -> Router<AppState> {
 #[derive(Clone, Debug, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NextActionRequest {
-    /// Probability of a random action (default: the learner's, 0.3); 1 is online learning.
+    /// Probability of a random action (default: the learner's, 0.3, and 1 until it has learnt
+    /// `policy.warmup` trials, 100); 1 is online learning.
     pub epsilon: Option<f64>,
 }
 
@@ -85,7 +86,9 @@ pub async fn next_action(
     let model = published(&models, scene.id).ok();
     let learner = model.map(|(m, _)| &m.learner);
     let defaults = learner.map(|l| l.params().policy).unwrap_or_default();
-    let epsilon = body.epsilon.unwrap_or(defaults.epsilon);
+    let epsilon = body
+        .epsilon
+        .unwrap_or_else(|| defaults.epsilon_after(learner.map_or(0, |l| l.trials_learnt())));
     if !(0.0..=1.0).contains(&epsilon) {
         return Err(ApiError::invalid_field(
             "epsilon",

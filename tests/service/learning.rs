@@ -229,6 +229,17 @@ async fn learns_from_posted_trials_and_serves_predictions() {
             assert!(x > 0.0 && x < 10.0, "{field}: {v}");
         }
     }
+    // 40 trials are inside the default warm-up of 100: without an ε of its own a client gets
+    // random pushes only (at ε = 0.3, 20 in a row would happen once in 10¹⁰).
+    for _ in 0..20 {
+        let next: Value = svc
+            .post(&format!("{SCENE}/actions/next"), &json!({}))
+            .await
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(next["mode"], "random", "{next}");
+    }
     // Greedy choice goes to a region that exists in the tree.
     let next: Value = svc
         .post(&format!("{SCENE}/actions/next"), &json!({"epsilon": 0.0}))

@@ -251,7 +251,10 @@ impl PushExperiment {
                         &regions,
                         |r, share| learner.reward_in_share(r, Some(share)),
                         (within == Within::Uncertain).then_some(&score as &dyn Fn(usize) -> f64),
-                        learner.params().policy.epsilon,
+                        learner
+                            .params()
+                            .policy
+                            .epsilon_after(learner.trials_learnt()),
                         &mut rng,
                     )
                     .expect("candidates are never empty");

@@ -7,6 +7,9 @@
 //!   share of each start pose among the pushes of every 25 iterations, as a heat map, beside
 //!   the entropy of the behaviour (slide / flip / tilt) of the random validation pushes from
 //!   each start pose: how uncertain its outcome is (issue 11);
+//! - `pushes_<mode>.csv`: the heat map's numbers, one row per 25 iterations, with the mean
+//!   behaviour entropy of the start poses pushed in them: above the mean over all poses, the
+//!   pushes favour poses whose outcome is uncertain;
 //! - `rmse.svg`: one-step and long-term NRMSE against the training-set size with confidence
 //!   intervals, beside persistence (Fig. 38);
 //! - `trajectories.svg`: predicted against true object paths of a few validation pushes, top
@@ -195,14 +198,16 @@ fn behaviour_entropy(report: &PushReport, poses: usize) -> Vec<f64> {
                 .filter(|&&k| k > 0)
                 .map(|&k| {
                     let p = k as f64 / n as f64;
-                    -p * p.log2()
+                    p * (1.0 / p).log2()
                 })
                 .sum()
         })
         .collect()
 }
 
-fn push_map(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult {
+/// Per [`MAP_BIN`] iterations, how many pushes of `mode`'s learners (pooled over the repeats)
+/// started from each pose; `None` with fewer than `MAP_BIN` iterations.
+fn push_counts(report: &PushReport, mode: LearningMode) -> Option<(Vec<Vec<usize>>, usize)> {
     let traces: Vec<_> = report
         .traces
         .iter()
@@ -215,7 +220,7 @@ fn push_map(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult 
         .map_or(0, |m| m + 1);
     let n = traces.iter().map(|t| t.actions.len()).max().unwrap_or(0);
     if poses == 0 || n < MAP_BIN {
-        return Ok(());
+        return None;
     }
     let bins = n.div_ceil(MAP_BIN);
     let mut counts = vec![vec![0usize; poses]; bins];
@@ -224,6 +229,49 @@ fn push_map(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult 
             counts[(i / MAP_BIN).min(bins - 1)][pose] += 1;
         }
     }
+    Some((counts, traces.len()))
+}
+
+fn push_table(report: &PushReport, mode: LearningMode, path: &Path) -> anyhow::Result<()> {
+    let Some((counts, _)) = push_counts(report, mode) else {
+        return Ok(());
+    };
+    let poses = counts[0].len();
+    let entropy = behaviour_entropy(report, poses);
+    let uniform = entropy.iter().sum::<f64>() / poses as f64;
+    let mut csv = format!("# mean behaviour entropy over all start poses: {uniform:.4} bits\n");
+    csv.push_str("# per start pose:");
+    for h in &entropy {
+        csv.push_str(&format!(" {h:.4}"));
+    }
+    csv.push('\n');
+    csv.push_str("from,to,pushes,mean_entropy_bits");
+    for pose in 0..poses {
+        csv.push_str(&format!(",pose{pose}"));
+    }
+    csv.push('\n');
+    for (b, c) in counts.iter().enumerate() {
+        let total: usize = c.iter().sum();
+        let weighted: f64 = c.iter().zip(&entropy).map(|(&k, h)| k as f64 * h).sum();
+        csv.push_str(&format!(
+            "{},{},{total},{:.4}",
+            b * MAP_BIN,
+            (b + 1) * MAP_BIN,
+            weighted / total.max(1) as f64
+        ));
+        for &k in c {
+            csv.push_str(&format!(",{:.4}", k as f64 / total.max(1) as f64));
+        }
+        csv.push('\n');
+    }
+    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
+}
+
+fn push_map(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult {
+    let Some((counts, repeats)) = push_counts(report, mode) else {
+        return Ok(());
+    };
+    let (bins, poses) = (counts.len(), counts[0].len());
     let top = counts
         .iter()
         .flat_map(|c| {
@@ -240,7 +288,7 @@ fn push_map(report: &PushReport, mode: LearningMode, path: &Path) -> DrawResult 
             format!(
                 "{} learning: share of each start pose per {MAP_BIN} pushes ({} repeats; darkest {:.0}%)",
                 mode.as_str(),
-                traces.len(),
+                repeats,
                 100.0 * top
             ),
             ("sans-serif", 16),
@@ -452,6 +500,11 @@ pub fn write_all(report: &PushReport, dir: &Path) -> anyhow::Result<()> {
         wrap(action_frequencies(report, mode, &dir.join(&name)), &name)?;
         let name = format!("pushes_{}.svg", mode.as_str());
         wrap(push_map(report, mode, &dir.join(&name)), &name)?;
+        push_table(
+            report,
+            mode,
+            &dir.join(format!("pushes_{}.csv", mode.as_str())),
+        )?;
     }
     wrap(rmse(report, &dir.join("rmse.svg")), "rmse.svg")?;
     wrap(
@@ -459,4 +512,66 @@ pub fn write_all(report: &PushReport, dir: &Path) -> anyhow::Result<()> {
         "trajectories.svg",
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiments::push::PushTrace;
+    use crate::trial::{Action, Behavior, Trial};
+
+    fn validation(pose: usize, behavior: Behavior) -> Trial {
+        Trial {
+            motor_command: [0.0; 6],
+            action: Some(Action {
+                start_pose: pose,
+                angle_deg: 90.0,
+            }),
+            steps: Vec::new(),
+            behavior: Some(behavior),
+            symbols: None,
+        }
+    }
+
+    #[test]
+    fn the_push_table_weighs_each_window_by_the_entropy_of_the_poses_pushed() {
+        // Pose 0 always slides (0 bits); pose 1 slides or flips evenly (1 bit).
+        let report = PushReport {
+            validation_example: vec![
+                validation(0, Behavior::Sliding),
+                validation(0, Behavior::Sliding),
+                validation(1, Behavior::Sliding),
+                validation(1, Behavior::Flipping),
+            ],
+            traces: vec![PushTrace {
+                mode: Some(LearningMode::Active),
+                repeat: 0,
+                rewards: Vec::new(),
+                // The first window pushes pose 1 only, the second alternates (13 of its 25 on pose 1).
+                actions: (0..2 * MAP_BIN)
+                    .map(|i| (i, if i < MAP_BIN { 1 } else { i % 2 }))
+                    .collect(),
+            }],
+            ..PushReport::default()
+        };
+        let dir = std::env::temp_dir().join(format!("pushlearn-push-table-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("pushes_active.csv");
+        push_table(&report, LearningMode::Active, &path).unwrap();
+        let csv = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines[0],
+            "# mean behaviour entropy over all start poses: 0.5000 bits"
+        );
+        assert_eq!(lines[1], "# per start pose: 0.0000 1.0000");
+        assert_eq!(lines[2], "from,to,pushes,mean_entropy_bits,pose0,pose1");
+        assert_eq!(lines[3], "0,25,25,1.0000,0.0000,1.0000");
+        assert_eq!(lines[4], "25,50,25,0.5200,0.4800,0.5200");
+        // Online has no trace: no table.
+        let online = dir.join("pushes_online.csv");
+        push_table(&report, LearningMode::Online, &online).unwrap();
+        assert!(!online.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -70,6 +70,23 @@ pub struct PolicyParams {
     pub within: Within,
     /// Learnt pushes a candidate's score looks at (`within = uncertain`).
     pub neighbours: usize,
+    /// Trials learnt before the greedy choice starts: until then every push is random (ε = 1).
+    /// A region's learning progress is a difference of means over its last prequential errors,
+    /// and with a few trials per region it is noise: on the deterministic scene the greedy
+    /// choice lost to random pushes at 100 trials with any ε (README, issue 11). 0: greedy from
+    /// the first trial.
+    pub warmup: usize,
+}
+
+impl PolicyParams {
+    /// The probability of a random push for a learner that has learnt `trials` trials.
+    pub fn epsilon_after(&self, trials: usize) -> f64 {
+        if trials < self.warmup {
+            1.0
+        } else {
+            self.epsilon
+        }
+    }
 }
 
 impl Default for PolicyParams {
@@ -81,6 +98,7 @@ impl Default for PolicyParams {
             progress: ProgressParams::default(),
             within: Within::default(),
             neighbours: 5,
+            warmup: 100,
         }
     }
 }
@@ -265,5 +283,28 @@ mod tests {
             .count();
         assert!((2800..=3200).contains(&random), "{random}");
         assert_eq!(choose(&[], |_, _| None, 0.3, &mut rng), None);
+    }
+
+    #[test]
+    fn the_warmup_pushes_at_random_then_hands_over_to_epsilon() {
+        let p = PolicyParams::default();
+        assert_eq!(p.warmup, 100);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let regions = [0, 1];
+        let random_share = |trials: usize, rng: &mut ChaCha8Rng| {
+            (0..1000)
+                .filter(|_| {
+                    choose(&regions, |_, _| Some(1.0), p.epsilon_after(trials), rng)
+                        .unwrap()
+                        .mode
+                        == Mode::Random
+                })
+                .count()
+        };
+        assert_eq!(random_share(0, &mut rng), 1000);
+        assert_eq!(random_share(99, &mut rng), 1000);
+        assert!((240..=360).contains(&random_share(100, &mut rng)));
+        let greedy_at_once = PolicyParams { warmup: 0, ..p };
+        assert_eq!(greedy_at_once.epsilon_after(0), p.epsilon);
     }
 }
