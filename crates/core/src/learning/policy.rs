@@ -6,7 +6,8 @@
 //! their regions and one from the region with the highest intrinsic reward is returned: its
 //! learning progress by default ([`super::progress`]), or as in the thesis the normErrorL of its
 //! input quantizer (Def. 15). ε = 1 is plain online learning with random
-//! actions; the thesis used ε = 0.3.
+//! actions; the thesis used ε = 0.3. For a learner's first [`PolicyParams::warmup`] trials ε is
+//! 1 ([`PolicyParams::epsilon_after`]): progress needs errors to compare.
 //!
 //! Readings where the thesis is silent:
 //! - A region without a reward yet (no quantizer trained) counts as more rewarding than any
