@@ -89,7 +89,13 @@ impl Default for LocalMapParams {
             clamp_min_events: 10,
             bandwidth: 0.02,
             first_steps: true,
-            neighbour_cells: false,
+            // The varied scene's falls: a query near its cell's edge may be nearer the events
+            // of a neighbouring cell, whose map then answers (README, "Seventh round").
+            // `experiment push --trials 100,250,500 --mode online --repeats 3
+            // --validation-sets 3 --validation-trials 200 --seed 1`, at 500: one-step 0.1329 →
+            // 0.1270 mm, 0.577 → 0.527° (fixed scene 0.0215 → 0.0206 mm); long-term 5.500 →
+            // 5.524 mm (fixed 0.204 → 0.190).
+            neighbour_cells: true,
             // Before the finger touches it the polyflap settles by at most 0.033 mm and 0.008°
             // per step, pushed it moves by ~2 mm: 0.1 mm (and 1 mrad) tells them apart. On the
             // dev split (500 trials seed 11, 300 validation seed 12, clean) the pre-contact
@@ -965,6 +971,70 @@ mod tests {
         z[0] = 1.0;
         z[1] = 0.3;
         assert!((wide.predict(0, &z)[0] - affine.predict(0, &z)[0]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_query_at_the_edge_of_its_cell_takes_the_nearer_events_of_the_neighbouring_cell() {
+        // Three clusters of inputs along input[0]; the quantizer's graph joins neighbours. The
+        // middle cell's events all have z[INPUT_DIM] = −1 and o = 0, a neighbour's have
+        // z[INPUT_DIM] = +1 and o[0] = 1. A query with the middle cell's input and the
+        // neighbour's z[INPUT_DIM] is nearer the neighbour's events (squared distance about 1
+        // against 4): only with `neighbour_cells` does the correction see them.
+        let mut flat = Vec::new();
+        for c in [-1.0, 0.0, 1.0] {
+            for k in 0..60 {
+                let mut p = [0.0; INPUT_DIM];
+                p[0] = c + 0.02 * ((k as f64) * 0.7).sin();
+                p[1] = 0.02 * ((k as f64) * 1.3).cos();
+                flat.extend(p);
+            }
+        }
+        let q = RobustGng::fit(
+            &Points::new(INPUT_DIM, flat).unwrap(),
+            &Params::robot_input(),
+            0,
+        )
+        .unwrap();
+        let mut middle = [0.0; INPUT_DIM];
+        middle[0] = 0.0;
+        let x = q.quantize(&middle);
+        let edges = q.edges();
+        let y = edges
+            .iter()
+            .find_map(|&(a, b)| (a == x).then_some(b).or((b == x).then_some(a)))
+            .expect("the middle cell has a neighbour");
+        let event = |node: usize, tail: f64, k: usize| {
+            let mut z = vec![0.0; REGRESSOR_DIM];
+            z[..INPUT_DIM].copy_from_slice(q.prototype(node));
+            z[1] += 0.01 * (k as f64).sin();
+            z[INPUT_DIM] = tail;
+            let mut o = vec![0.0; OUTPUT_DIM];
+            o[0] = if tail > 0.0 { 1.0 } else { 0.0 };
+            (z, o)
+        };
+        let data: Vec<(Vec<f64>, Vec<f64>)> = (0..20)
+            .map(|k| event(x, -1.0, k))
+            .chain((0..20).map(|k| event(y, 1.0, k)))
+            .collect();
+        let fit = |neighbour_cells: bool| {
+            LocalMaps::fit(
+                &q,
+                data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
+                &LocalMapParams {
+                    neighbour_cells,
+                    ..LocalMapParams::default()
+                },
+            )
+            .unwrap()
+        };
+        let mut z = vec![0.0; REGRESSOR_DIM];
+        z[..INPUT_DIM].copy_from_slice(q.prototype(x));
+        z[INPUT_DIM] = 1.0;
+        assert_eq!(q.quantize(&z[..INPUT_DIM]), x);
+        let own = fit(false).predict(x, &z)[0];
+        let around = fit(true).predict(x, &z)[0];
+        assert!(own.abs() < 1e-9, "own cell only: {own}");
+        assert!((around - 1.0).abs() < 1e-3, "with the neighbours: {around}");
     }
 
     #[test]
