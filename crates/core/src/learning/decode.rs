@@ -995,9 +995,7 @@ mod tests {
             0,
         )
         .unwrap();
-        let mut middle = [0.0; INPUT_DIM];
-        middle[0] = 0.0;
-        let x = q.quantize(&middle);
+        let x = q.quantize(&[0.0; INPUT_DIM]);
         let edges = q.edges();
         let y = edges
             .iter()
