@@ -13,23 +13,60 @@
 //! would have left relative to none,
 //!
 //! ```text
-//! E_g(ρ) = Σ_t ‖r_g(t) − ρ r_g(t−1)‖,   S_g(ρ) = Σ_trials E_g(ρ) / E_g(0),
+//! E_g(ρ) = Σ_t ‖r_g(t) − ρ d_g(t) r_g(t−1)‖,   S_g(ρ) = Σ_trials E_g(ρ) / E_g(0),
+//! d_g(t) = min(1, ‖ô_g(t)‖ / ‖ô_g(t−1)‖)
 //! ```
 //!
-//! (g = positions, angles; normalised outputs), decayed by [`DECAY`] per trial so that the
-//! errors of the first, poorer maps fade; ρ_g is the candidate of least S_g. One ρ per scene, not
+//! with g the group (positions, angles) of the normalised outputs and d_g ([`damping`]) the share
+//! of the last error a prediction carries: in proportion to the motion the maps predict, so that
+//! the error of a fall's fast steps is not carried into the step the object lands. The sums
+//! decay by [`DECAY`] per trial so that the errors of the first, poorer maps fade; ρ_g is the
+//! candidate of least S_g. One ρ per scene, not
 //! per region: a region's few trials choose noisily, and a child that inherited its parent's
 //! sums would carry the large errors of the learner's youth. Long-term rollouts observe no
 //! error and are unchanged.
 use serde::{Deserialize, Serialize};
 
-use crate::features::{OUTPUT_DIM, OUTPUT_POSITION_DIM};
+use crate::features::{FeatureScaling, OUTPUT_DIM, OUTPUT_POSITION_DIM};
 
 /// The values of ρ the learner chooses from (one per scene and group).
 pub const CANDIDATES: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 
 /// Weight of the older sums per trial learnt: about the last 1 / (1 − DECAY) = 33 trials count.
 pub const DECAY: f64 = 0.97;
+
+/// One step of a push as the carry sees it: the map's error r(t) = o(t) − ô(t) (normalised)
+/// and the size of the motion ô(t) the map predicted ([`motion_size`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepError {
+    pub residual: [f64; OUTPUT_DIM],
+    pub size: [f64; 2],
+}
+
+/// Per group (positions, angles), the length of the raw motion of a normalised output:
+/// metres moved and radians turned.
+pub fn motion_size(scaling: &FeatureScaling, o: &[f64; OUTPUT_DIM]) -> [f64; 2] {
+    let raw = scaling.output.invert(o);
+    std::array::from_fn(|g| group(g).map(|k| raw[k] * raw[k]).sum::<f64>().sqrt())
+}
+
+/// The share of the last step's error that is carried into the next, per group:
+/// min(1, ‖ô_g(t)‖ / ‖ô_g(t−1)‖), 1 when the map predicted no motion at t−1.
+///
+/// The error a trial's own physics leaves is a share of the motion (more friction, a shorter
+/// slide), so it shrinks with the motion: when the maps see the object stop (a fall's last
+/// step, the push's end), the error of the fall's fast steps is not carried into it. Carried
+/// whole, it was most of the varied scene's orientation error on the steps at rest: 3.29° on
+/// the step an object comes to rest, 0.52° without any carry (README, "Eighth round").
+pub fn damping(prev: &[f64; 2], next: &[f64; 2]) -> [f64; 2] {
+    std::array::from_fn(|g| {
+        if prev[g] > 0.0 {
+            (next[g] / prev[g]).min(1.0)
+        } else {
+            1.0
+        }
+    })
+}
 
 /// The decayed sums behind the learner's ρ: per group (positions, angles), S_g of each candidate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -49,15 +86,20 @@ fn group(g: usize) -> std::ops::Range<usize> {
 }
 
 impl CarryStats {
-    /// Adds one trial's map errors r(1..n) (normalised, in step order).
-    pub fn add_trial(&mut self, residuals: &[[f64; OUTPUT_DIM]]) {
+    /// Adds one trial's map errors on its steps 1..n (in step order), each carried with its
+    /// [`damping`] as a prediction carries it.
+    pub fn add_trial(&mut self, steps: &[StepError]) {
         for (g, sums) in self.errors.iter_mut().enumerate() {
             let e: [f64; CANDIDATES.len()] = std::array::from_fn(|c| {
-                residuals
+                steps
                     .windows(2)
                     .map(|pair| {
+                        let d = damping(&pair[0].size, &pair[1].size)[g];
                         group(g)
-                            .map(|k| (pair[1][k] - CANDIDATES[c] * pair[0][k]).powi(2))
+                            .map(|k| {
+                                (pair[1].residual[k] - CANDIDATES[c] * d * pair[0].residual[k])
+                                    .powi(2)
+                            })
                             .sum::<f64>()
                             .sqrt()
                     })
@@ -106,8 +148,19 @@ impl CarryStats {
 mod tests {
     use super::*;
 
-    fn trial(r: impl Fn(usize) -> f64) -> Vec<[f64; OUTPUT_DIM]> {
-        (0..10).map(|t| [r(t); OUTPUT_DIM]).collect()
+    /// A push whose maps predict the same motion on every step.
+    fn steady(residuals: impl IntoIterator<Item = [f64; OUTPUT_DIM]>) -> Vec<StepError> {
+        residuals
+            .into_iter()
+            .map(|residual| StepError {
+                residual,
+                size: [1.0; 2],
+            })
+            .collect()
+    }
+
+    fn trial(r: impl Fn(usize) -> f64) -> Vec<StepError> {
+        steady((0..10).map(|t| [r(t); OUTPUT_DIM]))
     }
 
     #[test]
@@ -131,12 +184,10 @@ mod tests {
     #[test]
     fn positions_and_angles_choose_apart() {
         let mut s = CarryStats::default();
-        let r: Vec<[f64; OUTPUT_DIM]> = (0..10)
-            .map(|t| {
-                let alternating = if t % 2 == 0 { 0.1 } else { -0.1 };
-                [0.2, 0.2, 0.2, alternating, alternating, alternating]
-            })
-            .collect();
+        let r = steady((0..10).map(|t| {
+            let alternating = if t % 2 == 0 { 0.1 } else { -0.1 };
+            [0.2, 0.2, 0.2, alternating, alternating, alternating]
+        }));
         s.add_trial(&r);
         assert_eq!(s.rho(1.0), [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
     }
@@ -163,5 +214,26 @@ mod tests {
             s.add_trial(&trial(|t| if t % 2 == 0 { 1.0 } else { -1.0 }));
         }
         assert_eq!(s.rho(1.0), [0.0; OUTPUT_DIM]);
+    }
+
+    #[test]
+    fn an_error_is_carried_in_proportion_to_the_motion_the_maps_predict_next() {
+        assert_eq!(damping(&[2.0, 0.5], &[1.0, 0.0]), [0.5, 0.0]);
+        assert_eq!(damping(&[2.0, 0.0], &[4.0, 0.3]), [1.0, 1.0]);
+        // A push whose error is 10% of its motion, on a motion that halves every step: the
+        // damped carry of ρ = 1 removes it, where carried whole ρ = 1 would overshoot by half.
+        let mut s = CarryStats::default();
+        let steps: Vec<StepError> = (0..10)
+            .map(|t| {
+                let size = 0.5f64.powi(t);
+                StepError {
+                    residual: [0.1 * size; OUTPUT_DIM],
+                    size: [size; 2],
+                }
+            })
+            .collect();
+        s.add_trial(&steps);
+        assert_eq!(s.rho(1.0), [1.0; OUTPUT_DIM]);
+        assert!(s.errors[0][4] < 1e-12, "{:?}", s.errors[0]);
     }
 }

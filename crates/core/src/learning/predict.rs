@@ -14,8 +14,9 @@
 //!   the machine's output distribution is still reported, and the output-prototype (Λ_o⁻¹) and
 //!   state-vector (Λ_s⁻¹) decodings remain selectable.
 //! - Residual carry: a one-step prediction adds ρ times the local map's error on the last
-//!   observed step, ρ chosen by the learner from its prequential errors ([`super::carry`]): on
-//!   a scene whose physics vary per trial the error of a push persists from step to step.
+//!   observed step, scaled down when the map predicts less motion than it did there, ρ chosen
+//!   by the learner from its prequential errors ([`super::carry`]): on a scene whose physics
+//!   vary per trial the error of a push persists from step to step, in proportion to the motion.
 //! - Noisy trackers: when the scene's estimated noise turns the filters on
 //!   ([`crate::features::filter`]), a one-step query's recent history is first filtered by a
 //!   predictor-corrector built on the same local maps (see `filtered_history`).
@@ -28,6 +29,7 @@
 //! object is predicted not to move.
 use serde::{Deserialize, Serialize};
 
+use super::carry::{self, StepError};
 use super::decode::{self, LocalMaps, REGRESSOR_DIM};
 use super::learner::{CONCEPT_SYMBOLS, Learner};
 use super::model::RegionModel;
@@ -35,7 +37,9 @@ use super::params::{ConceptDecoding, Decoding, RegionChoice};
 use super::prepared::finger_step;
 use super::regions::RegionId;
 use crate::features::filter::Innovations;
-use crate::features::{self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
+use crate::features::{
+    self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, OUTPUT_POSITION_DIM, STATE_DIM, SYMBOLS,
+};
 use crate::geometry::{apply_motion, motion};
 use crate::quantize::RobustGng;
 use crate::ssm::{Machine, StateDist, StepPrediction};
@@ -359,7 +363,7 @@ fn decode(
     current: &Pose,
     ctx: &StepContext,
     pred: &StepPrediction,
-    carry: Option<&[f64; OUTPUT_DIM]>,
+    carry: Option<&Carry>,
 ) -> Pose {
     match decoding {
         Decoding::LocalLinear if m.maps.is_some() => local_linear(scaling, m, current, ctx, carry),
@@ -377,21 +381,23 @@ fn decode(
 }
 
 /// The current pose composed with the local map's motion (the maps must exist), plus `carry`, a
-/// correction of the normalised motion ([`last_residual`]).
+/// correction of the normalised motion ([`last_residual`]) damped by the motion the map
+/// predicts ([`carry::damping`]).
 fn local_linear(
     scaling: &FeatureScaling,
     m: &Model<'_>,
     current: &Pose,
     ctx: &StepContext,
-    carry: Option<&[f64; OUTPUT_DIM]>,
+    carry: Option<&Carry>,
 ) -> Pose {
     let mut o = m
         .maps
         .map(|maps| maps.predict(ctx.x, &ctx.z))
         .unwrap_or([0.0; OUTPUT_DIM]);
     if let Some(c) = carry {
-        for (ok, ck) in o.iter_mut().zip(c) {
-            *ok += ck;
+        let d = carry::damping(&c.size, &carry::motion_size(scaling, &o));
+        for (k, (ok, ck)) in o.iter_mut().zip(&c.residual).enumerate() {
+            *ok += d[usize::from(k >= OUTPUT_POSITION_DIM)] * ck;
         }
     }
     let raw = scaling.output.invert(&o);
@@ -401,7 +407,7 @@ fn local_linear(
 }
 
 /// The local map's error o(t) − ô(t) (normalised) on step t of an observed history (t ≥ 1:
-/// b(t−1), b(t) and b(t+1) are needed).
+/// b(t−1), b(t) and b(t+1) are needed), and the size of ô(t).
 fn map_residual(
     maps: &LocalMaps,
     m: &Model<'_>,
@@ -409,7 +415,7 @@ fn map_residual(
     motor: &Pose,
     steps: &[Step],
     t: usize,
-) -> [f64; OUTPUT_DIM] {
+) -> StepError {
     let ctx = step_context(
         scaling,
         m.q_in,
@@ -422,27 +428,39 @@ fn map_residual(
     let predicted = maps.predict(ctx.x, &ctx.z);
     let mut seen = motion(&steps[t].object, &steps[t + 1].object);
     scaling.output.apply_in_place(&mut seen);
-    std::array::from_fn(|k| seen[k] - predicted[k])
+    StepError {
+        residual: std::array::from_fn(|k| seen[k] - predicted[k]),
+        size: carry::motion_size(scaling, &predicted),
+    }
 }
 
-/// ρ times the local map's error on the last observed step, ρ·(o(t−1) − ô(t−1)), normalised,
-/// with the learner's ρ ([`super::carry`]). `None` with fewer than three steps, without maps, or
-/// when every ρ is 0.
+/// What a one-step prediction adds to the map's motion: `residual` ρ·(o(t−1) − ô(t−1))
+/// (normalised), damped by the map's motion over `size`, that of ô(t−1).
+struct Carry {
+    residual: [f64; OUTPUT_DIM],
+    size: [f64; 2],
+}
+
+/// The carry of the local map's error on the last observed step, with the learner's ρ
+/// ([`super::carry`]). `None` with fewer than three steps, without maps, or when every ρ is 0.
 fn last_residual(
     l: &Learner,
     m: &Model<'_>,
     scaling: &FeatureScaling,
     motor: &Pose,
     steps: &[Step],
-) -> Option<[f64; OUTPUT_DIM]> {
+) -> Option<Carry> {
     let rho = l.carry.rho(l.params().local_maps.residual_carry);
     let maps = m.maps?;
     let t = steps.len().checked_sub(1).filter(|&t| t >= 2)?;
     if rho.iter().all(|&r| r == 0.0) {
         return None;
     }
-    let r = map_residual(maps, m, scaling, motor, steps, t - 1);
-    Some(std::array::from_fn(|k| rho[k] * r[k]))
+    let last = map_residual(maps, m, scaling, motor, steps, t - 1);
+    Some(Carry {
+        residual: std::array::from_fn(|k| rho[k] * last.residual[k]),
+        size: last.size,
+    })
 }
 
 /// The observed history with its last `causal_window` object poses filtered when the scene's
@@ -523,7 +541,7 @@ fn filtered_history(
 impl Learner {
     /// The errors of the local maps of the region that predicts `trial` on each of its steps
     /// 1..n−1 (normalised, see [`super::carry`]); `None` when it cannot predict with maps yet.
-    pub(crate) fn map_residuals(&self, trial: &Trial) -> Option<Vec<[f64; OUTPUT_DIM]>> {
+    pub(crate) fn map_residuals(&self, trial: &Trial) -> Option<Vec<StepError>> {
         let (m, scaling) = model(self, &trial.motor_command).ok()?;
         let maps = m.maps?;
         let steps = &trial.steps;
@@ -1094,19 +1112,30 @@ mod tests {
         let plain = predict(&l, s);
         let last_error = t.steps[s].object[0] - predict(&l, s - 1)[0];
         assert!(last_error.abs() > 1e-6, "{last_error}");
+        // The share of it carried: the map's motion at s over its motion at s − 1.
+        let (m, scaling) = model(&l, &t.motor_command).unwrap();
+        let sizes = [s - 1, s].map(|k| {
+            map_residual(m.maps.unwrap(), &m, scaling, &t.motor_command, &t.steps, k).size
+        });
+        let share = carry::damping(&sizes[0], &sizes[1])[0];
+        assert!(share > 0.5 && share <= 1.0, "{share}");
         // Errors that persisted along earlier pushes choose ρ = 1 for the positions, 0.5 at most.
+        let persistent = StepError {
+            residual: [0.3; OUTPUT_DIM],
+            size: [1.0; 2],
+        };
         for _ in 0..5 {
-            l.carry.add_trial(&[[0.3; OUTPUT_DIM]; 10]);
+            l.carry.add_trial(&[persistent; 10]);
         }
         assert_eq!(l.carry.rho(1.0), [1.0; OUTPUT_DIM]);
         let carried = predict(&l, s);
         assert!(
-            (carried[0] - plain[0] - last_error).abs() < 1e-10,
+            (carried[0] - plain[0] - share * last_error).abs() < 1e-10,
             "{carried:?} {plain:?}"
         );
         l.params.local_maps.residual_carry = 0.5;
         let half = predict(&l, s);
-        assert!((half[0] - plain[0] - 0.5 * last_error).abs() < 1e-10);
+        assert!((half[0] - plain[0] - 0.5 * share * last_error).abs() < 1e-10);
         // Long-term predictions observe no error: unchanged.
         let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
         let rollout = l
