@@ -61,6 +61,14 @@ pub struct LocalMapParams {
     pub first_steps: bool,
     /// Let the event correction weigh the events of the winner's graph neighbours too.
     pub neighbour_cells: bool,
+    /// A one-step prediction's event correction also weighs the events of the leaves across
+    /// the region's last `pooled_cuts` cuts of the motor space ([`RegionTree::across_cuts`]):
+    /// each region's maps are fitted on a handful of trials, and a rare event (a fall) may
+    /// have been seen only next door. Long-term rollouts keep to their own region. Needs
+    /// `neighbour_cells`.
+    ///
+    /// [`RegionTree::across_cuts`]: super::regions::RegionTree::across_cuts
+    pub pooled_cuts: usize,
     /// Largest displacement per step (metres) of an object left to itself: an event whose
     /// previous and own motions are both within it (positions, and angles times
     /// [`REST_RADIUS`]) is a rest event (see [`LocalMap::at_rest`]); 0 turns rest events off.
@@ -96,6 +104,12 @@ impl Default for LocalMapParams {
             // 0.1270 mm, 0.577 → 0.527° (fixed scene 0.0215 → 0.0206 mm); long-term 5.500 →
             // 5.524 mm (fixed 0.204 → 0.190).
             neighbour_cells: true,
+            // Session 17, 300 trials seed 3, 200 validation trials (README, "Ninth round"),
+            // one-step, cuts 0 / 1 / 2 / 3 / 4 / 6 / 8: varied 0.404 / 0.375 / 0.332 / 0.312 /
+            // 0.295 / 0.290 / 0.290° (k-NN 0.278°), fixed 0.0242 / 0.0228 / 0.0218 / 0.0211 /
+            // 0.0206 / 0.0210 mm. Rollouts pooled across 3 or more cuts were 5–7% worse on the
+            // fixed scene (0.296 → 0.310 mm), so they do not pool.
+            pooled_cuts: 4,
             // Before the finger touches it the polyflap settles by at most 0.033 mm and 0.008°
             // per step, pushed it moves by ~2 mm: 0.1 mm (and 1 mrad) tells them apart. On the
             // dev split (500 trials seed 11, 300 validation seed 12, clean) the pre-contact
@@ -632,29 +646,50 @@ impl LocalMaps {
 
     /// ô(t) (normalised) for an event whose input falls in node `x`.
     pub fn predict(&self, x: usize, z: &[f64]) -> [f64; OUTPUT_DIM] {
+        self.predict_pooled(x, z, &[])
+    }
+
+    /// Node `x`'s map and those of its graph neighbours, each with its region's slope (a
+    /// low-rank cell's map needs it).
+    fn cells_around<'m>(&'m self, x: usize, out: &mut Vec<(&'m LocalMap, &'m [f64])>) {
+        let around = self.neighbours.get(x).map_or(&[][..], Vec::as_slice);
+        for c in std::iter::once(x).chain(around.iter().map(|&c| c as usize)) {
+            if let Some(Some(m)) = self.nodes.get(c) {
+                out.push((m, &self.region.slope));
+            }
+        }
+    }
+
+    /// [`Self::predict`] with the event correction also weighing the events of other regions'
+    /// maps: `pooled` pairs each with the node its own input quantizer gives the query, whose
+    /// cell and neighbours are weighed as this region's are.
+    pub fn predict_pooled(
+        &self,
+        x: usize,
+        z: &[f64],
+        pooled: &[(&LocalMaps, usize)],
+    ) -> [f64; OUTPUT_DIM] {
         let Some(Some(own)) = self.nodes.get(x) else {
             return self.region.apply(z, 0.0, &[]);
         };
-        let Some(around) = self.neighbours.get(x).filter(|_| self.bandwidth > 0.0) else {
+        if self.bandwidth <= 0.0 || self.neighbours.get(x).is_none() {
             return own.apply(z, self.bandwidth, &self.region.slope);
-        };
-        // The events of the node and of its neighbours, each from its own node's map:
-        // Σ w_e (c_{x_e} + A_{x_e}(z − z̄_{x_e}) + r_e) / Σ w_e, clamped to the range of the cells
-        // that contributed.
-        let cells: Vec<&LocalMap> = std::iter::once(own)
-            .chain(
-                around
-                    .iter()
-                    .filter_map(|&c| self.nodes.get(c as usize).and_then(|m| m.as_ref())),
-            )
-            .filter(|m| !m.events.is_empty())
-            .collect();
+        }
+        // The events of the node and of its neighbours (and of the pooled regions' cells), each
+        // from its own node's map: Σ w_e (c_{x_e} + A_{x_e}(z − z̄_{x_e}) + r_e) / Σ w_e, clamped
+        // to the range of the cells that contributed.
+        let mut cells: Vec<(&LocalMap, &[f64])> = Vec::with_capacity(8 * (1 + pooled.len()));
+        self.cells_around(x, &mut cells);
+        for (maps, px) in pooled {
+            maps.cells_around(*px, &mut cells);
+        }
+        cells.retain(|(m, _)| !m.events.is_empty());
         if cells.is_empty() {
             return own.apply(z, self.bandwidth, &self.region.slope);
         }
         let mut d2: Vec<(usize, usize, f64)> = Vec::with_capacity(16);
         let mut min = f64::INFINITY;
-        for (c, m) in cells.iter().enumerate() {
+        for (c, (m, _)) in cells.iter().enumerate() {
             for (e, ze) in m.events.chunks_exact(REGRESSOR_DIM).enumerate() {
                 let d = squared_distance(ze, z);
                 min = min.min(d);
@@ -665,10 +700,8 @@ impl LocalMaps {
             return own.apply(z, self.bandwidth, &self.region.slope);
         }
         let inv = 1.0 / (2.0 * self.bandwidth * self.bandwidth);
-        let affine: Vec<[f64; OUTPUT_DIM]> = cells
-            .iter()
-            .map(|m| m.affine(z, &self.region.slope))
-            .collect();
+        let affine: Vec<[f64; OUTPUT_DIM]> =
+            cells.iter().map(|(m, slope)| m.affine(z, slope)).collect();
         let mut o = [0.0; OUTPUT_DIM];
         let mut total = 0.0;
         let mut lo = [f64::INFINITY; OUTPUT_DIM];
@@ -679,8 +712,8 @@ impl LocalMaps {
                 continue;
             }
             total += w;
-            let r = &cells[c].residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM];
-            if cells[c].at_rest.get(e).copied().unwrap_or(false) {
+            let r = &cells[c].0.residuals[e * OUTPUT_DIM..(e + 1) * OUTPUT_DIM];
+            if cells[c].0.at_rest.get(e).copied().unwrap_or(false) {
                 for j in 0..OUTPUT_DIM {
                     o[j] += w * f64::from(r[j]);
                 }
@@ -689,7 +722,7 @@ impl LocalMaps {
                     o[j] += w * (affine[c][j] + f64::from(r[j]));
                 }
             }
-            if let (Some(clo), Some(chi)) = (&cells[c].lo, &cells[c].hi) {
+            if let (Some(clo), Some(chi)) = (&cells[c].0.lo, &cells[c].0.hi) {
                 for j in 0..OUTPUT_DIM {
                     lo[j] = lo[j].min(clo[j]);
                     hi[j] = hi[j].max(chi[j]);
@@ -971,6 +1004,49 @@ mod tests {
         z[0] = 1.0;
         z[1] = 0.3;
         assert!((wide.predict(0, &z)[0] - affine.predict(0, &z)[0]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_pooled_regions_nearer_events_answer_a_query_its_own_region_has_not_seen() {
+        // Two regions of one cell each. Region a has seen only z[INPUT_DIM] = −1 with o = 0,
+        // region b only z[INPUT_DIM] = +1 with o[0] = 1 (a fall seen next door).
+        let fitted = |centre: f64, tail: f64| {
+            let mut p = [0.0; INPUT_DIM];
+            p[0] = centre;
+            let q = quantizer(&[p]);
+            let data: Vec<(Vec<f64>, Vec<f64>)> = (0..20)
+                .map(|k| {
+                    let mut z = vec![0.0; REGRESSOR_DIM];
+                    z[0] = centre + 0.01 * (k as f64).sin();
+                    z[1] = 0.01 * (k as f64).cos();
+                    z[INPUT_DIM] = tail;
+                    let mut o = vec![0.0; OUTPUT_DIM];
+                    o[0] = if tail > 0.0 { 1.0 } else { 0.0 };
+                    (z, o)
+                })
+                .collect();
+            let maps = LocalMaps::fit(
+                &q,
+                data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
+                &LocalMapParams::default(),
+            )
+            .unwrap();
+            (q, maps)
+        };
+        let (_, a) = fitted(0.0, -1.0);
+        let (qb, b) = fitted(0.1, 1.0);
+        let query = |tail: f64| {
+            let mut z = vec![0.0; REGRESSOR_DIM];
+            z[INPUT_DIM] = tail;
+            z
+        };
+        let z = query(1.0);
+        let pooled = [(&b, qb.quantize(&z[..INPUT_DIM]))];
+        assert!(a.predict(0, &z)[0].abs() < 1e-9);
+        assert!((a.predict_pooled(0, &z, &pooled)[0] - 1.0).abs() < 1e-3);
+        // A query like the region's own events keeps their answer.
+        let z = query(-1.0);
+        assert!(a.predict_pooled(0, &z, &pooled)[0].abs() < 1e-3);
     }
 
     #[test]

@@ -13,6 +13,9 @@
 //!   ([`super::decode`], [`Decoding::LocalLinear`]), which needs no transition of the machine;
 //!   the machine's output distribution is still reported, and the output-prototype (Λ_o⁻¹) and
 //!   state-vector (Λ_s⁻¹) decodings remain selectable.
+//! - Pooling: a one-step prediction's event correction also weighs the events of the leaves
+//!   across the region's last cuts ([`super::decode::LocalMapParams::pooled_cuts`]); a long-term
+//!   rollout keeps to its own region's.
 //! - Residual carry: a one-step prediction adds ρ times the local map's error on the last
 //!   observed step, scaled down when the map predicts less motion than it did there, ρ chosen
 //!   by the learner from its prequential errors ([`super::carry`]): on a scene whose physics
@@ -137,6 +140,43 @@ struct Model<'a> {
     /// Absent only in models saved before the maps existed; [`Decoding::LocalLinear`] then
     /// falls back to the output prototypes.
     maps: Option<&'a LocalMaps>,
+    /// The input quantizers and maps whose events a one-step prediction's event correction
+    /// weighs too ([`LocalMapParams::pooled_cuts`]); empty for long-term rollouts.
+    ///
+    /// [`LocalMapParams::pooled_cuts`]: super::decode::LocalMapParams::pooled_cuts
+    pooled: Vec<(&'a RobustGng, &'a LocalMaps)>,
+}
+
+impl<'a> Model<'a> {
+    /// Pools the maps of the leaves across the region's last cuts, for a one-step prediction of
+    /// a push with motor command `motor`. Leaves still learning their first machines, or stale,
+    /// are left out.
+    fn pooled_for_one_step(mut self, l: &'a Learner, motor: &Pose) -> Model<'a> {
+        let k = l.params().local_maps.pooled_cuts;
+        self.pooled = l
+            .tree()
+            .across_cuts(self.region, motor, k)
+            .into_iter()
+            .filter_map(|id| {
+                let r = l.region(id).filter(|r| !r.stale)?;
+                Some((r.input_quantizer.as_ref()?, r.local_maps.as_deref()?))
+            })
+            .collect();
+        self
+    }
+
+    /// The maps' ô(t) (normalised) for an event in node `x` of this region's input quantizer.
+    fn map_output(&self, maps: &LocalMaps, x: usize, z: &[f64]) -> [f64; OUTPUT_DIM] {
+        if self.pooled.is_empty() {
+            return maps.predict(x, z);
+        }
+        let pooled: Vec<(&LocalMaps, usize)> = self
+            .pooled
+            .iter()
+            .map(|(q, m)| (*m, q.quantize(&z[..INPUT_DIM])))
+            .collect();
+        maps.predict_pooled(x, z, &pooled)
+    }
 }
 
 fn model<'a>(
@@ -169,6 +209,7 @@ fn model<'a>(
                 trajectory,
                 concept,
                 maps: m.local_maps.as_deref(),
+                pooled: Vec::new(),
             },
             scaling,
         )),
@@ -392,7 +433,7 @@ fn local_linear(
 ) -> Pose {
     let mut o = m
         .maps
-        .map(|maps| maps.predict(ctx.x, &ctx.z))
+        .map(|maps| m.map_output(maps, ctx.x, &ctx.z))
         .unwrap_or([0.0; OUTPUT_DIM]);
     if let Some(c) = carry {
         let d = carry::damping(&c.size, &carry::motion_size(scaling, &o));
@@ -425,7 +466,7 @@ fn map_residual(
         &steps[t - 1].object,
         &steps[t].object,
     );
-    let predicted = maps.predict(ctx.x, &ctx.z);
+    let predicted = m.map_output(maps, ctx.x, &ctx.z);
     let mut seen = motion(&steps[t].object, &steps[t + 1].object);
     scaling.output.apply_in_place(&mut seen);
     StepError {
@@ -543,6 +584,7 @@ impl Learner {
     /// 1..n−1 (normalised, see [`super::carry`]); `None` when it cannot predict with maps yet.
     pub(crate) fn map_residuals(&self, trial: &Trial) -> Option<Vec<StepError>> {
         let (m, scaling) = model(self, &trial.motor_command).ok()?;
+        let m = m.pooled_for_one_step(self, &trial.motor_command);
         let maps = m.maps?;
         let steps = &trial.steps;
         let r = (1..steps.len().saturating_sub(1))
@@ -587,7 +629,10 @@ impl Learner {
             check_pose("next_finger", a)?;
         }
         let (m, scaling) = model(self, motor)?;
+        // The noisy scene's filter predicts each of its poses with the region's own maps: pooled,
+        // it took a one-step prediction from 30 to 60–80 µs (README, "Ninth round").
         let filtered = filtered_history(self, &m, scaling, motor, steps);
+        let m = m.pooled_for_one_step(self, motor);
         let steps = filtered.as_deref().unwrap_or(steps);
         let t = steps.len() - 1;
         let (x, s) = last_input(scaling, &m, motor, steps);
@@ -685,7 +730,10 @@ impl Learner {
     ) -> Result<usize, PredictError> {
         check_history(motor, steps)?;
         let (m, scaling) = model(self, motor)?;
+        // The noisy scene's filter predicts each of its poses with the region's own maps: pooled,
+        // it took a one-step prediction from 30 to 60–80 µs (README, "Ninth round").
         let filtered = filtered_history(self, &m, scaling, motor, steps);
+        let m = m.pooled_for_one_step(self, motor);
         let steps = filtered.as_deref().unwrap_or(steps);
         let (x, s) = last_input(scaling, &m, motor, steps);
         let d = m.concept.start(&s);

@@ -98,11 +98,33 @@ impl RegionTree {
 
     /// The leaf a motor command belongs to.
     pub fn route(&self, m: &Pose) -> RegionId {
-        let mut id = 0;
+        self.route_from(0, m)
+    }
+
+    /// The leaf of `id`'s subtree a motor command belongs to.
+    fn route_from(&self, mut id: RegionId, m: &Pose) -> RegionId {
         while let Some((split, children)) = &self.regions[id].split {
             id = children[split.side(m)];
         }
         id
+    }
+
+    /// The leaves across `region`'s last `k` cuts, the nearest cut first: for each cut on the way
+    /// up to the root, the leaf `m` would belong to had that cut sent it the other way.
+    pub fn across_cuts(&self, region: RegionId, m: &Pose, k: usize) -> Vec<RegionId> {
+        let mut out = Vec::with_capacity(k);
+        let mut child = region;
+        while out.len() < k {
+            let Some(parent) = self.regions.get(child).and_then(|r| r.parent) else {
+                break;
+            };
+            if let Some((_, children)) = &self.regions[parent].split {
+                let other = children[usize::from(children[0] == child)];
+                out.push(self.route_from(other, m));
+            }
+            child = parent;
+        }
+        out
     }
 
     pub fn leaves(&self) -> impl Iterator<Item = RegionId> + '_ {
@@ -315,6 +337,28 @@ mod tests {
         let mut v = [0.0; STEP_VECTOR_DIM];
         v[0] = x;
         v
+    }
+
+    #[test]
+    fn the_leaves_across_a_regions_cuts_are_where_the_command_would_go_the_other_way() {
+        // Root cut on m0 at 0.5; its lower half cut on m1 at 0.5; that one's upper half on m2.
+        let mut tree = RegionTree::new();
+        let cut = |component| Split {
+            component,
+            value: 0.5,
+        };
+        let [lo, hi] = tree.split(0, cut(0)).unwrap();
+        let [lo_lo, lo_hi] = tree.split(lo, cut(1)).unwrap();
+        let [lo_hi_lo, lo_hi_hi] = tree.split(lo_hi, cut(2)).unwrap();
+        let m = [0.2, 0.7, 0.9, 0.0, 0.0, 0.0];
+        assert_eq!(tree.route(&m), lo_hi_hi);
+        assert_eq!(tree.across_cuts(lo_hi_hi, &m, 9), vec![lo_hi_lo, lo_lo, hi]);
+        assert_eq!(tree.across_cuts(lo_hi_hi, &m, 2), vec![lo_hi_lo, lo_lo]);
+        // Across a cut lies a subtree: the command is routed down it.
+        let [hi_lo, _] = tree.split(hi, cut(1)).unwrap();
+        let m = [0.2, 0.2, 0.0, 0.0, 0.0, 0.0];
+        assert_eq!(tree.across_cuts(lo_lo, &m, 9), vec![lo_hi_lo, hi_lo]);
+        assert!(tree.across_cuts(0, &m, 9).is_empty());
     }
 
     #[test]
