@@ -68,6 +68,13 @@ pub fn damping(prev: &[f64; 2], next: &[f64; 2]) -> [f64; 2] {
     })
 }
 
+/// `carried` (ρ times the last step's error) as a prediction adds it: each group scaled by its
+/// [`damping`] from the last step's predicted motion `prev` to this one's, `next`.
+pub fn damped(carried: &[f64; OUTPUT_DIM], prev: &[f64; 2], next: &[f64; 2]) -> [f64; OUTPUT_DIM] {
+    let d = damping(prev, next);
+    std::array::from_fn(|k| d[usize::from(k >= OUTPUT_POSITION_DIM)] * carried[k])
+}
+
 /// The decayed sums behind the learner's ρ: per group (positions, angles), S_g of each candidate.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CarryStats {

@@ -40,9 +40,7 @@ use super::params::{ConceptDecoding, Decoding, RegionChoice};
 use super::prepared::finger_step;
 use super::regions::RegionId;
 use crate::features::filter::Innovations;
-use crate::features::{
-    self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, OUTPUT_POSITION_DIM, STATE_DIM, SYMBOLS,
-};
+use crate::features::{self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
 use crate::geometry::{apply_motion, motion};
 use crate::quantize::RobustGng;
 use crate::ssm::{Machine, StateDist, StepPrediction};
@@ -423,7 +421,7 @@ fn decode(
 
 /// The current pose composed with the local map's motion (the maps must exist), plus `carry`, a
 /// correction of the normalised motion ([`last_residual`]) damped by the motion the map
-/// predicts ([`carry::damping`]).
+/// predicts ([`carry::damped`]).
 fn local_linear(
     scaling: &FeatureScaling,
     m: &Model<'_>,
@@ -436,9 +434,9 @@ fn local_linear(
         .map(|maps| m.map_output(maps, ctx.x, &ctx.z))
         .unwrap_or([0.0; OUTPUT_DIM]);
     if let Some(c) = carry {
-        let d = carry::damping(&c.size, &carry::motion_size(scaling, &o));
-        for (k, (ok, ck)) in o.iter_mut().zip(&c.residual).enumerate() {
-            *ok += d[usize::from(k >= OUTPUT_POSITION_DIM)] * ck;
+        let added = carry::damped(&c.residual, &c.size, &carry::motion_size(scaling, &o));
+        for (ok, ak) in o.iter_mut().zip(added) {
+            *ok += ak;
         }
     }
     let raw = scaling.output.invert(&o);
@@ -630,7 +628,7 @@ impl Learner {
         }
         let (m, scaling) = model(self, motor)?;
         // The noisy scene's filter predicts each of its poses with the region's own maps: pooled,
-        // it took a one-step prediction from 30 to 60–80 µs (README, "Ninth round").
+        // it took a one-step prediction from 27–47 to 56–83 µs (README, "Ninth round").
         let filtered = filtered_history(self, &m, scaling, motor, steps);
         let m = m.pooled_for_one_step(self, motor);
         let steps = filtered.as_deref().unwrap_or(steps);
@@ -730,10 +728,7 @@ impl Learner {
     ) -> Result<usize, PredictError> {
         check_history(motor, steps)?;
         let (m, scaling) = model(self, motor)?;
-        // The noisy scene's filter predicts each of its poses with the region's own maps: pooled,
-        // it took a one-step prediction from 30 to 60–80 µs (README, "Ninth round").
         let filtered = filtered_history(self, &m, scaling, motor, steps);
-        let m = m.pooled_for_one_step(self, motor);
         let steps = filtered.as_deref().unwrap_or(steps);
         let (x, s) = last_input(scaling, &m, motor, steps);
         let d = m.concept.start(&s);
