@@ -128,6 +128,10 @@ pub struct PredictionsReport {
     /// Trials whose behaviour `predict/concept` got right, and of how many.
     pub concept_right: usize,
     pub concept_trials: usize,
+    /// Trials whose behaviour the 1 and 5 nearest training actions' majority got right (a
+    /// reference for `concept_right`).
+    pub nearest_action_concept_right: usize,
+    pub nearest_actions5_concept_right: usize,
     pub persistence_step: Errors,
     pub persistence_long: Errors,
     pub velocity_step: Errors,
@@ -475,6 +479,10 @@ pub async fn run_check(
             .unwrap_or_else(|| crate::features::behavior(t, &Default::default()));
         report.concept_trials += 1;
         report.concept_right += usize::from(p.behavior == label);
+        report.nearest_action_concept_right +=
+            usize::from(refs.nearest_action.behavior(m, &finger[0]) == label);
+        report.nearest_actions5_concept_right +=
+            usize::from(refs.nearest_actions5.behavior(m, &finger[0]) == label);
         step_s += p.step_seconds;
         long_s += p.long_seconds;
     }
@@ -540,11 +548,14 @@ pub fn format_report(r: &PredictionsReport) -> String {
             b.map_or("–".into(), cell)
         ));
     }
+    let share = |right: usize| 100.0 * right as f64 / r.concept_trials.max(1) as f64;
     s.push_str(&format!(
-        "\nbehaviour from the action alone (predict/concept): {} of {} trials right ({:.1}%)\n",
+        "\nbehaviour from the action alone (predict/concept): {} of {} trials right ({:.1}%; the majority of the 1 / 5 nearest training actions: {:.1}% / {:.1}%)\n",
         r.concept_right,
         r.concept_trials,
-        100.0 * r.concept_right as f64 / r.concept_trials.max(1) as f64
+        share(r.concept_right),
+        share(r.nearest_action_concept_right),
+        share(r.nearest_actions5_concept_right)
     ));
     s.push_str(&format!(
         "client-side latency: predict/step {:.2} ms, predict/trajectory {:.2} ms (mean, {} trials at a time)\n",

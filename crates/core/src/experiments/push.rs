@@ -116,6 +116,9 @@ pub struct PushResult {
     pub misclass_coarse_long: f64,
     /// Trials whose behaviour `predict_concept` got wrong.
     pub misclass_behavior_trial: f64,
+    /// The same from the behaviour most of the 1 and 5 nearest training actions showed.
+    pub nearest_action_misclass_behavior: f64,
+    pub nearest_actions5_misclass_behavior: f64,
     pub reanchor_rate_long: f64,
     /// One-step NRMSE of every decoding/anchoring variant (name → value).
     pub nrmse_step_variants: Vec<(String, f64)>,
@@ -389,6 +392,8 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         misclass_fine_long: mean(&|e| e.fine_long.rate()),
         misclass_coarse_long: mean(&|e| e.coarse_long.rate()),
         misclass_behavior_trial: mean(&|e| e.behavior_trial.rate()),
+        nearest_action_misclass_behavior: mean(&|e| e.nearest_action_behavior.rate()),
+        nearest_actions5_misclass_behavior: mean(&|e| e.nearest_actions5_behavior.rate()),
         reanchor_rate_long: mean(&|e| e.reanchored as f64 / e.long_steps.max(1) as f64),
         nrmse_step_variants: STEP_VARIANTS
             .iter()
@@ -447,11 +452,11 @@ pub fn format_table(results: &[PushResult]) -> String {
         "\nphysical units, beside the references on the same trials (mm / degrees per predicted step; NRMSE on the run's one fixed scaling):\n",
     );
     s.push_str(
-        "trials  mode    one-step mm (±CI)   deg (±CI)        no a(t+1) mm/deg  persist mm/deg  const-vel mm/deg  k-NN(10) mm/deg   | long mm (±CI)      deg (±CI)      persist mm/deg   1-NN-actions mm/deg  5-NN-actions mm/deg | NRMSE step/k-NN  long/1-NN   behaviour wrong (trials)\n",
+        "trials  mode    one-step mm (±CI)   deg (±CI)        no a(t+1) mm/deg  persist mm/deg  const-vel mm/deg  k-NN(10) mm/deg   | long mm (±CI)      deg (±CI)      persist mm/deg   1-NN-actions mm/deg  5-NN-actions mm/deg | NRMSE step/k-NN  long/1-NN   behaviour wrong (trials; 1-NN/5-NN-actions)\n",
     );
     for r in results {
         s.push_str(&format!(
-            "{:>6}  {:<6}  {:>7.4} ± {:.4}  {:>5.3} ± {:.3}    {:>7.4}/{:<6.3}   {:>6.3}/{:<6.3}  {:>6.3}/{:<6.3}     {:>6.4}/{:<6.3}   | {:>6.3} ± {:.3}    {:>5.2} ± {:.2}    {:>6.2}/{:<6.2}   {:>6.3}/{:<6.3}        {:>6.3}/{:<6.3}      | {:.4}/{:.4}    {:.4}/{:.4}   {:.4}\n",
+            "{:>6}  {:<6}  {:>7.4} ± {:.4}  {:>5.3} ± {:.3}    {:>7.4}/{:<6.3}   {:>6.3}/{:<6.3}  {:>6.3}/{:<6.3}     {:>6.4}/{:<6.3}   | {:>6.3} ± {:.3}    {:>5.2} ± {:.2}    {:>6.2}/{:<6.2}   {:>6.3}/{:<6.3}        {:>6.3}/{:<6.3}      | {:.4}/{:.4}    {:.4}/{:.4}   {:.4} ({:.4}/{:.4})\n",
             r.trials,
             r.mode.as_str(),
             r.position_mm_step,
@@ -481,6 +486,8 @@ pub fn format_table(results: &[PushResult]) -> String {
             r.nrmse_long,
             r.nearest_action_long,
             r.misclass_behavior_trial,
+            r.nearest_action_misclass_behavior,
+            r.nearest_actions5_misclass_behavior,
         ));
     }
     if results.iter().all(|r| r.nrmse_step_variants.is_empty()) {

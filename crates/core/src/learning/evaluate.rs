@@ -50,6 +50,12 @@ pub struct Evaluation {
     /// The behaviour of each whole trial predicted from the action alone (`predict_concept`).
     #[serde(default)]
     pub behavior_trial: Misclassification,
+    /// The same from the behaviour most of the 1 and 5 nearest training actions showed (the
+    /// references' neighbours), when given.
+    #[serde(default)]
+    pub nearest_action_behavior: Misclassification,
+    #[serde(default)]
+    pub nearest_actions5_behavior: Misclassification,
     /// Long-term steps at which the parser re-anchored, and steps predicted.
     pub reanchored: usize,
     pub long_steps: usize,
@@ -272,6 +278,14 @@ pub fn evaluate_with(
         let concept = learner.predict_concept(m, &initial, &finger)?;
         ev.behavior_trial
             .add(concept.behavior.index(), behavior.index());
+        if let Some(r) = opts.references {
+            for (acc, reference) in [
+                (&mut ev.nearest_action_behavior, &r.nearest_action),
+                (&mut ev.nearest_actions5_behavior, &r.nearest_actions5),
+            ] {
+                acc.add(reference.behavior(m, &finger[0]).index(), behavior.index());
+            }
+        }
         for (t, &c) in concept.concepts.iter().enumerate() {
             ev.fine_long
                 .add(c, features::concept_symbol(behavior, symbols[t]));
@@ -348,6 +362,9 @@ mod tests {
         assert_eq!(ev.coarse_step.rate(), 0.0);
         assert_eq!(ev.behavior_trial.total, val.len());
         assert_eq!(ev.behavior_trial.rate(), 0.0);
+        assert_eq!(ev.nearest_action_behavior.total, val.len());
+        assert_eq!(ev.nearest_action_behavior.rate(), 0.0);
+        assert_eq!(ev.nearest_actions5_behavior.total, val.len());
     }
 
     #[test]

@@ -8,16 +8,17 @@
 //! - [`ActionReference`]: long-term by nearest actions: the k training trials whose finger start
 //!   a(0) and motor command m are nearest give their trajectories, as motions from their own
 //!   b(0), averaged and composed onto the query's b(0) (a trial that ended earlier holds its last
-//!   pose).
+//!   pose). The same neighbours give a behaviour reference: the behaviour most of them showed
+//!   (a tie goes to the nearest's), beside `predict/concept`'s behaviour from the action.
 //!
 //! Neighbour search is an exact k-d tree (`kiddo`'s immutable tree), built once per training set.
 use std::num::NonZero;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
-use crate::features::FeatureScaling;
+use crate::features::{self, FeatureScaling, LabelThresholds};
 use crate::geometry::{apply_motion, motion};
-use crate::trial::{Pose, Step, Trial};
+use crate::trial::{Behavior, Pose, Step, Trial};
 
 /// Dimension of the one-step reference's features [m, a(t), b(t), o(t−1)].
 const STEP_FEATURES: usize = 24;
@@ -132,13 +133,23 @@ pub struct ActionReference {
     tree: ImmutableKdTree<f64, ACTION_FEATURES>,
     /// Per training trial, the motions b(0) ⊖ b(t), t = 0..=n.
     trajectories: Vec<Vec<Pose>>,
+    /// Per training trial, its behaviour (its label, or read from its motion with the default
+    /// thresholds).
+    behaviors: Vec<Behavior>,
 }
 
 impl ActionReference {
     pub fn new(trials: &[Trial], scaling: &FeatureScaling, k: usize) -> Option<ActionReference> {
         let mut points = Vec::new();
         let mut trajectories = Vec::new();
+        let mut behaviors = Vec::new();
+        let labels = LabelThresholds::default();
         for trial in trials.iter().filter(|t| !t.steps.is_empty()) {
+            behaviors.push(
+                trial
+                    .behavior
+                    .unwrap_or_else(|| features::behavior(trial, &labels)),
+            );
             points.push(Self::features(
                 scaling,
                 &trial.motor_command,
@@ -155,6 +166,7 @@ impl ActionReference {
             k: NonZero::new(k.max(1)).expect("k ≥ 1"),
             tree: ImmutableKdTree::new_from_slice(&points),
             trajectories,
+            behaviors,
         })
     }
 
@@ -164,6 +176,23 @@ impl ActionReference {
         scaled(&mut f[..6], finger0, &inp.mean[6..12], &inp.scale[6..12]);
         scaled(&mut f[6..], motor, &inp.mean[..6], &inp.scale[..6]);
         f
+    }
+
+    /// The behaviour most of the nearest trials to the action (finger start `finger0`, `motor`)
+    /// showed; between behaviours shown equally often, that of the nearest trial among them.
+    pub fn behavior(&self, motor: &Pose, finger0: &Pose) -> Behavior {
+        let f = Self::features(&self.scaling, motor, finger0);
+        let mut nn = self.tree.nearest_n::<SquaredEuclidean>(&f, self.k);
+        nn.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+        let mut votes = [0usize; 3];
+        for n in &nn {
+            votes[self.behaviors[n.item as usize].index()] += 1;
+        }
+        let most = votes.iter().copied().max().unwrap_or(0);
+        nn.iter()
+            .map(|n| self.behaviors[n.item as usize])
+            .find(|b| votes[b.index()] == most)
+            .unwrap_or(Behavior::Sliding)
     }
 
     /// b̂(0..n) (n + 1 = `finger.len()` poses) from the initial pose and the finger path.
@@ -242,5 +271,37 @@ mod tests {
         let r2 = ActionReference::new(&train, &identity_scaling(), 2).unwrap();
         let p2 = r2.predict(&[1.1, 0.0, 0.0, 0.0, 0.0, 0.0], &initial, &finger);
         assert!((p2[2][0] - (0.5 + 0.006)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_behaviour_reference_is_the_nearest_trials_majority_and_a_tie_goes_to_the_nearest() {
+        let labelled = |start: f64, b: Behavior| Trial {
+            behavior: Some(b),
+            ..sliding(start, 0.001, 5)
+        };
+        let train = vec![
+            labelled(0.0, Behavior::Flipping),
+            labelled(0.1, Behavior::Tilting),
+            labelled(0.2, Behavior::Tilting),
+            labelled(5.0, Behavior::Sliding),
+        ];
+        let q = |start: f64| {
+            (
+                [start + 0.1, 0.0, 0.0, 0.0, 0.0, 0.0],
+                [start, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
+        };
+        let r3 = ActionReference::new(&train, &identity_scaling(), 3).unwrap();
+        // Nearest first: flipping; but two of the three tilt.
+        let (m, a0) = q(0.0);
+        assert_eq!(r3.behavior(&m, &a0), Behavior::Tilting);
+        let r1 = ActionReference::new(&train, &identity_scaling(), 1).unwrap();
+        assert_eq!(r1.behavior(&m, &a0), Behavior::Flipping);
+        // One tilting and one flipping neighbour: the nearer one (tilting at 0.1) wins.
+        let r2 = ActionReference::new(&train, &identity_scaling(), 2).unwrap();
+        let (m, a0) = q(0.09);
+        assert_eq!(r2.behavior(&m, &a0), Behavior::Tilting);
+        let (m, a0) = q(4.9);
+        assert_eq!(r1.behavior(&m, &a0), Behavior::Sliding);
     }
 }
