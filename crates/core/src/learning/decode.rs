@@ -64,11 +64,17 @@ pub struct LocalMapParams {
     /// A one-step prediction's event correction also weighs the events of the leaves across
     /// the region's last `pooled_cuts` cuts of the motor space ([`RegionTree::across_cuts`]):
     /// each region's maps are fitted on a handful of trials, and a rare event (a fall) may
-    /// have been seen only next door. Long-term rollouts keep to their own region. Needs
-    /// `neighbour_cells`.
+    /// have been seen only next door. Long-term rollouts pool no events (see `rollout_cuts`).
+    /// Needs `neighbour_cells`.
     ///
     /// [`RegionTree::across_cuts`]: super::regions::RegionTree::across_cuts
     pub pooled_cuts: usize,
+    /// A long-term rollout is also run in each leaf across the region's last `rollout_cuts`
+    /// cuts, each with its own maps and machine, and the medoid of the rollouts answers (the
+    /// one nearest the others, summed over the steps, the region's own weighing three votes):
+    /// where a push's outcome is uncertain, one region has seen a handful of its outcomes and
+    /// its neighbours vote on which to follow. 0: the region's own.
+    pub rollout_cuts: usize,
     /// Largest displacement per step (metres) of an object left to itself: an event whose
     /// previous and own motions are both within it (positions, and angles times
     /// [`REST_RADIUS`]) is a rest event (see [`LocalMap::at_rest`]); 0 turns rest events off.
@@ -110,6 +116,10 @@ impl Default for LocalMapParams {
             // 0.0206 / 0.0210 mm. Rollouts pooled across 3 or more cuts were 5–7% worse on the
             // fixed scene (0.296 → 0.310 mm), so they do not pool.
             pooled_cuts: 4,
+            // Session 18 (README, "Tenth round"): through the service, long-term varied 4.644 →
+            // 3.816 mm, with `--noise` 8.670 → 6.900 mm (5-NN over actions 7.225), fixed
+            // 0.183 → 0.207 mm (1-NN 0.228), fixed `--noise` 2.904 → 2.419 mm.
+            rollout_cuts: 4,
             // Before the finger touches it the polyflap settles by at most 0.033 mm and 0.008°
             // per step, pushed it moves by ~2 mm: 0.1 mm (and 1 mrad) tells them apart. On the
             // dev split (500 trials seed 11, 300 validation seed 12, clean) the pre-contact

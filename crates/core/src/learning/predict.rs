@@ -14,8 +14,11 @@
 //!   the machine's output distribution is still reported, and the output-prototype (Λ_o⁻¹) and
 //!   state-vector (Λ_s⁻¹) decodings remain selectable.
 //! - Pooling: a one-step prediction's event correction also weighs the events of the leaves
-//!   across the region's last cuts ([`super::decode::LocalMapParams::pooled_cuts`]); a long-term
-//!   rollout keeps to its own region's.
+//!   across the region's last cuts ([`super::decode::LocalMapParams::pooled_cuts`]). A long-term
+//!   rollout pools no events; it is run in each of those leaves too, and the medoid of the
+//!   rollouts answers, the region's own weighing three votes
+//!   ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome of a push is
+//!   uncertain, a region of a handful of trials has seen few of its outcomes.
 //! - Residual carry: a one-step prediction adds ρ times the local map's error on the last
 //!   observed step, scaled down when the map predicts less motion than it did there, ρ chosen
 //!   by the learner from its prequential errors ([`super::carry`]): on a scene whose physics
@@ -181,11 +184,19 @@ fn model<'a>(
     l: &'a Learner,
     motor: &Pose,
 ) -> Result<(Model<'a>, &'a FeatureScaling), PredictError> {
-    let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
     let region = match l.params().region_choice {
         RegionChoice::Routed => l.tree().route(motor),
         RegionChoice::NearestData => l.predicting_region(motor),
     };
+    region_model(l, region)
+}
+
+/// The model of `region`, when it has current machines.
+fn region_model(
+    l: &Learner,
+    region: RegionId,
+) -> Result<(Model<'_>, &FeatureScaling), PredictError> {
+    let scaling = l.scaling().ok_or(PredictError::NoScaling)?;
     let m: &RegionModel = l.region(region).ok_or(PredictError::NoModel { region })?;
     // Stale machines were extracted with the quantizers as they were: their input and output
     // symbols need not mean the same (or even exist) in the refitted quantizers.
@@ -762,44 +773,25 @@ impl Learner {
             check_pose(&format!("finger[{t}]"), a)?;
         }
         let (m, scaling) = model(self, motor)?;
-        let mut objects = Vec::with_capacity(finger.len());
-        let mut entropy = Vec::with_capacity(finger.len());
-        let mut inputs = Vec::with_capacity(finger.len());
-        objects.push(*initial_object);
-        let mut prev = *initial_object;
-        let mut current = *initial_object;
-        let mut d = m.trajectory.start(&normalised_state(scaling, &current));
-        let mut reanchored = 0;
-        for (k, a) in finger[..finger.len() - 1].iter().enumerate() {
-            let ctx = step_context(scaling, m.q_in, motor, a, &finger[k + 1], &prev, &current);
-            let x = ctx.x;
-            inputs.push(x);
-            let s = normalised_state(scaling, &current);
-            let (pred, re) = step_or_reanchor(m.trajectory, &d, &s, x);
-            reanchored += usize::from(re);
-            let next = match (&pred, decoding, m.maps) {
-                (_, Decoding::LocalLinear, Some(_)) => {
-                    local_linear(scaling, &m, &current, &ctx, None)
-                }
-                (Some(p), ..) => decode(decoding, scaling, &m, &current, &ctx, p, None),
-                (None, ..) => current,
-            };
-            entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
-            if let Some(p) = pred {
-                d = p.next;
-            }
-            objects.push(next);
-            prev = current;
-            current = next;
+        let own = rollout(&m, scaling, motor, initial_object, finger, decoding);
+        let k = self.params().local_maps.rollout_cuts;
+        if k == 0 {
+            return Ok(own);
         }
-        Ok(TrajectoryForecast {
-            objects,
-            entropy,
-            region: m.region,
-            model_version: m.version,
-            reanchored,
-            inputs,
-        })
+        let mut rollouts = vec![own];
+        for id in self.tree().across_cuts(m.region, motor, k) {
+            if let Ok((other, _)) = region_model(self, id) {
+                rollouts.push(rollout(
+                    &other,
+                    scaling,
+                    motor,
+                    initial_object,
+                    finger,
+                    decoding,
+                ));
+            }
+        }
+        Ok(medoid(rollouts))
     }
 
     /// Long-term concept prediction: behaviour probabilities and per-step symbols.
@@ -810,7 +802,9 @@ impl Learner {
         finger: &[Pose],
     ) -> Result<ConceptForecast, PredictError> {
         let traj = self.predict_trajectory(motor, initial_object, finger)?;
-        let (m, scaling) = model(self, motor)?;
+        // The concept machine that reads the rollout's input symbols is the one of the region
+        // whose input quantizer gave them (with `rollout_cuts`, a neighbour's).
+        let (m, scaling) = region_model(self, traj.region)?;
         let states: Vec<[f64; STATE_DIM]> = traj
             .objects
             .iter()
@@ -847,6 +841,93 @@ impl Learner {
             model_version: m.version,
         })
     }
+}
+
+/// A long-term rollout in one region's model (Eq. 38).
+fn rollout(
+    m: &Model<'_>,
+    scaling: &FeatureScaling,
+    motor: &Pose,
+    initial_object: &Pose,
+    finger: &[Pose],
+    decoding: Decoding,
+) -> TrajectoryForecast {
+    let mut objects = Vec::with_capacity(finger.len());
+    let mut entropy = Vec::with_capacity(finger.len());
+    let mut inputs = Vec::with_capacity(finger.len());
+    objects.push(*initial_object);
+    let mut prev = *initial_object;
+    let mut current = *initial_object;
+    let mut d = m.trajectory.start(&normalised_state(scaling, &current));
+    let mut reanchored = 0;
+    for (k, a) in finger[..finger.len() - 1].iter().enumerate() {
+        let ctx = step_context(scaling, m.q_in, motor, a, &finger[k + 1], &prev, &current);
+        let x = ctx.x;
+        inputs.push(x);
+        let s = normalised_state(scaling, &current);
+        let (pred, re) = step_or_reanchor(m.trajectory, &d, &s, x);
+        reanchored += usize::from(re);
+        let next = match (&pred, decoding, m.maps) {
+            (_, Decoding::LocalLinear, Some(_)) => local_linear(scaling, m, &current, &ctx, None),
+            (Some(p), ..) => decode(decoding, scaling, m, &current, &ctx, p, None),
+            (None, ..) => current,
+        };
+        entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
+        if let Some(p) = pred {
+            d = p.next;
+        }
+        objects.push(next);
+        prev = current;
+        current = next;
+    }
+    TrajectoryForecast {
+        objects,
+        entropy,
+        region: m.region,
+        model_version: m.version,
+        reanchored,
+        inputs,
+    }
+}
+
+/// How many of the neighbours' votes the region's own rollout weighs in [`medoid`]: with four
+/// neighbours, a two-outcome push follows theirs only when all four agree against it. On the
+/// fixed scene, where the action alone decides the outcome and a neighbour across a cut is
+/// another start pose, 1 and 2 votes made the long-term error 2.1× and 1.1× worse (300
+/// trials, seed 3: 0.296 → 0.633 and 0.326 mm), 3 tied it (0.292 mm); on the varied scene 3
+/// votes took it from 5.669 to 4.945 mm (2 votes: 4.722). README, "Tenth round".
+const OWN_ROLLOUT_VOTES: f64 = 3.0;
+
+/// The rollout whose summed distance to the others is the least, the first one (the region's
+/// own) counted [`OWN_ROLLOUT_VOTES`] times and winning ties: distances summed over the
+/// steps, a turn counted as the displacement of a point [`decode::REST_RADIUS`] from the
+/// centre.
+fn medoid(rollouts: Vec<TrajectoryForecast>) -> TrajectoryForecast {
+    let distance = |a: &TrajectoryForecast, b: &TrajectoryForecast| -> f64 {
+        a.objects
+            .iter()
+            .zip(&b.objects)
+            .map(|(p, q)| {
+                let (dp, angle) = crate::geometry::pose_distance(p, q);
+                dp + decode::REST_RADIUS * angle
+            })
+            .sum()
+    };
+    let n = rollouts.len();
+    let w = |i: usize| if i == 0 { OWN_ROLLOUT_VOTES } else { 1.0 };
+    let mut total = vec![0.0; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = distance(&rollouts[i], &rollouts[j]);
+            total[i] += w(j) * d;
+            total[j] += w(i) * d;
+        }
+    }
+    let best = (0..n).fold(0, |b, i| if total[i] < total[b] { i } else { b });
+    rollouts
+        .into_iter()
+        .nth(best)
+        .expect("at least one rollout")
 }
 
 /// The behaviour whose probabilities are the largest.
@@ -974,6 +1055,54 @@ mod tests {
             .zip(finger)
             .map(|(&object, &finger)| Step { finger, object })
             .collect()
+    }
+
+    /// A rollout of region `region` whose object moves `speed` along x per step, 10 steps.
+    fn moving(region: RegionId, speed: f64) -> TrajectoryForecast {
+        TrajectoryForecast {
+            objects: (0..10)
+                .map(|t| [speed * t as f64, 0.0, 0.0, 0.0, 0.0, 0.0])
+                .collect(),
+            entropy: Vec::new(),
+            region,
+            model_version: 0,
+            reanchored: 0,
+            inputs: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_rollout_follows_its_neighbours_only_when_they_outvote_its_own_three_votes() {
+        let slide = 0.002;
+        // Three of four neighbours see the object stay: the region's own slide still answers.
+        let r = medoid(vec![
+            moving(0, slide),
+            moving(1, 0.0),
+            moving(2, 0.0),
+            moving(3, 0.0),
+            moving(4, slide),
+        ]);
+        assert_eq!(r.region, 0);
+        // All four do: the first of them answers.
+        let r = medoid(vec![
+            moving(0, slide),
+            moving(1, 0.0),
+            moving(2, 0.0),
+            moving(3, 0.0),
+            moving(4, 0.0),
+        ]);
+        assert_eq!(r.region, 1);
+        // A runaway neighbour is never the answer.
+        let r = medoid(vec![
+            moving(0, 0.0025),
+            moving(1, 0.002),
+            moving(2, 0.0021),
+            moving(3, 0.0019),
+            moving(4, 0.05),
+        ]);
+        assert!(r.region != 4);
+        // One neighbour: the own rollout, whatever it says.
+        assert_eq!(medoid(vec![moving(0, slide), moving(1, 0.0)]).region, 0);
     }
 
     #[test]
