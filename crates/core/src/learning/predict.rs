@@ -25,7 +25,8 @@
 //!   vary per trial the error of a push persists from step to step, in proportion to the motion.
 //! - Noisy trackers: when the scene's estimated noise turns the filters on
 //!   ([`crate::features::filter`]), a one-step query's recent history is first filtered by a
-//!   predictor-corrector built on the same local maps (see `filtered_history`).
+//!   predictor-corrector built on the same local maps, the last pose with the pooled leaves'
+//!   (see `filtered_history`).
 //! - Concept: the concept machine parsed with the same inputs; the behaviour probabilities of
 //!   the push are the mean, over steps, of each step's marginal behaviour probabilities.
 //!
@@ -542,6 +543,14 @@ fn filtered_history(
     let mut innovations = Innovations::new(noise, filter);
     let mut out = steps.to_vec();
     let mut rejected = 0;
+    // Only the last pose, the one the prediction starts from, is predicted with `m`'s pooled
+    // leaves: pooled for every pose the filter took a one-step prediction from 27–47 to
+    // 56–83 µs, for the last alone the varied scene's noisy one-step orientation went from
+    // 1.970° to 1.855° (all poses: 1.851°; README, "Tenth round").
+    let own = Model {
+        pooled: Vec::new(),
+        ..*m
+    };
     for t in start + 2..n {
         let ctx = step_context(
             scaling,
@@ -552,7 +561,8 @@ fn filtered_history(
             &out[t - 2].object,
             &out[t - 1].object,
         );
-        let pred = local_linear(scaling, m, &out[t - 1].object, &ctx, None);
+        let maps = if t + 1 == n { m } else { &own };
+        let pred = local_linear(scaling, maps, &out[t - 1].object, &ctx, None);
         let obs = steps[t].object;
         let d: [f64; 6] = std::array::from_fn(|k| {
             if k < 3 {
@@ -638,10 +648,8 @@ impl Learner {
             check_pose("next_finger", a)?;
         }
         let (m, scaling) = model(self, motor)?;
-        // The noisy scene's filter predicts each of its poses with the region's own maps: pooled,
-        // it took a one-step prediction from 27–47 to 56–83 µs (README, "Ninth round").
-        let filtered = filtered_history(self, &m, scaling, motor, steps);
         let m = m.pooled_for_one_step(self, motor);
+        let filtered = filtered_history(self, &m, scaling, motor, steps);
         let steps = filtered.as_deref().unwrap_or(steps);
         let t = steps.len() - 1;
         let (x, s) = last_input(scaling, &m, motor, steps);
