@@ -80,6 +80,8 @@ pub struct TrajectoryReply {
     #[schema(value_type = Vec<Vec<f64>>)]
     pub objects: Vec<Pose>,
     pub entropy: Vec<f64>,
+    /// The region whose rollout answered: the command's own, or a leaf across one of its last
+    /// cuts when the neighbours' rollouts outvoted it (`local_maps.rollout_cuts`).
     pub region: usize,
     pub model_version: i64,
     /// Steps at which the prediction was re-anchored.

@@ -93,6 +93,8 @@ pub struct TrajectoryForecast {
     pub objects: Vec<Pose>,
     /// Output entropy (bits) of each predicted step.
     pub entropy: Vec<f64>,
+    /// The region whose rollout answered (see [`super::decode::LocalMapParams::rollout_cuts`]),
+    /// and its model's version.
     pub region: RegionId,
     pub model_version: u64,
     /// Steps at which the distribution was re-anchored.
