@@ -547,8 +547,9 @@ fn filtered_history(
     let mut rejected = 0;
     // Only the last pose, the one the prediction starts from, is predicted with `m`'s pooled
     // leaves: pooled for every pose the filter took a one-step prediction from 27–47 to
-    // 56–83 µs, for the last alone the varied scene's noisy one-step orientation went from
-    // 1.970° to 1.855° (all poses: 1.851°; README, "Tenth round").
+    // 56–83 µs, for the last 3 to 47–68 µs (29–39 µs for the last alone, the same busy
+    // machine), over the 50 µs budget. The last alone took the varied scene's noisy one-step
+    // orientation from 1.970° to 1.855° (all poses: 1.851°; README, "Tenth round").
     let own = Model {
         pooled: Vec::new(),
         ..*m
