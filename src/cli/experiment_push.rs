@@ -58,6 +58,10 @@ pub struct Args {
     /// Weight of the reward's exploration term (c). Overrides `--params`.
     #[arg(long)]
     pub exploration: Option<f64>,
+    /// How many times denser the exploration term asks for pushes where the outcome is
+    /// uncertain (κ; 0 turns it off). Overrides `--params`.
+    #[arg(long)]
+    pub uncertainty: Option<f64>,
     /// Split a region when it holds this many trials (φ, the thesis: 10).
     #[arg(long, default_value_t = 10)]
     pub phi: usize,
@@ -142,6 +146,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     if let Some(c) = args.exploration {
         params.policy.progress.exploration = c;
+    }
+    if let Some(k) = args.uncertainty {
+        params.policy.progress.uncertainty = k;
     }
     params.validate().context("learner parameters")?;
     let experiment = PushExperiment {

@@ -505,6 +505,12 @@ impl Learner {
             .expect("scaling fitted before learning");
         let prepared = Prepared::new(trial, scaling, &self.params.labels, &self.params.filter);
         let motor = prepared.motor;
+        let keep = 2 * self.params.policy.progress.window.max(1);
+        let behaviors = &mut Arc::make_mut(&mut self.regions[region]).behaviors;
+        behaviors.push(prepared.behavior);
+        let excess = behaviors.len().saturating_sub(keep);
+        behaviors.drain(..excess);
+        self.history_changed.insert(region);
         let index = self.learnt;
         self.learnt += 1;
         self.motors.push((self.learnt, motor));
@@ -777,10 +783,12 @@ impl Learner {
         self.regions
             .resize_with(self.tree.len(), || Arc::new(RegionModel::default()));
         for &k in &parent.trials {
-            let side = choice.split.side(&self.prepared(region, k)?.motor);
+            let p = self.prepared(region, k)?;
+            let (side, behavior) = (choice.split.side(&p.motor), p.behavior);
             let child = Arc::make_mut(&mut self.regions[children[side]]);
             child.trials.push(k);
             child.trial_count += 1;
+            child.behaviors.push(behavior);
         }
         // The children's fits are deferred like any other (and so run in parallel).
         for &child in &children {
@@ -788,6 +796,9 @@ impl Learner {
             let model = Arc::make_mut(&mut self.regions[child]);
             model.rewards = parent.rewards.clone();
             model.errors = parent.errors.clone();
+            let keep = 2 * self.params.policy.progress.window.max(1);
+            let excess = model.behaviors.len().saturating_sub(keep);
+            model.behaviors.drain(..excess);
             model.input_quantizer = parent.input_quantizer.clone();
             model.output_quantizer = parent.output_quantizer.clone();
             if let Some(q) = &mut model.input_quantizer {
@@ -1042,6 +1053,7 @@ impl Learner {
             RewardKind::NormErrorL => model.reward(),
             RewardKind::LearningProgress => progress::reward_in_share(
                 &model.errors,
+                &model.behaviors,
                 model.trial_count,
                 self.learnt,
                 share,
@@ -1396,6 +1408,53 @@ mod tests {
                 assert!(m.trajectory.is_none() && m.input_quantizer.is_none());
             }
         }
+    }
+
+    #[test]
+    fn a_leaf_knows_the_behaviours_of_its_trials_and_the_mixed_ones_ask_for_more_pushes() {
+        let label = |k: usize| match k % 3 {
+            0 => Behavior::Flipping,
+            _ => Behavior::Sliding,
+        };
+        let mut l = Learner::new(LearnerParams {
+            phi: 6,
+            ..LearnerParams::default()
+        });
+        for k in 0..17 {
+            let mut t = sliding(k);
+            t.behavior = Some(label(k));
+            l.learn(t).unwrap();
+        }
+        let leaves = l.leaves();
+        assert!(leaves.len() >= 2);
+        for &r in &leaves {
+            let m = l.region(r).unwrap();
+            // Fewer than 2w trials, none replaced: the behaviours are those of the leaf's own
+            // trials, whatever the parent held.
+            let mut own: Vec<Behavior> = m.trials.iter().map(|&k| label(k as usize)).collect();
+            let mut seen = m.behaviors.clone();
+            own.sort();
+            seen.sort();
+            assert_eq!(seen, own, "leaf {r}");
+            assert_eq!(
+                super::progress::impurity(&m.behaviors) > 0.0,
+                own.iter().any(|&b| b != own[0])
+            );
+        }
+        // The same errors, trials and share: the leaf of mixed behaviours ranks higher.
+        let mixed = leaves
+            .iter()
+            .find(|&&r| super::progress::impurity(&l.region(r).unwrap().behaviors) > 0.0)
+            .copied()
+            .expect("a leaf of mixed behaviours");
+        Arc::make_mut(&mut l.regions[mixed]).errors = vec![1.0; 4];
+        let mut sure = l.clone();
+        Arc::make_mut(&mut sure.regions[mixed]).behaviors = vec![Behavior::Sliding; 4];
+        let (a, b) = (
+            l.reward_in_share(mixed, Some(0.25)).unwrap(),
+            sure.reward_in_share(mixed, Some(0.25)).unwrap(),
+        );
+        assert!(a > b, "{a} {b}");
     }
 
     #[test]

@@ -14,7 +14,7 @@ use super::regions::{RegionId, RegionTree};
 use crate::features::FeatureScaling;
 use crate::quantize::RobustGng;
 use crate::ssm::Machine;
-use crate::trial::{Action, Pose, Trial};
+use crate::trial::{Action, Behavior, Pose, Trial};
 
 /// How a trial is named: the service's trial id, or the arrival index in library use.
 pub type TrialKey = u64;
@@ -90,6 +90,11 @@ pub struct RegionModel {
     /// their parent's.
     #[serde(default)]
     pub errors: Vec<f64>,
+    /// The behaviours of the last 2w trials the region took, oldest first (a split's children
+    /// take those of the parent's trials on their side): how uncertain its outcomes are
+    /// ([`super::progress::impurity`]).
+    #[serde(default)]
+    pub behaviors: Vec<Behavior>,
     /// Trials the region took since its quantizers were last fitted (see
     /// [`super::params::LearnerParams::refit_share`]).
     #[serde(default)]
@@ -106,6 +111,8 @@ pub struct RegionHistory {
     pub trial_count: usize,
     pub rewards: Vec<RewardPoint>,
     pub errors: Vec<f64>,
+    #[serde(default)]
+    pub behaviors: Vec<Behavior>,
     /// `None` in rows written before admissions could go without a refit: the region row's
     /// trials stand.
     #[serde(default)]
@@ -120,6 +127,7 @@ impl RegionModel {
             trial_count: self.trial_count,
             rewards: self.rewards.clone(),
             errors: self.errors.clone(),
+            behaviors: self.behaviors.clone(),
             trials: Some(self.trials.clone()),
             unfitted: self.unfitted,
         }
@@ -130,6 +138,7 @@ impl RegionModel {
         self.trial_count = h.trial_count;
         self.rewards = h.rewards;
         self.errors = h.errors;
+        self.behaviors = h.behaviors;
         if let Some(trials) = h.trials {
             self.trials = trials;
             self.unfitted = h.unfitted;

@@ -169,6 +169,8 @@ pub enum LearnerParamError {
     ProgressWindow,
     #[error("policy.progress.exploration must be finite and at least 0, got {0}")]
     Exploration(f64),
+    #[error("policy.progress.uncertainty must be finite and at least 0, got {0}")]
+    Uncertainty(f64),
     #[error(
         "limits.min_steps must be at least 3 and at most limits.max_steps, got {min} and {max}"
     )]
@@ -219,6 +221,9 @@ impl LearnerParams {
         }
         if !non_negative(policy.progress.exploration) {
             return Err(E::Exploration(policy.progress.exploration));
+        }
+        if !non_negative(policy.progress.uncertainty) {
+            return Err(E::Uncertainty(policy.progress.uncertainty));
         }
         let limits = &self.limits;
         if limits.min_steps < 3 || limits.min_steps > limits.max_steps {

@@ -12,11 +12,12 @@
 //! trial is learnt) are e_1 … e_2w, oldest first:
 //!
 //!   LP = mean(e_1 … e_w) − mean(e_(w+1) … e_2w)            (the decrease, IAC's Eq. for LP)
-//!   reward = max(LP, 0) / ē + c · sqrt(ln(N) · N·v / n)
+//!   reward = max(LP, 0) / ē + c · sqrt(ln(N) · N·v·(1 + κ·G) / n)
 //!
 //! with ē the mean of the window (so that the progress is relative: regions with large and
-//! small errors compare), N the learner's trials, n the region's and v its share of the action
-//! space (the share of the policy's uniform candidates that fall in it). With fewer than 2w
+//! small errors compare), N the learner's trials, n the region's, v its share of the action
+//! space (the share of the policy's uniform candidates that fall in it) and G the Gini impurity
+//! 1 − Σ_b p_b² of the behaviours (slide, flip, tilt) of its last 2w trials. With fewer than 2w
 //! errors the window halves are whatever is there (at least one error each); a region with
 //! fewer than 2 errors has no reward yet and ranks first ([`super::policy`]). The exploration
 //! term is UCB1's with the visits counted against the N·v that random pushes would have put in
@@ -25,12 +26,19 @@
 //! learning lost to random pushes on the deterministic scene at every size (README, issue 11).
 //! c = 1 by default (0.1 and 0.3 were measured); without a share (the reward history) the
 //! term is c · sqrt(ln(N) / n).
+//!
+//! The factor 1 + κ·G asks for more pushes where the outcome is uncertain (issue 11): a region
+//! whose pushes slide or flip, as the physics of the trial decide, needs more of them to learn
+//! both outcomes and how often each comes, while a region whose pushes all slide needs the
+//! density of random pushes. The exploration term then counts the visits against N·v·(1 + κ·G)
+//! instead of N·v. As the boundaries between behaviours are cut out by splits, the uncertain
+//! regions shrink to them and the pushes spread out again.
 use serde::{Deserialize, Serialize};
 
 use super::evaluate::add;
 use super::learner::Learner;
 use super::stats::PoseErrors;
-use crate::trial::Trial;
+use crate::trial::{Behavior, Trial};
 
 /// Which intrinsic reward the greedy choice maximises.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -51,6 +59,9 @@ pub struct ProgressParams {
     pub window: usize,
     /// Weight of the exploration term (c).
     pub exploration: f64,
+    /// How many more pushes an uncertain region asks for (κ: a region whose behaviours are
+    /// half slides and half flips, G = 1/2, is pushed 1 + κ/2 times as densely); 0 turns it off.
+    pub uncertainty: f64,
 }
 
 impl Default for ProgressParams {
@@ -58,8 +69,26 @@ impl Default for ProgressParams {
         ProgressParams {
             window: 10,
             exploration: 1.0,
+            uncertainty: UNCERTAINTY,
         }
     }
+}
+
+/// κ of [`ProgressParams::uncertainty`].
+const UNCERTAINTY: f64 = 3.0;
+
+/// The Gini impurity 1 − Σ_b p_b² of a region's behaviours: 0 when they are all alike (or there
+/// are none), 1/2 for half slides and half flips, 2/3 at most.
+pub fn impurity(behaviors: &[Behavior]) -> f64 {
+    if behaviors.is_empty() {
+        return 0.0;
+    }
+    let n = behaviors.len() as f64;
+    let share = |b: Behavior| behaviors.iter().filter(|&&x| x == b).count() as f64 / n;
+    1.0 - [Behavior::Sliding, Behavior::Flipping, Behavior::Tilting]
+        .into_iter()
+        .map(|b| share(b).powi(2))
+        .sum::<f64>()
 }
 
 /// The relative decrease of the error over the last `2·window` values of `errors` (oldest
@@ -88,16 +117,18 @@ pub fn reward(
     total_trials: usize,
     params: &ProgressParams,
 ) -> Option<f64> {
-    reward_in_share(errors, region_trials, total_trials, None, params)
+    reward_in_share(errors, &[], region_trials, total_trials, None, params)
 }
 
 /// [`reward`] for a region holding `share` of the action space (the share of the policy's
-/// uniform candidates that fall in it): the exploration term counts the region's trials
-/// against the N·share that random pushes would have put there, c·sqrt(ln N · N·share / n),
-/// so a region visited less densely than random pushes would visit it comes back into play
-/// whatever its size. Without a share it is UCB1's c·sqrt(ln N / n).
+/// uniform candidates that fall in it) whose last trials showed `behaviors`: the exploration
+/// term counts the region's trials against the N·share·(1 + κ·G) that random pushes, made
+/// denser where the outcome is uncertain, would have put there, c·sqrt(ln N · N·share·(1 +
+/// κ·G) / n), so a region visited less densely than that comes back into play whatever its
+/// size. Without a share it is UCB1's c·sqrt(ln N / n).
 pub fn reward_in_share(
     errors: &[f64],
+    behaviors: &[Behavior],
     region_trials: usize,
     total_trials: usize,
     share: Option<f64>,
@@ -107,7 +138,7 @@ pub fn reward_in_share(
     let n = region_trials.max(1) as f64;
     let total = (total_trials.max(1) as f64).max(n);
     let visits = match share {
-        Some(v) if v > 0.0 => n / (total * v),
+        Some(v) if v > 0.0 => n / (total * v * (1.0 + params.uncertainty * impurity(behaviors))),
         _ => n,
     };
     Some(lp + params.exploration * (total.ln() / visits).sqrt())
@@ -178,22 +209,53 @@ mod tests {
         let p = ProgressParams::default();
         let e = [1.0, 1.0, 1.0, 1.0];
         // At the density random pushes give (n = N·share) the term is c·sqrt(ln N).
-        let at_random = reward_in_share(&e, 100, 1000, Some(0.1), &p).unwrap();
+        let at_random = reward_in_share(&e, &[], 100, 1000, Some(0.1), &p).unwrap();
         assert!(
             (at_random - p.exploration * 1000f64.ln().sqrt()).abs() < 1e-12,
             "{at_random}"
         );
         // The same visits in a region twice as large: visited half as densely, more reward.
-        let larger = reward_in_share(&e, 100, 1000, Some(0.2), &p).unwrap();
+        let larger = reward_in_share(&e, &[], 100, 1000, Some(0.2), &p).unwrap();
         assert!((larger / at_random - 2f64.sqrt()).abs() < 1e-12);
         // No share (or an empty one): UCB1 on the visits alone, as `reward`.
         assert_eq!(
-            reward_in_share(&e, 100, 1000, None, &p),
+            reward_in_share(&e, &[], 100, 1000, None, &p),
             reward(&e, 100, 1000, &p)
         );
         assert_eq!(
-            reward_in_share(&e, 100, 1000, Some(0.0), &p),
+            reward_in_share(&e, &[], 100, 1000, Some(0.0), &p),
             reward(&e, 100, 1000, &p)
+        );
+    }
+
+    #[test]
+    fn a_region_of_uncertain_outcomes_asks_for_denser_pushes() {
+        use Behavior::{Flipping, Sliding, Tilting};
+        assert_eq!(impurity(&[]), 0.0);
+        assert_eq!(impurity(&[Sliding; 7]), 0.0);
+        assert!((impurity(&[Sliding, Flipping, Sliding, Flipping]) - 0.5).abs() < 1e-12);
+        assert!((impurity(&[Sliding, Flipping, Tilting]) - 2.0 / 3.0).abs() < 1e-12);
+        let p = ProgressParams::default();
+        let e = [1.0, 1.0, 1.0, 1.0];
+        let sure = reward_in_share(&e, &[Sliding; 4], 100, 1000, Some(0.1), &p).unwrap();
+        let mixed = [Sliding, Flipping, Sliding, Flipping];
+        let unsure = reward_in_share(&e, &mixed, 100, 1000, Some(0.1), &p).unwrap();
+        // The same visits count as 1 + κ/2 times fewer against the density asked for.
+        assert!(
+            (unsure / sure - (1.0 + p.uncertainty / 2.0).sqrt()).abs() < 1e-12,
+            "{sure} {unsure}"
+        );
+        // So the uncertain region is pushed until it holds 1 + κ/2 times the trials.
+        let n = (100.0 * (1.0 + p.uncertainty / 2.0)) as usize;
+        let caught_up = reward_in_share(&e, &mixed, n, 1000, Some(0.1), &p).unwrap();
+        assert!((caught_up - sure).abs() < 1e-9, "{caught_up} {sure}");
+        let off = ProgressParams {
+            uncertainty: 0.0,
+            ..p
+        };
+        assert_eq!(
+            reward_in_share(&e, &mixed, 100, 1000, Some(0.1), &off),
+            reward_in_share(&e, &[], 100, 1000, Some(0.1), &off)
         );
     }
 }
