@@ -76,7 +76,8 @@ pub struct TrajectoryRequest {
 
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct TrajectoryReply {
-    /// b̂(0..=n): the initial pose, then one prediction per finger pose after the first.
+    /// b̂(0..=n): the initial pose, then one prediction per finger pose after the first (a pose
+    /// at rest near one the trials came to rest in lies on it: `local_maps.rest_snap`).
     #[schema(value_type = Vec<Vec<f64>>)]
     pub objects: Vec<Pose>,
     pub entropy: Vec<f64>,

@@ -79,6 +79,10 @@ pub struct LocalMapParams {
     /// previous and own motions are both within it (positions, and angles times
     /// [`REST_RADIUS`]) is a rest event (see [`LocalMap::at_rest`]); 0 turns rest events off.
     pub rest_tolerance: f64,
+    /// A long-term rollout's pose that moved by at most `rest_tolerance` since the step before
+    /// and whose tilt is within this angle (rad) of a rest pose of the trials lands on it
+    /// ([`super::rest_poses`]); 0 turns it off.
+    pub rest_snap: f64,
     /// ρ_max: the largest share of the maps' error on a push's last observed step that a
     /// one-step prediction adds (the learner chooses its ρ up to it, [`super::carry`]); 0 turns
     /// the carry off.
@@ -127,6 +131,10 @@ impl Default for LocalMapParams {
             // long-term 0.2095 → 0.2070 mm, one-step 0.0238 → 0.0234 (0.3 mm: 0.2067, 0.0234).
             // Tracker noise (1 mm) leaves no event within it.
             rest_tolerance: 1e-4,
+            // Session 19 (README, "Eleventh round"): the fixed scene's rollouts of flips landed
+            // 1–5.5° off the face. The fixed protocol, long-term orientation: 0.80°
+            // unsnapped, 0.745° within 6°, 0.737° within 10° and 15° (1-NN over actions 0.744°).
+            rest_snap: 10f64.to_radians(),
             // Session 11, 300 trials seed 3, 200 validation trials: varied scene one-step
             // 0.2637 → 0.1108 mm (k-NN 0.1407), fixed 0.0276 → 0.0285 mm; README.
             residual_carry: 1.0,

@@ -56,6 +56,7 @@ use super::policy::Choice;
 use super::prepared::Prepared;
 use super::progress::{self, ProgressParams, RewardKind};
 use super::regions::{RegionId, RegionTree, Split, TrialSummary, best_split_where};
+use super::rest_poses::RestPoses;
 use crate::features::{
     FeatureScaling, FilterParams, INPUT_DIM, OUTPUT_DIM, OUTPUT_POSITION_DIM, STATE_DIM,
 };
@@ -110,6 +111,9 @@ pub struct Learner {
     /// The sums behind the residual carry ρ ([`super::carry`]).
     #[serde(default)]
     pub(crate) carry: CarryStats,
+    /// The poses the trials came to rest in ([`super::rest_poses`]).
+    #[serde(default)]
+    pub(crate) rest: RestPoses,
     /// Features of the trials the reservoirs name, while they are in memory.
     #[serde(skip)]
     pub(crate) resident: HashMap<TrialKey, Arc<Prepared>>,
@@ -139,6 +143,7 @@ impl PartialEq for Learner {
             && self.actions == other.actions
             && self.motors == other.motors
             && self.carry == other.carry
+            && self.rest == other.rest
     }
 }
 
@@ -178,6 +183,7 @@ impl Learner {
             actions: Vec::new(),
             motors: Vec::new(),
             carry: CarryStats::default(),
+            rest: RestPoses::default(),
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::from([0]),
@@ -205,6 +211,7 @@ impl Learner {
             actions: self.actions.clone(),
             motors: self.motors.clone(),
             carry: self.carry,
+            rest: self.rest.clone(),
         }
     }
 
@@ -233,6 +240,7 @@ impl Learner {
             actions: head.actions,
             motors: head.motors,
             carry: head.carry,
+            rest: head.rest,
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::new(),
@@ -498,6 +506,9 @@ impl Learner {
         }
         if let Some(residuals) = self.map_residuals(&trial) {
             self.carry.add_trial(&residuals);
+        }
+        if let Some(last) = trial.steps.last() {
+            self.rest.add(&last.object);
         }
         let scaling = self
             .scaling

@@ -11,6 +11,7 @@
 //! - [`decode`]: local linear maps of the output per input node (the precise decoding).
 //! - [`carry`]: how much of the maps' error on a push's last step a one-step prediction adds.
 //! - [`predict`]: one-step, long-term (Eq. 38) and concept predictions in physical units.
+//! - [`rest_poses`]: the poses an object comes to rest in, which a rollout at rest lands on.
 //! - [`evaluate`], [`stats`]: errors against the persistence and constant-velocity baselines.
 //! - [`reference`](mod@reference): k-NN one-step and nearest-actions long-term references (yardsticks).
 pub mod carry;
@@ -25,6 +26,7 @@ mod prepared;
 pub mod progress;
 pub mod reference;
 pub mod regions;
+pub mod rest_poses;
 pub mod stats;
 pub mod uncertainty;
 

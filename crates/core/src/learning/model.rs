@@ -11,6 +11,7 @@ use super::decode::LocalMaps;
 use super::params::LearnerParams;
 use super::policy::Mode;
 use super::regions::{RegionId, RegionTree};
+use super::rest_poses::RestPoses;
 use crate::features::FeatureScaling;
 use crate::quantize::RobustGng;
 use crate::ssm::Machine;
@@ -206,4 +207,7 @@ pub struct LearnerHead {
     /// The sums behind the residual carry ([`super::carry`]).
     #[serde(default)]
     pub carry: CarryStats,
+    /// The poses the trials came to rest in ([`super::rest_poses`]).
+    #[serde(default)]
+    pub rest: RestPoses,
 }

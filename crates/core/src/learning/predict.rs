@@ -19,6 +19,10 @@
 //!   rollouts answers, the region's own weighing three votes
 //!   ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome of a push is
 //!   uncertain, a region of a handful of trials has seen few of its outcomes.
+//! - Rest poses: a pose of the answering rollout that no longer moves, within
+//!   [`super::decode::LocalMapParams::rest_snap`] of a pose the trials came to rest in, is
+//!   decoded onto it ([`super::rest_poses`]): the most likely mode of a landing, not the
+//!   dead-reckoned one.
 //! - Residual carry: a one-step prediction adds ρ times the local map's error on the last
 //!   observed step, scaled down when the map predicts less motion than it did there, ρ chosen
 //!   by the learner from its prequential errors ([`super::carry`]): on a scene whose physics
@@ -785,10 +789,35 @@ impl Learner {
         }
         let (m, scaling) = model(self, motor)?;
         let own = rollout(&m, scaling, motor, initial_object, finger, decoding);
+        let lm = &self.params().local_maps;
+        let mut traj = if lm.rollout_cuts == 0 {
+            own
+        } else {
+            self.voted(own, &m, scaling, motor, initial_object, finger, decoding)
+        };
+        self.rest.snap_rollout(
+            &mut traj.objects,
+            lm.rest_tolerance,
+            decode::REST_RADIUS,
+            lm.rest_snap,
+        );
+        Ok(traj)
+    }
+
+    /// The [`medoid`] of `own`, the rollout in the region's model `m`, and the rollouts in the
+    /// leaves across its last `rollout_cuts` cuts.
+    #[allow(clippy::too_many_arguments)]
+    fn voted(
+        &self,
+        own: TrajectoryForecast,
+        m: &Model<'_>,
+        scaling: &FeatureScaling,
+        motor: &Pose,
+        initial_object: &Pose,
+        finger: &[Pose],
+        decoding: Decoding,
+    ) -> TrajectoryForecast {
         let k = self.params().local_maps.rollout_cuts;
-        if k == 0 {
-            return Ok(own);
-        }
         let mut rollouts = vec![own];
         for id in self.tree().across_cuts(m.region, motor, k) {
             if let Ok((other, _)) = region_model(self, id) {
@@ -802,7 +831,7 @@ impl Learner {
                 ));
             }
         }
-        Ok(medoid(rollouts))
+        medoid(rollouts)
     }
 
     /// Long-term concept prediction: behaviour probabilities and per-step symbols.
@@ -1042,6 +1071,7 @@ fn still_concept() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::pose_distance;
     use crate::learning::carry::CarryStats;
     use crate::learning::decode::LocalMapParams;
     use crate::learning::params::LearnerParams;
@@ -1149,6 +1179,42 @@ mod tests {
         let end = traj.objects[STEPS - 1][0];
         let truth = t.steps[STEPS - 1].object[0];
         assert!((end - truth).abs() < 0.1 * truth, "{end} vs {truth}");
+    }
+
+    #[test]
+    fn a_rollout_at_rest_lands_on_the_rest_pose_of_the_trials_and_a_moving_one_does_not() {
+        let mut l = trained(20);
+        let t = sliding(23);
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let b0 = t.steps[0].object;
+        l.params.local_maps.rest_snap = 0.0;
+        let plain = l
+            .predict_trajectory(&t.motor_command, &b0, &finger)
+            .unwrap();
+        l.params.local_maps.rest_snap = LocalMapParams::default().rest_snap;
+        // The trials ended flat on the table; say instead they rested 2° tilted and 1 mm up.
+        l.rest = crate::learning::rest_poses::RestPoses::default();
+        for _ in 0..3 {
+            l.rest.add(&[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]);
+        }
+        let snapped = l
+            .predict_trajectory(&t.motor_command, &b0, &finger)
+            .unwrap();
+        assert_eq!(snapped.objects[0], b0);
+        let (mut still, mut moving) = (0, 0);
+        for k in 1..STEPS {
+            let (p, s) = (&plain.objects[k], &snapped.objects[k]);
+            let (dp, turn) = pose_distance(&plain.objects[k - 1], p);
+            if dp <= 1e-4 && turn * decode::REST_RADIUS <= 1e-4 {
+                still += 1;
+                assert!((s[3].to_degrees() - 2.0).abs() < 1e-6, "step {k}: {s:?}");
+                assert!((s[2] - 0.001).abs() < 1e-12 && s[0] == p[0] && s[1] == p[1]);
+            } else {
+                moving += 1;
+                assert_eq!(s, p, "step {k}");
+            }
+        }
+        assert!(still >= 2 && moving >= 2, "{still} still, {moving} moving");
     }
 
     #[test]
@@ -1350,6 +1416,9 @@ mod tests {
                 settling,
                 LocalMapParams {
                     first_steps,
+                    // A rollout that misses the settling stays put, and at rest it would land
+                    // on the trials' rest height: this test is about the maps alone.
+                    rest_snap: 0.0,
                     ..LocalMapParams::default()
                 },
             );
