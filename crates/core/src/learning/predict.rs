@@ -788,38 +788,17 @@ impl Learner {
             check_pose(&format!("finger[{t}]"), a)?;
         }
         let (m, scaling) = model(self, motor)?;
-        let own = rollout(&m, scaling, motor, initial_object, finger, decoding);
         let lm = &self.params().local_maps;
-        let mut traj = if lm.rollout_cuts == 0 {
-            own
-        } else {
-            self.voted(own, &m, scaling, motor, initial_object, finger, decoding)
-        };
-        self.rest.snap_rollout(
-            &mut traj.objects,
-            lm.rest_tolerance,
-            decode::REST_RADIUS,
-            lm.rest_snap,
-        );
-        Ok(traj)
-    }
-
-    /// The [`medoid`] of `own`, the rollout in the region's model `m`, and the rollouts in the
-    /// leaves across its last `rollout_cuts` cuts.
-    #[allow(clippy::too_many_arguments)]
-    fn voted(
-        &self,
-        own: TrajectoryForecast,
-        m: &Model<'_>,
-        scaling: &FeatureScaling,
-        motor: &Pose,
-        initial_object: &Pose,
-        finger: &[Pose],
-        decoding: Decoding,
-    ) -> TrajectoryForecast {
-        let k = self.params().local_maps.rollout_cuts;
-        let mut rollouts = vec![own];
-        for id in self.tree().across_cuts(m.region, motor, k) {
+        // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
+        let mut rollouts = vec![rollout(
+            &m,
+            scaling,
+            motor,
+            initial_object,
+            finger,
+            decoding,
+        )];
+        for id in self.tree().across_cuts(m.region, motor, lm.rollout_cuts) {
             if let Ok((other, _)) = region_model(self, id) {
                 rollouts.push(rollout(
                     &other,
@@ -831,7 +810,14 @@ impl Learner {
                 ));
             }
         }
-        medoid(rollouts)
+        let mut traj = medoid(rollouts);
+        self.rest.snap_rollout(
+            &mut traj.objects,
+            lm.rest_tolerance,
+            decode::REST_RADIUS,
+            lm.rest_snap,
+        );
+        Ok(traj)
     }
 
     /// Long-term concept prediction: behaviour probabilities and per-step symbols.
