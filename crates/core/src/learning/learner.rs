@@ -497,11 +497,10 @@ impl Learner {
         self.check_learnable(region)?;
         // Predicted before it is learnt: the error this region's current model makes on it.
         if let Some(e) = progress::prequential_error(self, &trial) {
-            let keep = 2 * self.params.policy.progress.window.max(1);
+            let keep = self.progress_window();
             let errors = &mut Arc::make_mut(&mut self.regions[region]).errors;
             errors.push(e);
-            let excess = errors.len().saturating_sub(keep);
-            errors.drain(..excess);
+            keep_last(errors, keep);
             self.history_changed.insert(region);
         }
         if let Some(residuals) = self.map_residuals(&trial) {
@@ -516,11 +515,10 @@ impl Learner {
             .expect("scaling fitted before learning");
         let prepared = Prepared::new(trial, scaling, &self.params.labels, &self.params.filter);
         let motor = prepared.motor;
-        let keep = 2 * self.params.policy.progress.window.max(1);
+        let keep = self.progress_window();
         let behaviors = &mut Arc::make_mut(&mut self.regions[region]).behaviors;
         behaviors.push(prepared.behavior);
-        let excess = behaviors.len().saturating_sub(keep);
-        behaviors.drain(..excess);
+        keep_last(behaviors, keep);
         self.history_changed.insert(region);
         let index = self.learnt;
         self.learnt += 1;
@@ -685,6 +683,12 @@ impl Learner {
         ))
     }
 
+    /// How many of a region's last prequential errors and behaviours it keeps: 2w
+    /// ([`super::progress`]).
+    fn progress_window(&self) -> usize {
+        2 * self.params.policy.progress.window.max(1)
+    }
+
     fn prepared(&self, region: RegionId, key: TrialKey) -> Result<&Prepared, LearnError> {
         self.resident.get(&key).map(|p| p.as_ref()).ok_or_else(|| {
             NotResident {
@@ -804,12 +808,11 @@ impl Learner {
         // The children's fits are deferred like any other (and so run in parallel).
         for &child in &children {
             let points = self.region_points(child)?;
+            let keep = self.progress_window();
             let model = Arc::make_mut(&mut self.regions[child]);
             model.rewards = parent.rewards.clone();
             model.errors = parent.errors.clone();
-            let keep = 2 * self.params.policy.progress.window.max(1);
-            let excess = model.behaviors.len().saturating_sub(keep);
-            model.behaviors.drain(..excess);
+            keep_last(&mut model.behaviors, keep);
             model.input_quantizer = parent.input_quantizer.clone();
             model.output_quantizer = parent.output_quantizer.clone();
             if let Some(q) = &mut model.input_quantizer {
@@ -1186,6 +1189,12 @@ impl FitJob {
         });
         compact(&mut model.rewards, self.cap);
     }
+}
+
+/// Drops the oldest entries of `v` beyond its last `n`.
+fn keep_last<T>(v: &mut Vec<T>, n: usize) {
+    let excess = v.len().saturating_sub(n);
+    v.drain(..excess);
 }
 
 fn mix64(mut z: u64) -> u64 {
