@@ -33,7 +33,9 @@ pub const MAX_CLASSES: usize = 32;
 /// One way of lying on the table.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 struct RestClass {
-    /// Mean of the table's up axis in the object's frame (not normalised: a sum over count).
+    /// The table's up axis in the object's frame, averaged over the class's trials (each new one
+    /// weighed against the normalised mean so far), so a little shorter than 1;
+    /// [`RestClass::axis`] normalises it.
     up: [f64; 3],
     /// Mean height z of the object's frame (m).
     z: f64,
@@ -135,15 +137,6 @@ impl RestPoses {
             before = raw;
         }
     }
-
-    /// Classes that decode.
-    pub fn len(&self) -> usize {
-        self.classes.iter().filter(|c| c.count >= MIN_COUNT).count()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
 }
 
 #[cfg(test)]
@@ -151,6 +144,11 @@ mod tests {
     use super::*;
 
     const DEG: f64 = std::f64::consts::PI / 180.0;
+
+    /// Classes that decode.
+    fn decoding(rest: &RestPoses) -> usize {
+        rest.classes.iter().filter(|c| c.count >= MIN_COUNT).count()
+    }
 
     fn flat(yaw: f64) -> Pose {
         [0.1, 0.0, 0.0, 0.0, 0.0, yaw]
@@ -172,7 +170,7 @@ mod tests {
         }
         // A push that ended mid-fall: one trial, no class.
         rest.add(&flipped(40.0 * DEG, 0.0));
-        assert_eq!(rest.len(), 2);
+        assert_eq!(decoding(&rest), 2);
         // Landed 5.5° short of the face, at rest: onto it, yaw and x, y kept.
         let short = [0.01, 0.02, 0.0037, 84.49 * DEG, 0.0, -0.15 * DEG];
         let s = rest.snap(&short, 6.0 * DEG).unwrap();
@@ -202,7 +200,7 @@ mod tests {
         for k in 0..8 {
             rest.add(&[0.0, 0.0, 0.02, 0.0, 89.0 * DEG, 0.8 * k as f64]);
         }
-        assert_eq!(rest.len(), 1);
+        assert_eq!(decoding(&rest), 1);
         let s = rest
             .snap(&[0.0, 0.0, 0.021, 0.0, 86.0 * DEG, 1.0], 6.0 * DEG)
             .unwrap();
