@@ -638,6 +638,13 @@ impl Learner {
         }
     }
 
+    /// How many new trials a region of `trials` trials takes before it refits
+    /// ([`LearnerParams::refit_share`]; at least one).
+    fn refit_due(&self, trials: usize) -> usize {
+        let share = self.params.refit_share.max(0.0);
+        ((share * trials as f64).floor() as usize).max(1)
+    }
+
     fn reservoir_cap(&self) -> usize {
         self.params.max_region_trials.max(self.params.phi).max(1)
     }
@@ -646,9 +653,8 @@ impl Learner {
     /// ([`LearnerParams::refit_share`]). The keys changed, so the store writes them, with the
     /// count, in the history row.
     fn put_off_refit(&mut self, region: RegionId) -> bool {
-        let share = self.params.refit_share.max(0.0);
+        let due = self.refit_due(self.regions[region].trials.len());
         let model = Arc::make_mut(&mut self.regions[region]);
-        let due = ((share * model.trials.len() as f64).floor() as usize).max(1);
         model.unfitted += 1;
         if model.unfitted < due {
             return true;
@@ -729,12 +735,15 @@ impl Learner {
 
     /// What fitting a region's quantizers needs besides its model and points.
     fn fit_job(&self, region: RegionId) -> FitJob {
-        // The shorter warm start is for a region that learns from a full reservoir: one trial
-        // replaces one of `max_region_trials`, the data barely moves, and the minimum is
-        // already there. A region still growing (below the cap) keeps the thesis's T_m.
-        let full = self.regions[region].trials.len() >= self.reservoir_cap();
+        // The shorter warm start is for a region whose refit sees a share of its data change:
+        // a full reservoir (one trial replaces one of `max_region_trials`), or a region that
+        // refits only once `refit_share` of its trials are new (from 12 trials with the
+        // default: past φ, so it may not split). Either way the data moves by a share and the
+        // minimum is near. A region that refits on every trial, as in the thesis, keeps T_m.
+        let trials = self.regions[region].trials.len();
+        let short = trials >= self.reservoir_cap() || self.refit_due(trials) > 1;
         let warm = |p: &quantize::Params| quantize::Params {
-            warm_t_m: if full { p.warm_t_m } else { None },
+            warm_t_m: if short { p.warm_t_m } else { None },
             ..p.clone()
         };
         FitJob {
@@ -1209,7 +1218,7 @@ pub const CONCEPT_SYMBOLS: usize = 15;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learning::params::Decoding;
+    use crate::learning::params::{Decoding, WARM_T_M};
     use crate::learning::predict::Anchoring;
     use crate::learning::testdata::{STEPS, sliding};
     use crate::trial::Behavior;
@@ -1395,6 +1404,48 @@ mod tests {
             put_off >= 2 && refits >= 1,
             "{put_off} put off, {refits} refits"
         );
+    }
+
+    #[test]
+    fn a_region_that_refits_on_a_share_of_new_trials_warm_starts_short() {
+        // One region that may not split: below 12 trials it refits on every trial with the
+        // thesis's T_m; from 12 on it refits once a sixth of its trials are new, and that warm
+        // start stops after warm_t_m epochs without a lower MDL, as a full reservoir's does.
+        let params = |warm_t_m| {
+            let mut p = LearnerParams {
+                max_leaves: 1,
+                ..LearnerParams::default()
+            };
+            p.input_quantizer.warm_t_m = warm_t_m;
+            p.output_quantizer.warm_t_m = warm_t_m;
+            p
+        };
+        let short = learnt(params(Some(WARM_T_M)), 0..11);
+        assert_eq!(short.fit_job(0).p_in.warm_t_m, None, "11 trials");
+        let epochs = |l: &Learner| {
+            let r = l.region(0).unwrap();
+            let q = |q: &Option<RobustGng>| q.as_ref().unwrap().epochs();
+            (q(&r.input_quantizer), q(&r.output_quantizer))
+        };
+        let (mut short, mut long) = (short, learnt(params(None), 0..11));
+        assert_eq!(
+            epochs(&short),
+            epochs(&long),
+            "the same fits below 12 trials"
+        );
+        for k in 11..13 {
+            short.learn(sliding(k)).unwrap();
+            long.learn(sliding(k)).unwrap();
+        }
+        assert_eq!(short.fit_job(0).p_in.warm_t_m, Some(WARM_T_M), "13 trials");
+        assert_eq!(
+            short.region(0).unwrap().unfitted,
+            0,
+            "the 13th trial refitted"
+        );
+        let (s, l) = (epochs(&short), epochs(&long));
+        assert!(s.0 < l.0 && s.1 < l.1, "epochs {s:?} against {l:?}");
+        assert!(l.0 >= 100, "the thesis's T_m is at least 100 epochs: {l:?}");
     }
 
     #[test]

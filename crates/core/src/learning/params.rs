@@ -74,7 +74,9 @@ impl Default for LearnerParams {
             // Applied to every warm start, 25 gave `experiment push --trials 500 --mode
             // online --seed 1` one-step NRMSE 0.0395 against 0.0418, long-term 0.586 against
             // 0.587, but a onset test of `predict` (20 trials) lost 4 % past its bound; 10
-            // gave 1,053 machine states against 117. Growing regions keep T_m.
+            // gave 1,053 machine states against 117. Regions that refit on every trial keep
+            // T_m; since `refit_share`, a region of ≥ 12 trials that may not split refits on a
+            // share of new trials as a full reservoir does, and warm-starts as short.
             input_quantizer: quantize::Params {
                 kappa: 8.0,
                 warm_t_m: Some(WARM_T_M),
@@ -103,7 +105,7 @@ impl Default for LearnerParams {
 }
 
 /// T_m of the quantizers' warm starts (see [`LearnerParams::default`]).
-const WARM_T_M: usize = 25;
+pub(super) const WARM_T_M: usize = 25;
 
 /// The two decodings of DESIGN §4.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
