@@ -815,9 +815,9 @@ impl Learner {
             child.behaviors.push(behavior);
         }
         // The children's fits are deferred like any other (and so run in parallel).
+        let keep = self.progress_window();
         for &child in &children {
             let points = self.region_points(child)?;
-            let keep = self.progress_window();
             let model = Arc::make_mut(&mut self.regions[child]);
             model.rewards = parent.rewards.clone();
             model.errors = parent.errors.clone();

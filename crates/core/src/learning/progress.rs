@@ -31,8 +31,10 @@
 //! whose pushes slide or flip, as the physics of the trial decide, needs more of them to learn
 //! both outcomes and how often each comes, while a region whose pushes all slide needs the
 //! density of random pushes. The exploration term then counts the visits against N·v·(1 + κ·G)
-//! instead of N·v. As the boundaries between behaviours are cut out by splits, the uncertain
-//! regions shrink to them and the pushes spread out again.
+//! instead of N·v. Splits cut the uncertain regions down to the boundaries between behaviours,
+//! but a boundary leaf stays mixed down to `min_region_share` (the physics keep its outcome
+//! uncertain), so within 500 trials the pushes stay concentrated there and do not spread out
+//! again (README, issue 11, session 19).
 use serde::{Deserialize, Serialize};
 
 use super::evaluate::add;
