@@ -9,8 +9,9 @@
 //!   coordinate (positions, and Euler angles unwrapped along the trial), an outlier gate
 //!   against the median of the neighbours' linear predictions (a sample farther than `gate`
 //!   noise deviations from it is replaced by it), then a local quadratic least-squares fit
-//!   (Savitzky–Golay) over a centred window of 2h + 1 poses, shortened symmetrically at the
-//!   ends. The width is chosen per trial and coordinate by Mallows' Cp (1973) with the scene's
+//!   (Savitzky–Golay) over a centred window of 2h + 1 poses, shifted inwards at the trial's
+//!   start and shortened symmetrically at its end. The width is chosen per trial and
+//!   coordinate by Mallows' Cp (1973) with the scene's
 //!   estimated noise σ²: the h of least RSS(h) + 2σ²·tr H(h), H the smoother's hat matrix, an
 //!   unbiased estimate of the smoothed poses' squared error. A slide's steady motion takes a
 //!   wide window; the few poses of a fall (a polyflap turning up to 18° per step, then
@@ -32,7 +33,9 @@
 //!   falling over turns up to 18° per step, far more than a region's handful of trials shows
 //!   its maps) the observations are trusted and are not mistaken for outliers, which a gate in
 //!   tracker deviations alone did, replacing good observations by bad predictions. The
-//!   innovation that reveals the error counts in its own gain.
+//!   innovation that reveals the error counts in its own gain. The innovations find a fall one
+//!   step late, so the step's own predicted motion sets a floor under S as well: a map's error
+//!   grows with the motion it predicts (P = β²·ô², [`FilterParams::motion_error`]).
 //!
 //! Whether to filter at all is decided from the data ([`NoiseLevel::estimate`]): the robust
 //! standard deviation of the second differences of positions, 1.4826·median|Δ²p|/√6, is the
@@ -106,6 +109,12 @@ pub struct FilterParams {
     /// Weight α of the newest squared innovation in the causal filter's estimate of their
     /// variance S (an exponential mean); 0 keeps S at its start, the gain at `gain`.
     pub innovation_weight: f64,
+    /// β of positions and of angles: the causal filter takes the maps' error deviation on a
+    /// step as β times the motion they predict for it, P = β²·ô² ([`Innovations::expect_motion`]),
+    /// so S is at least R + P. A position step's error (its direction as much as its length)
+    /// spreads over the three coordinates, so positions take the mean square of the predicted
+    /// step; an Euler angle takes its own rate, since a fall turns about one axis. 0 turns it off.
+    pub motion_error: [f64; 2],
 }
 
 impl Default for FilterParams {
@@ -128,6 +137,13 @@ impl Default for FilterParams {
             // the noisy varied scene (300 trials, 150 validation trials) 0.15 / 0.3 / 0.5 gave
             // one-step 2.271° / 2.186° / 2.167° (fixed gain: 2.545°); README, "Sixth round".
             innovation_weight: 0.3,
+            // Session 21 (README, "Twelfth round"): the maps' error on a fall (up to 18° per
+            // step) is found by its innovations one step late. On the noisy varied scene
+            // (`experiment push --trials 300 --repeats 3 --validation-sets 1 --validation-trials
+            // 200 --seed 5 --noise`) one-step went from 2.4516 mm / 1.857° to 2.4315 / 1.753°
+            // with β = 0.5 on the mean square of all six, 2.4570 / 1.718° with β = 1 per
+            // coordinate, and 2.4279 / 1.718° with this (k-NN 2.5667 mm / 1.724°).
+            motion_error: [0.5, 1.0],
         }
     }
 }
@@ -150,6 +166,10 @@ pub struct Innovations {
     variance: [f64; 2],
     min_gain: f64,
     weight: f64,
+    /// β of positions and of angles ([`FilterParams::motion_error`]).
+    motion_share: [f64; 2],
+    /// The maps' error variance P the current step's predicted motion implies, per coordinate.
+    expected: [f64; 6],
 }
 
 impl Innovations {
@@ -166,7 +186,28 @@ impl Innovations {
             variance: [noise[0] * start, noise[1] * start],
             min_gain,
             weight: params.innovation_weight.clamp(0.0, 1.0),
+            motion_share: params.motion_error.map(|b| b.max(0.0)),
+            expected: [0.0; 6],
         }
+    }
+
+    /// Sets the motion the maps predict for the next observation (positions, then angles).
+    /// A map's error grows with the motion it predicts, so a fast step meets a larger gain and
+    /// a wider gate before its innovation is seen (see [`FilterParams::motion_error`]).
+    pub fn expect_motion(&mut self, motion: &[f64; 6]) {
+        let [position, angle] = self.motion_share;
+        let m2 = motion[..3].iter().map(|x| x * x).sum::<f64>() / 3.0;
+        for k in 0..3 {
+            self.expected[k] = position * position * m2;
+            self.expected[k + 3] = angle * angle * motion[k + 3] * motion[k + 3];
+        }
+    }
+
+    /// S for coordinate k: the innovations' estimate, at least what the expected motion
+    /// implies (P + R).
+    fn spread(&self, k: usize) -> f64 {
+        let g = k / 3;
+        self.variance[g].max(self.noise[g] + self.expected[k])
     }
 
     /// Adds an innovation that passed the gate (positions, then angles).
@@ -180,14 +221,14 @@ impl Innovations {
     /// The gain of coordinate k: 1 − R/S, within [`FilterParams::gain`, 1].
     pub fn gain(&self, k: usize) -> f64 {
         let g = k / 3;
-        (1.0 - self.noise[g] / self.variance[g]).clamp(self.min_gain, 1.0)
+        (1.0 - self.noise[g] / self.spread(k)).clamp(self.min_gain, 1.0)
     }
 
     /// The innovations' spread √S of coordinate k in tracker deviations √R (at least 1): the
     /// causal gate is `gate` innovation deviations, `gate` × this tracker deviations.
     pub fn widening(&self, k: usize) -> f64 {
         let g = k / 3;
-        (self.variance[g] / self.noise[g]).sqrt().max(1.0)
+        (self.spread(k) / self.noise[g]).sqrt().max(1.0)
     }
 }
 
@@ -327,28 +368,42 @@ pub fn limits(noise: &NoiseLevel, params: &FilterParams) -> [f64; 6] {
     [p, p, p, a, a, a]
 }
 
-/// Local quadratic least squares over a centred window of 2h + 1 samples (Savitzky–Golay),
-/// shortened symmetrically at the ends.
+/// The samples that smooth sample t: a centred window of 2h + 1, shortened symmetrically
+/// at the trial's end, and shifted inwards at its start. Every trial starts at rest, the
+/// finger still approaching, where a shortened window leaves the first two poses raw (a
+/// quadratic through 3 points is the points): the first motion o(0) of every noisy trial was
+/// tracker noise, which the local maps learnt and a rollout replayed as a 2 mm jump before the
+/// finger had touched anything. The end was left as it was: shifted there too, the rollouts
+/// of pushes that end in a fall got worse (README, "Twelfth round").
+fn window(n: usize, t: usize, h: usize) -> std::ops::Range<usize> {
+    if t < h {
+        0..(2 * h + 1).min(n)
+    } else {
+        let r = h.min(n - 1 - t);
+        t - r..t + r + 1
+    }
+}
+
+/// Local quadratic least squares over the [`window`] of each sample (Savitzky–Golay),
+/// evaluated at the sample.
 fn savitzky_golay(x: &[f64], h: usize) -> Vec<f64> {
     let n = x.len();
     let u: Vec<f64> = (0..n).map(|t| t as f64).collect();
     (0..n)
         .map(|t| {
-            let r = h.min(t).min(n - 1 - t);
-            let (lo, hi) = (t - r, t + r + 1);
-            poly_fit_at(&u[lo..hi], &x[lo..hi], 2, t as f64)
+            let r = window(n, t, h);
+            poly_fit_at(&u[r.clone()], &x[r], 2, t as f64)
         })
         .collect()
 }
 
-/// The weight of the centre sample in a quadratic least-squares fit over 2r + 1 equally spaced
-/// samples, evaluated at the centre (the diagonal of the Savitzky–Golay hat matrix).
-fn centre_weight(r: usize) -> f64 {
-    if r == 0 {
-        return 1.0;
-    }
-    let m = r as f64;
-    3.0 * (3.0 * m * m + 3.0 * m - 1.0) / ((2.0 * m + 3.0) * (2.0 * m + 1.0) * (2.0 * m - 1.0))
+/// The weight of sample t in its own smoothed value (the diagonal of the smoother's hat
+/// matrix, which Mallows' Cp needs): the fit of the indicator of t over its window.
+fn leverage(n: usize, t: usize, h: usize) -> f64 {
+    let r = window(n, t, h);
+    let u: Vec<f64> = r.clone().map(|k| k as f64).collect();
+    let e: Vec<f64> = r.map(|k| f64::from(u8::from(k == t))).collect();
+    poly_fit_at(&u, &e, 2, t as f64)
 }
 
 fn rewrap(v: f64, k: usize) -> f64 {
@@ -376,7 +431,7 @@ pub fn smooth_trial(trial: &Trial, noise: &NoiseLevel, params: &FilterParams) ->
             .map(|h| {
                 let y = savitzky_golay(x, h);
                 let rss: f64 = y.iter().zip(x.iter()).map(|(a, b)| (a - b).powi(2)).sum();
-                let trace: f64 = (0..n).map(|t| centre_weight(h.min(t).min(n - 1 - t))).sum();
+                let trace: f64 = (0..n).map(|t| leverage(n, t, h)).sum();
                 (rss + 2.0 * variance * trace, y)
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -548,6 +603,85 @@ mod tests {
     }
 
     #[test]
+    fn a_fast_predicted_step_raises_the_gain_and_widens_the_gate_before_its_innovation() {
+        let noise = NoiseLevel {
+            position: 0.001,
+            angle: 0.01,
+        };
+        let params = FilterParams::default();
+        let mut f = Innovations::new(&noise, &params);
+        // At rest the minimum gain, the gate at its start.
+        f.expect_motion(&[0.0; 6]);
+        assert_eq!(f.gain(0), params.gain);
+        assert_eq!(f.gain(3), params.gain);
+        let start = f.widening(3);
+        // A fall predicted to turn the roll by 10° (17 angle deviations) and to move 2 mm along
+        // x: the roll trusts the tracker, the other angles do not; the position's share is
+        // spread over its three coordinates alike.
+        f.expect_motion(&[0.002, 0.0, 0.0, 10f64.to_radians(), 0.0, 0.0]);
+        assert!(f.gain(3) > 0.99, "{}", f.gain(3));
+        assert!(f.widening(3) > 10.0 * start, "{}", f.widening(3));
+        assert_eq!(f.gain(4), params.gain);
+        assert_eq!(f.widening(5), start);
+        assert_eq!(f.gain(0), f.gain(1));
+        // P = β²·(2 mm)²/3 against R = (1 mm)²: a gain of P / (P + R) when that beats the start.
+        let p = (params.motion_error[0] * 0.002).powi(2) / 3.0;
+        let expected = (p / (p + 1e-6)).max(params.gain);
+        assert!(
+            (f.gain(0) - expected).abs() < 1e-9,
+            "{} against {expected}",
+            f.gain(0)
+        );
+        // Off: the innovations alone decide.
+        let mut off = Innovations::new(
+            &noise,
+            &FilterParams {
+                motion_error: [0.0; 2],
+                ..params
+            },
+        );
+        off.expect_motion(&[0.002, 0.0, 0.0, 10f64.to_radians(), 0.0, 0.0]);
+        assert_eq!(off.gain(3), params.gain);
+        assert_eq!(off.widening(3), start);
+    }
+
+    #[test]
+    fn a_trial_starting_at_rest_starts_smoothed() {
+        let sigma = 0.001;
+        let noise = NoiseLevel {
+            position: sigma,
+            angle: sigma,
+        };
+        let params = FilterParams::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let jitter = Normal::new(0.0, sigma).unwrap();
+        // At rest for 10 poses, then pushed along x at 2 mm per step.
+        let truth: Vec<Pose> = (0..40)
+            .map(|t| [0.002 * (t.max(10) - 10) as f64, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        let (mut first, mut raw) = (0.0, 0.0);
+        let runs = 50;
+        for _ in 0..runs {
+            let noisy: Vec<Pose> = truth
+                .iter()
+                .map(|p| {
+                    let mut p = *p;
+                    p[1] += jitter.sample(&mut rng);
+                    p
+                })
+                .collect();
+            let out = smooth_trial(&trial(noisy.clone()), &noise, &params);
+            // The first motion o(0), which every rollout starts with: ~0 in truth.
+            first += (out.steps[1].object[1] - out.steps[0].object[1]).abs();
+            raw += (noisy[1][1] - noisy[0][1]).abs();
+        }
+        let (first, raw) = (first / runs as f64, raw / runs as f64);
+        // Raw: |N(0, 2σ²)| ≈ 1.13σ; a shortened window leaves both poses raw.
+        assert!(raw > 0.8 * sigma, "{raw}");
+        assert!(first < 0.25 * sigma, "smoothed {first} against raw {raw}");
+    }
+
+    #[test]
     fn the_window_is_wide_on_a_steady_motion_and_narrow_at_a_fall() {
         let sigma = 0.001;
         let noise = NoiseLevel {
@@ -585,10 +719,11 @@ mod tests {
                 .sum::<f64>()
                 / range.len() as f64
         };
-        // The slide: the chosen window beats the old fixed h = 4 (and the raw poses).
+        // The slide: the chosen window beats the old fixed h = 4 (and the raw poses). By 20%
+        // before both shared the shifted start window, which smooths h = 4's first poses too.
         let slide = error(&column(&chosen, 0), 0, 0..n);
         let h4 = error(&savitzky_golay(&column(&noisy, 0), 4), 0, 0..n);
-        assert!(slide < 0.8 * h4, "chosen {slide} against h = 4 {h4}");
+        assert!(slide < 0.85 * h4, "chosen {slide} against h = 4 {h4}");
         // Around the stop a window as wide on the roll would blur the fall into the rest.
         let stop = 24..33;
         let fall = error(&column(&chosen, 3), 3, stop.clone());

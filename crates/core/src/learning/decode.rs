@@ -79,6 +79,12 @@ pub struct LocalMapParams {
     /// previous and own motions are both within it (positions, and angles times
     /// [`REST_RADIUS`]) is a rest event (see [`LocalMap::at_rest`]); 0 turns rest events off.
     pub rest_tolerance: f64,
+    /// In a scene whose tracker is noisy (its poses filtered), the rest tolerance is at least
+    /// this many of the tracker's position deviations (see [`Learner::rest_tolerance`]); 0 keeps
+    /// `rest_tolerance` there too.
+    ///
+    /// [`Learner::rest_tolerance`]: super::learner::Learner::rest_tolerance
+    pub rest_noise: f64,
     /// A long-term rollout's pose that moved by at most `rest_tolerance` since the step before
     /// and whose tilt is within this angle (rad) of a rest pose of the trials lands on it
     /// ([`super::rest_poses`]); 0 turns it off.
@@ -131,6 +137,14 @@ impl Default for LocalMapParams {
             // long-term 0.2095 → 0.2070 mm, one-step 0.0238 → 0.0234 (0.3 mm: 0.2067, 0.0234).
             // Tracker noise (1 mm) leaves no event within it.
             rest_tolerance: 1e-4,
+            // Session 21 (README, "Twelfth round"): with 1 mm of tracker noise, the smoothed
+            // poses of a resting polyflap still move by 0.1–0.5 mm per step, and no event fell
+            // within 0.1 mm: the maps of a resting object drifted 0.5–1 mm per step before the
+            // finger touched it. Long-term on the noisy varied scene (300 trials, 150
+            // validation trials, one learner, with the smoother's shifted start window):
+            // 0.5 / 1 / 2 / 3 deviations 7.57 / 7.44 / 7.31 / 7.50 mm against 7.64 without
+            // (5-NN over actions 7.30 mm).
+            rest_noise: 2.0,
             // Session 19 (README, "Eleventh round"): the fixed scene's rollouts of flips landed
             // 1–5.5° off the face. The fixed protocol, long-term orientation: 0.80°
             // unsnapped, 0.745° within 6°, 0.737° within 10° and 15° (1-NN over actions 0.744°).

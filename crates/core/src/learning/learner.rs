@@ -972,11 +972,24 @@ impl Learner {
         ))
     }
 
+    /// The largest motion per step (m) of an object at rest: [`LocalMapParams::rest_tolerance`],
+    /// and in a scene whose poses are filtered at least [`LocalMapParams::rest_noise`] tracker
+    /// deviations.
+    pub fn rest_tolerance(&self) -> f64 {
+        let lm = &self.params.local_maps;
+        match self.scaling.as_ref().and_then(|s| s.noise.as_ref()) {
+            Some(noise) if lm.rest_tolerance > 0.0 && self.params.filter.active(Some(noise)) => {
+                lm.rest_tolerance.max(lm.rest_noise * noise.position)
+            }
+            _ => lm.rest_tolerance,
+        }
+    }
+
     /// The rest events' definition in normalised outputs ([`decode::LocalMap::at_rest`]):
     /// the normalised no-motion and [`LocalMapParams::rest_tolerance`] scaled; `None` when
     /// the tolerance is 0 or there is no scaling yet.
     fn rest_events(&self) -> Option<decode::Rest> {
-        let tol = self.params.local_maps.rest_tolerance;
+        let tol = self.rest_tolerance();
         let scaling = self.scaling.as_ref().filter(|_| tol > 0.0)?;
         let mut output = [0.0; OUTPUT_DIM];
         scaling.output.apply_in_place(&mut output);
@@ -1222,6 +1235,42 @@ mod tests {
     use crate::learning::predict::Anchoring;
     use crate::learning::testdata::{STEPS, sliding};
     use crate::trial::Behavior;
+
+    #[test]
+    fn a_noisy_tracker_widens_the_rest_tolerance_to_its_jitter() {
+        use crate::features::filter::NoiseLevel;
+        let trials: Vec<Trial> = (0..4).map(sliding).collect();
+        let clean = FeatureScaling::fit(&trials);
+        let params = LearnerParams::default();
+        let tol = params.local_maps.rest_tolerance;
+        let rest_noise = params.local_maps.rest_noise;
+        assert_eq!(
+            Learner::with_scaling(params.clone(), clean.clone()).rest_tolerance(),
+            tol
+        );
+        let noisy = FeatureScaling {
+            noise: Some(NoiseLevel {
+                position: 0.001,
+                angle: 0.01,
+            }),
+            ..clean
+        };
+        let l = Learner::with_scaling(params.clone(), noisy.clone());
+        assert!((l.rest_tolerance() - rest_noise * 0.001).abs() < 1e-12);
+        // Rest events off stay off; a filter forced off keeps the clean tolerance.
+        let mut off = params.clone();
+        off.local_maps.rest_tolerance = 0.0;
+        assert_eq!(
+            Learner::with_scaling(off, noisy.clone()).rest_tolerance(),
+            0.0
+        );
+        let mut unfiltered = params;
+        unfiltered.filter.enabled = Some(false);
+        assert_eq!(
+            Learner::with_scaling(unfiltered, noisy).rest_tolerance(),
+            tol
+        );
+    }
 
     fn learnt(params: LearnerParams, trials: impl Iterator<Item = usize>) -> Learner {
         let mut l = Learner::new(params);

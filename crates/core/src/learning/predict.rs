@@ -528,7 +528,7 @@ fn last_residual(
 /// predicts the pose (as in a one-step prediction); the estimate is the prediction moved by the
 /// gain towards the observation, or the prediction alone when the observation is an outlier
 /// (farther than the gate in some coordinate). Gain and gate adapt to the push's innovations
-/// ([`Innovations`]). Two outliers in a row mean the track jumped (or the model is wrong): the
+/// and to the motion the map predicts for the step ([`Innovations`]). Two outliers in a row mean the track jumped (or the model is wrong): the
 /// estimate is reset to the observation. The filter starts from the raw poses at the window's
 /// start, whose errors decay as (1 − gain)^k.
 fn filtered_history(
@@ -571,13 +571,8 @@ fn filtered_history(
         let maps = if t + 1 == n { m } else { &own };
         let pred = local_linear(scaling, maps, &out[t - 1].object, &ctx, None);
         let obs = steps[t].object;
-        let d: [f64; 6] = std::array::from_fn(|k| {
-            if k < 3 {
-                obs[k] - pred[k]
-            } else {
-                crate::geometry::angle_diff(pred[k], obs[k])
-            }
-        });
+        innovations.expect_motion(&difference(&out[t - 1].object, &pred));
+        let d = difference(&pred, &obs);
         let outlier = d
             .iter()
             .zip(&lim)
@@ -603,6 +598,17 @@ fn filtered_history(
         };
     }
     Some(out)
+}
+
+/// `to` − `from` per pose coordinate, angles wrapped.
+fn difference(from: &Pose, to: &Pose) -> [f64; 6] {
+    std::array::from_fn(|k| {
+        if k < 3 {
+            to[k] - from[k]
+        } else {
+            crate::geometry::angle_diff(from[k], to[k])
+        }
+    })
 }
 
 impl Learner {
@@ -813,7 +819,7 @@ impl Learner {
         let mut traj = medoid(rollouts);
         self.rest.snap_rollout(
             &mut traj.objects,
-            lm.rest_tolerance,
+            self.rest_tolerance(),
             decode::REST_RADIUS,
             lm.rest_snap,
         );
