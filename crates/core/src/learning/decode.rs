@@ -137,13 +137,12 @@ impl Default for LocalMapParams {
             // long-term 0.2095 → 0.2070 mm, one-step 0.0238 → 0.0234 (0.3 mm: 0.2067, 0.0234).
             // Tracker noise (1 mm) leaves no event within it.
             rest_tolerance: 1e-4,
-            // Session 21 (README, "Twelfth round"): with 1 mm of tracker noise, the smoothed
-            // poses of a resting polyflap still move by 0.1–0.5 mm per step, and no event fell
-            // within 0.1 mm: the maps of a resting object drifted 0.5–1 mm per step before the
-            // finger touched it. Long-term on the noisy varied scene (300 trials, 150
-            // validation trials, one learner, with the smoother's shifted start window):
-            // 0.5 / 1 / 2 / 3 deviations 7.57 / 7.44 / 7.31 / 7.50 mm against 7.64 without
-            // (5-NN over actions 7.30 mm).
+            // Session 21 (README, "Twelfth round"): with 1 mm of tracker noise no smoothed
+            // event fell within 0.1 mm, and the rollouts of a resting polyflap drifted by ~0.5
+            // mm per step before the finger touched it. Long-term on the noisy varied scene
+            // (300 trials, 150 validation trials, one learner, the smoother's start window
+            // shifted): 0.5 / 1 / 2 / 3 deviations 7.57 / 7.44 / 7.31 / 7.50 mm against 7.64
+            // without (5-NN over actions 7.30 mm).
             rest_noise: 2.0,
             // Session 19 (README, "Eleventh round"): the fixed scene's rollouts of flips landed
             // 1–5.5° off the face. The fixed protocol, long-term orientation: 0.80°
