@@ -424,14 +424,18 @@ pub fn smooth_trial(trial: &Trial, noise: &NoiseLevel, params: &FilterParams) ->
     }
     let lim = limits(noise, params);
     let mut s = series(&poses);
+    // tr H(h) depends on the trial's length alone: once for its six coordinates.
+    let traces: Vec<(usize, f64)> = (1..=params.half_window.max(1))
+        .map(|h| (h, (0..n).map(|t| leverage(n, t, h)).sum()))
+        .collect();
     for (k, x) in s.iter_mut().enumerate() {
         gate(x, lim[k], false);
         let variance = (lim[k] / params.gate).powi(2);
-        let smoothed = (1..=params.half_window.max(1))
-            .map(|h| {
+        let smoothed = traces
+            .iter()
+            .map(|&(h, trace)| {
                 let y = savitzky_golay(x, h);
                 let rss: f64 = y.iter().zip(x.iter()).map(|(a, b)| (a - b).powi(2)).sum();
-                let trace: f64 = (0..n).map(|t| leverage(n, t, h)).sum();
                 (rss + 2.0 * variance * trace, y)
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
