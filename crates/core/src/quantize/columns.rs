@@ -9,8 +9,10 @@
 //! eight vectors' distances are summed side by side, lane l adding the same terms in the
 //! same order as the scalar loop would for vector l: the results are bit-identical to the
 //! row-major scalar code, only computed several at a time. No fused multiply–add is used
-//! (Rust never contracts `a * b + c`), so the AVX2 build of a kernel and the portable one
-//! agree to the last bit too.
+//! (Rust never contracts `a * b + c`), so the AVX-512F and AVX2 builds of a kernel and the
+//! portable one agree to the last bit too. A block of [`LANES`] is one AVX-512 register:
+//! where the CPU has AVX-512F that build runs (4–8% less CPU in the quantizers' fits than
+//! AVX2's on `bench learning --physics varied`, the same quantizers).
 use super::formulas::inverse_error;
 
 /// Vectors per block: one AVX-512 register or two AVX2 ones.
@@ -97,6 +99,11 @@ impl Columns {
     pub(super) fn two_nearest(&self, x: &[f64]) -> (usize, f64, usize, f64) {
         debug_assert_eq!(x.len(), self.dim);
         #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { two_nearest_avx512(self, x) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
             return unsafe { two_nearest_avx2(self, x) };
@@ -118,6 +125,11 @@ impl Columns {
     ) -> (usize, f64, usize, f64) {
         debug_assert_eq!(x.len(), self.dim);
         #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { two_nearest_hinted_avx512(self, x, hints) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
             return unsafe { two_nearest_hinted_avx2(self, x, hints) };
@@ -131,6 +143,11 @@ impl Columns {
     #[inline]
     pub(super) fn harmonic_mean_distance(&self, w: &[f64], offset: f64) -> f64 {
         debug_assert_eq!(w.len(), self.dim);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { harmonic_mean_distance_avx512(self, w, offset) };
+        }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
@@ -377,6 +394,28 @@ fn harmonic_mean_distance_avx2(c: &Columns, w: &[f64], offset: f64) -> f64 {
     harmonic_mean_distance_body(c, w, offset)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn two_nearest_avx512(c: &Columns, x: &[f64]) -> (usize, f64, usize, f64) {
+    two_nearest_body(c, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn two_nearest_hinted_avx512(
+    c: &Columns,
+    x: &[f64],
+    hints: [usize; 2],
+) -> (usize, f64, usize, f64) {
+    two_nearest_hinted_body(c, x, hints)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn harmonic_mean_distance_avx512(c: &Columns, w: &[f64], offset: f64) -> f64 {
+    harmonic_mean_distance_body(c, w, offset)
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::formulas::initial_restricting_distance;
@@ -385,8 +424,42 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// Both kernels, in both builds (AVX2 when the CPU has it, portable always), give the
-    /// row-major code's results bit for bit, ties and tails of a block included.
+    /// One SIMD build of the three kernels.
+    struct Build {
+        name: &'static str,
+        two_nearest: unsafe fn(&Columns, &[f64]) -> (usize, f64, usize, f64),
+        hinted: unsafe fn(&Columns, &[f64], [usize; 2]) -> (usize, f64, usize, f64),
+        harmonic: unsafe fn(&Columns, &[f64], f64) -> f64,
+    }
+
+    /// The SIMD builds this CPU can run (the dispatch picks only the widest).
+    fn simd_builds() -> Vec<Build> {
+        let mut builds = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                builds.push(Build {
+                    name: "avx2",
+                    two_nearest: two_nearest_avx2,
+                    hinted: two_nearest_hinted_avx2,
+                    harmonic: harmonic_mean_distance_avx2,
+                });
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                builds.push(Build {
+                    name: "avx512f",
+                    two_nearest: two_nearest_avx512,
+                    hinted: two_nearest_hinted_avx512,
+                    harmonic: harmonic_mean_distance_avx512,
+                });
+            }
+        }
+        builds
+    }
+
+    /// The kernels, in every build (AVX-512F and AVX2 when the CPU has them, portable
+    /// always), give the row-major code's results bit for bit, ties and tails of a block
+    /// included.
     #[test]
     fn kernels_match_the_row_major_scans_exactly() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -410,6 +483,11 @@ mod tests {
                         |r: (usize, f64, usize, f64)| (r.0, r.1.to_bits(), r.2, r.3.to_bits());
                     assert_eq!(bits(c.two_nearest(&x)), bits(want), "dim {dim}, m {m}");
                     assert_eq!(bits(two_nearest_body(&c, &x)), bits(want));
+                    for build in simd_builds() {
+                        // SAFETY: `simd_builds` lists only what the CPU has.
+                        let got = unsafe { (build.two_nearest)(&c, &x) };
+                        assert_eq!(bits(got), bits(want), "{}", build.name);
+                    }
                     // Hints good, bad, repeated, out of range or none: the same answer.
                     for hints in [
                         [want.0, want.2],
@@ -424,6 +502,11 @@ mod tests {
                             "{hints:?}"
                         );
                         assert_eq!(bits(two_nearest_hinted_body(&c, &x, hints)), bits(want));
+                        for build in simd_builds() {
+                            // SAFETY: as above.
+                            let got = unsafe { (build.hinted)(&c, &x, hints) };
+                            assert_eq!(bits(got), bits(want), "{} {hints:?}", build.name);
+                        }
                     }
                     let want = initial_restricting_distance(&w, &x, 0.01);
                     assert_eq!(c.harmonic_mean_distance(&x, 0.01).to_bits(), want.to_bits());
@@ -431,6 +514,11 @@ mod tests {
                         harmonic_mean_distance_body(&c, &x, 0.01).to_bits(),
                         want.to_bits()
                     );
+                    for build in simd_builds() {
+                        // SAFETY: as above.
+                        let got = unsafe { (build.harmonic)(&c, &x, 0.01) };
+                        assert_eq!(got.to_bits(), want.to_bits(), "{}", build.name);
+                    }
                 }
                 // Edits keep the copy equal to a fresh layout of the edited rows.
                 let row: Vec<f64> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
