@@ -424,11 +424,13 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    type Found = (usize, f64, usize, f64);
+
     /// One SIMD build of the three kernels.
     struct Build {
         name: &'static str,
-        two_nearest: unsafe fn(&Columns, &[f64]) -> (usize, f64, usize, f64),
-        hinted: unsafe fn(&Columns, &[f64], [usize; 2]) -> (usize, f64, usize, f64),
+        two_nearest: unsafe fn(&Columns, &[f64]) -> Found,
+        hinted: unsafe fn(&Columns, &[f64], [usize; 2]) -> Found,
         harmonic: unsafe fn(&Columns, &[f64], f64) -> f64,
     }
 
