@@ -11,7 +11,7 @@
 //! row-major scalar code, only computed several at a time. No fused multiply–add is used
 //! (Rust never contracts `a * b + c`), so the AVX-512F and AVX2 builds of a kernel and the
 //! portable one agree to the last bit too. A block of [`LANES`] is one AVX-512 register:
-//! where the CPU has AVX-512F that build runs (4–8% less CPU in the quantizers' fits than
+//! where the CPU has AVX-512F that build runs (4–6% less CPU in the quantizers' fits than
 //! AVX2's on `bench learning --physics varied`, the same quantizers).
 use super::formulas::inverse_error;
 
