@@ -35,6 +35,7 @@ use super::transfer::line_key;
 use crate::features::FeatureScaling;
 use crate::geometry::{apply_motion, motion, pose_distance};
 use crate::learning::evaluate::References;
+use crate::learning::stats::Tail;
 use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::{Behavior, Pose, Trial};
 
@@ -138,6 +139,8 @@ pub struct PredictionsReport {
     pub knn_step: Errors,
     pub nearest_action_long: Errors,
     pub nearest_actions5_long: Errors,
+    /// The long-term errors trial by trial against the 5 nearest actions'.
+    pub long_tail: Tail,
     /// Mean latency of the prediction requests (client side, ms), `concurrency` in flight.
     pub step_ms: f64,
     pub trajectory_ms: f64,
@@ -467,16 +470,24 @@ pub async fn run_check(
         let finger: Vec<Pose> = s.iter().map(|x| x.finger).collect();
         let r1 = refs.nearest_action.predict(m, &s[0].object, &finger);
         let r5 = refs.nearest_actions5.predict(m, &s[0].object, &finger);
+        let (mut trial_long, mut trial_nn5) = (Acc::default(), Acc::default());
         for k in 1..=n {
             let truth = &s[k].object;
             long.add(&p.long[k], truth);
+            trial_long.add(&p.long[k], truth);
             persist_long.add(&s[0].object, truth);
             nn1.add(&r1[k], truth);
             nn5.add(&r5[k], truth);
+            trial_nn5.add(&r5[k], truth);
         }
         let label = t
             .behavior
             .unwrap_or_else(|| crate::features::behavior(t, &Default::default()));
+        report.long_tail.add(
+            trial_long.errors().position_mm / 1000.0,
+            trial_nn5.errors().position_mm / 1000.0,
+            p.behavior == label,
+        );
         report.concept_trials += 1;
         report.concept_right += usize::from(p.behavior == label);
         report.nearest_action_concept_right +=
@@ -556,6 +567,18 @@ pub fn format_report(r: &PredictionsReport) -> String {
         share(r.concept_right),
         share(r.nearest_action_concept_right),
         share(r.nearest_actions5_concept_right)
+    ));
+    let t = &r.long_tail;
+    s.push_str(&format!(
+        "long-term, trial by trial against 5-NN over actions (more than {}× as far off, and by over {} mm): pushlearn on {:.1}% of the trials ({:.1}% of its error; its behaviour wrong on {} of those {}), 5-NN on {:.1}% ({:.1}% of its error)\n",
+        Tail::FACTOR,
+        1000.0 * Tail::FLOOR,
+        100.0 * t.worse_share(),
+        100.0 * t.worse_error_share(),
+        t.worse_wrong_behavior,
+        t.worse,
+        100.0 * t.better_share(),
+        100.0 * t.better_error_share(),
     ));
     s.push_str(&format!(
         "client-side latency: predict/step {:.2} ms, predict/trajectory {:.2} ms (mean, {} trials at a time)\n",

@@ -22,7 +22,7 @@ use crate::learning::evaluate::{
 use crate::learning::learner::Learner;
 use crate::learning::params::LearnerParams;
 use crate::learning::policy::{self, Within};
-use crate::learning::stats::mean_ci;
+use crate::learning::stats::{Tail, mean_ci};
 use crate::learning::uncertainty::OutcomeMemory;
 use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
 use crate::trial::{Pose, Trial};
@@ -119,6 +119,20 @@ pub struct PushResult {
     /// The same from the behaviour most of the 1 and 5 nearest training actions showed.
     pub nearest_action_misclass_behavior: f64,
     pub nearest_actions5_misclass_behavior: f64,
+    /// Long-term, trial by trial against the 5 nearest actions ([`crate::learning::stats::Tail`],
+    /// pooled over the evaluations): the share of trials on which pushlearn is more than twice
+    /// as far off, the share of its error they hold and the share of them whose behaviour it
+    /// got wrong; the share of trials on which the reference is, and of its error they hold.
+    #[serde(default)]
+    pub long_tail_worse: f64,
+    #[serde(default)]
+    pub long_tail_worse_error: f64,
+    #[serde(default)]
+    pub long_tail_worse_wrong_behavior: f64,
+    #[serde(default)]
+    pub long_tail_better: f64,
+    #[serde(default)]
+    pub long_tail_better_error: f64,
     pub reanchor_rate_long: f64,
     /// One-step NRMSE of every decoding/anchoring variant (name → value).
     pub nrmse_step_variants: Vec<(String, f64)>,
@@ -347,6 +361,10 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
     let fine = mean_ci(&col(&|e| e.fine_step.rate()));
     let coarse = mean_ci(&col(&|e| e.coarse_step.rate()));
     let n = cps.len().max(1) as f64;
+    let tail = evals.iter().fold(Tail::default(), |mut t, e| {
+        t.merge(&e.long_tail);
+        t
+    });
     PushResult {
         trials,
         mode,
@@ -394,6 +412,11 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         misclass_behavior_trial: mean(&|e| e.behavior_trial.rate()),
         nearest_action_misclass_behavior: mean(&|e| e.nearest_action_behavior.rate()),
         nearest_actions5_misclass_behavior: mean(&|e| e.nearest_actions5_behavior.rate()),
+        long_tail_worse: tail.worse_share(),
+        long_tail_worse_error: tail.worse_error_share(),
+        long_tail_worse_wrong_behavior: tail.worse_wrong_behavior as f64 / tail.worse.max(1) as f64,
+        long_tail_better: tail.better_share(),
+        long_tail_better_error: tail.better_error_share(),
         reanchor_rate_long: mean(&|e| e.reanchored as f64 / e.long_steps.max(1) as f64),
         nrmse_step_variants: STEP_VARIANTS
             .iter()
@@ -489,6 +512,24 @@ pub fn format_table(results: &[PushResult]) -> String {
             r.nearest_action_misclass_behavior,
             r.nearest_actions5_misclass_behavior,
         ));
+    }
+    if results.iter().any(|r| r.long_tail_worse.is_finite()) {
+        s.push_str(
+            "\nlong-term, trial by trial against the 5 nearest actions (more than 2x as far off, and by over 1 mm):\n\
+             trials  mode    pushlearn worse: trials  its error  behaviour wrong | 5-NN-actions worse: trials  its error\n",
+        );
+        for r in results {
+            s.push_str(&format!(
+                "{:>6}  {:<6}  {:>22.1}%  {:>8.1}%  {:>14.1}% | {:>27.1}%  {:>8.1}%\n",
+                r.trials,
+                r.mode.as_str(),
+                100.0 * r.long_tail_worse,
+                100.0 * r.long_tail_worse_error,
+                100.0 * r.long_tail_worse_wrong_behavior,
+                100.0 * r.long_tail_better,
+                100.0 * r.long_tail_better_error,
+            ));
+        }
     }
     if results.iter().all(|r| r.nrmse_step_variants.is_empty()) {
         return s;

@@ -18,7 +18,7 @@ use super::learner::Learner;
 use super::params::Decoding;
 use super::predict::{Anchoring, PredictError};
 use super::reference::{ActionReference, StepReference};
-use super::stats::{Misclassification, PoseErrors};
+use super::stats::{Misclassification, PoseErrors, Tail};
 use crate::features::{self, FeatureScaling};
 use crate::geometry::{angle_diff, apply_motion, motion};
 use crate::trial::{Pose, Trial};
@@ -56,6 +56,9 @@ pub struct Evaluation {
     pub nearest_action_behavior: Misclassification,
     #[serde(default)]
     pub nearest_actions5_behavior: Misclassification,
+    /// The long-term errors trial by trial against the 5 nearest actions' ([`Tail`]).
+    #[serde(default)]
+    pub long_tail: Tail,
     /// Long-term steps at which the parser re-anchored, and steps predicted.
     pub reanchored: usize,
     pub long_steps: usize,
@@ -250,10 +253,13 @@ pub fn evaluate_with(
         let finger: Vec<Pose> = steps.iter().map(|s| s.finger).collect();
         let initial = steps[0].object;
         let traj = learner.predict_trajectory(m, &initial, &finger)?;
+        let mut trial_long = PoseErrors::default();
         for (predicted, step) in traj.objects.iter().zip(steps).skip(1) {
             add(&mut ev.long, scaling, predicted, &step.object);
+            add(&mut trial_long, scaling, predicted, &step.object);
             add(&mut ev.persistence_long, scaling, &initial, &step.object);
         }
+        let mut trial_reference = PoseErrors::default();
         if opts.variants {
             for (k, &d) in LONG_VARIANTS.iter().enumerate() {
                 let v = learner.predict_trajectory_with(m, &initial, &finger, d)?;
@@ -263,13 +269,20 @@ pub fn evaluate_with(
             }
         }
         if let Some(r) = opts.references {
-            for (acc, reference) in [
-                (&mut ev.nearest_action_long, &r.nearest_action),
-                (&mut ev.nearest_actions5_long, &r.nearest_actions5),
+            for (acc, reference, mut this_trial) in [
+                (&mut ev.nearest_action_long, &r.nearest_action, None),
+                (
+                    &mut ev.nearest_actions5_long,
+                    &r.nearest_actions5,
+                    Some(&mut trial_reference),
+                ),
             ] {
                 let p = reference.predict(m, &initial, &finger);
                 for (predicted, step) in p.iter().zip(steps).skip(1) {
                     add(acc, scaling, predicted, &step.object);
+                    if let Some(t) = this_trial.as_deref_mut() {
+                        add(t, scaling, predicted, &step.object);
+                    }
                 }
             }
         }
@@ -278,6 +291,13 @@ pub fn evaluate_with(
         let concept = learner.predict_concept(m, &initial, &finger)?;
         ev.behavior_trial
             .add(concept.behavior.index(), behavior.index());
+        if opts.references.is_some() {
+            ev.long_tail.add(
+                trial_long.position_mm() / 1000.0,
+                trial_reference.position_mm() / 1000.0,
+                concept.behavior == behavior,
+            );
+        }
         if let Some(r) = opts.references {
             for (acc, reference) in [
                 (&mut ev.nearest_action_behavior, &r.nearest_action),

@@ -118,6 +118,78 @@ impl Misclassification {
     }
 }
 
+/// How a predictor's long-term errors split against a reference's, trial by trial: the
+/// trials on which one is more than [`Tail::FACTOR`] times the other's mean position error
+/// (and more than [`Tail::FLOOR`] off), and the share of each one's summed error they hold.
+/// A mean per step hides whether a gap is spread thin or sits in a few runaways.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Tail {
+    pub trials: usize,
+    /// Trials where the predictor is the far worse one, and those whose behaviour it also got
+    /// wrong.
+    pub worse: usize,
+    pub worse_wrong_behavior: usize,
+    /// Trials where the reference is.
+    pub better: usize,
+    /// Summed mean position errors (m): the predictor's over all trials and over its worse
+    /// ones; the reference's over all and over the trials where it is the far worse one.
+    pub error: f64,
+    pub worse_error: f64,
+    pub reference_error: f64,
+    pub better_reference_error: f64,
+}
+
+impl Tail {
+    pub const FACTOR: f64 = 2.0;
+    /// 1 mm: a trial both predict to within a millimetre is no tail of either.
+    pub const FLOOR: f64 = 1e-3;
+
+    /// Adds one trial's mean position errors (m), and whether the predictor got its
+    /// behaviour right.
+    pub fn add(&mut self, error: f64, reference: f64, behavior_right: bool) {
+        self.trials += 1;
+        self.error += error;
+        self.reference_error += reference;
+        if error > Self::FACTOR * reference && error > Self::FLOOR {
+            self.worse += 1;
+            self.worse_error += error;
+            self.worse_wrong_behavior += usize::from(!behavior_right);
+        } else if reference > Self::FACTOR * error && reference > Self::FLOOR {
+            self.better += 1;
+            self.better_reference_error += reference;
+        }
+    }
+
+    pub fn merge(&mut self, other: &Tail) {
+        self.trials += other.trials;
+        self.worse += other.worse;
+        self.worse_wrong_behavior += other.worse_wrong_behavior;
+        self.better += other.better;
+        self.error += other.error;
+        self.worse_error += other.worse_error;
+        self.reference_error += other.reference_error;
+        self.better_reference_error += other.better_reference_error;
+    }
+
+    fn share(part: f64, whole: f64) -> f64 {
+        if whole > 0.0 { part / whole } else { f64::NAN }
+    }
+    /// Share of the trials on which the predictor is far worse, and of its error they hold.
+    pub fn worse_share(&self) -> f64 {
+        Self::share(self.worse as f64, self.trials as f64)
+    }
+    pub fn worse_error_share(&self) -> f64 {
+        Self::share(self.worse_error, self.error)
+    }
+    /// The same for the reference.
+    pub fn better_share(&self) -> f64 {
+        Self::share(self.better as f64, self.trials as f64)
+    }
+    pub fn better_error_share(&self) -> f64 {
+        Self::share(self.better_reference_error, self.reference_error)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,6 +224,23 @@ mod tests {
         let a = [0.0, 0.0, 0.0, 0.0, 0.0, std::f64::consts::PI - 0.01];
         let b = [0.0, 0.0, 0.0, 0.0, 0.0, -std::f64::consts::PI + 0.01];
         assert!((pose_distance(&a, &b).1 - 0.02).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_tail_counts_the_trials_far_off_either_way() {
+        let mut t = Tail::default();
+        t.add(0.010, 0.004, false); // far worse, wrong behaviour
+        t.add(0.004, 0.005, true); // alike
+        t.add(0.002, 0.009, true); // the reference far worse
+        t.add(0.0009, 0.0001, true); // both within a millimetre
+        assert_eq!(
+            (t.trials, t.worse, t.worse_wrong_behavior, t.better),
+            (4, 1, 1, 1)
+        );
+        assert!((t.worse_share() - 0.25).abs() < 1e-12);
+        assert!((t.worse_error_share() - 0.010 / 0.0169).abs() < 1e-12);
+        assert!((t.better_error_share() - 0.009 / 0.0181).abs() < 1e-12);
+        assert!(Tail::default().worse_error_share().is_nan());
     }
 
     #[test]
