@@ -414,7 +414,7 @@ fn summarise(trials: usize, mode: LearningMode, cps: &[Checkpoint]) -> PushResul
         nearest_actions5_misclass_behavior: mean(&|e| e.nearest_actions5_behavior.rate()),
         long_tail_worse: tail.worse_share(),
         long_tail_worse_error: tail.worse_error_share(),
-        long_tail_worse_wrong_behavior: tail.worse_wrong_behavior as f64 / tail.worse.max(1) as f64,
+        long_tail_worse_wrong_behavior: tail.worse_wrong_behavior_share(),
         long_tail_better: tail.better_share(),
         long_tail_better_error: tail.better_error_share(),
         reanchor_rate_long: mean(&|e| e.reanchored as f64 / e.long_steps.max(1) as f64),

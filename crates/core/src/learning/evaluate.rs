@@ -291,14 +291,12 @@ pub fn evaluate_with(
         let concept = learner.predict_concept(m, &initial, &finger)?;
         ev.behavior_trial
             .add(concept.behavior.index(), behavior.index());
-        if opts.references.is_some() {
+        if let Some(r) = opts.references {
             ev.long_tail.add(
                 trial_long.position_mm() / 1000.0,
                 trial_reference.position_mm() / 1000.0,
                 concept.behavior == behavior,
             );
-        }
-        if let Some(r) = opts.references {
             for (acc, reference) in [
                 (&mut ev.nearest_action_behavior, &r.nearest_action),
                 (&mut ev.nearest_actions5_behavior, &r.nearest_actions5),

@@ -181,6 +181,10 @@ impl Tail {
     pub fn worse_error_share(&self) -> f64 {
         Self::share(self.worse_error, self.error)
     }
+    /// Share of those trials whose behaviour the predictor got wrong.
+    pub fn worse_wrong_behavior_share(&self) -> f64 {
+        Self::share(self.worse_wrong_behavior as f64, self.worse as f64)
+    }
     /// The same for the reference.
     pub fn better_share(&self) -> f64 {
         Self::share(self.better as f64, self.trials as f64)
@@ -238,6 +242,7 @@ mod tests {
             (4, 1, 1, 1)
         );
         assert!((t.worse_share() - 0.25).abs() < 1e-12);
+        assert_eq!(t.worse_wrong_behavior_share(), 1.0);
         assert!((t.worse_error_share() - 0.010 / 0.0169).abs() < 1e-12);
         assert!((t.better_error_share() - 0.009 / 0.0181).abs() < 1e-12);
         assert!(Tail::default().worse_error_share().is_nan());
