@@ -514,10 +514,12 @@ pub fn format_table(results: &[PushResult]) -> String {
         ));
     }
     if results.iter().any(|r| r.long_tail_worse.is_finite()) {
-        s.push_str(
-            "\nlong-term, trial by trial against the 5 nearest actions (more than 2x as far off, and by over 1 mm):\n\
+        s.push_str(&format!(
+            "\nlong-term, trial by trial against the 5 nearest actions (more than {}x as far off, and by over {} mm):\n\
              trials  mode    pushlearn worse: trials  its error  behaviour wrong | 5-NN-actions worse: trials  its error\n",
-        );
+            Tail::FACTOR,
+            1000.0 * Tail::FLOOR,
+        ));
         for r in results {
             s.push_str(&format!(
                 "{:>6}  {:<6}  {:>22.1}%  {:>8.1}%  {:>14.1}% | {:>27.1}%  {:>8.1}%\n",
