@@ -77,7 +77,7 @@ pub struct LocalMapParams {
     pub rollout_cuts: usize,
     /// Largest displacement per step (metres) of an object left to itself: an event whose
     /// previous and own motions are both within it (positions, and angles times
-    /// [`REST_RADIUS`]) is a rest event (see [`LocalMap::at_rest`]); 0 turns rest events off.
+    /// [`REST_RADIUS`]) is a rest event (see [`LocalMapRow::at_rest`]); 0 turns rest events off.
     pub rest_tolerance: f64,
     /// In a scene whose tracker is noisy (its poses filtered), the rest tolerance is at least
     /// this many of the tracker's position deviations (see [`Learner::rest_tolerance`]); 0 keeps
@@ -155,25 +155,26 @@ impl Default for LocalMapParams {
     }
 }
 
-/// One node's affine map.
+/// One node's affine map as a store's rows keep it (and as a fit builds it): the numbers that
+/// grow with its events in arrays of their own. In memory, [`LocalMaps`] packs them into one
+/// pool per region ([`LocalMap`]); a row reads and writes this form, so rows of every version
+/// load and are written byte for byte as before.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LocalMap {
-    /// z̄_x. The fixed-size parts of a map are held inline: a region's maps are most of a
-    /// model's memory, and four small allocations per node (95,000 nodes at 20,000 trials) cost
-    /// their headers and scatter long-lived chunks among a training run's temporaries.
+struct LocalMapRow {
+    /// z̄_x.
     #[serde(with = "crate::io::fixed::f32s")]
     pub centre: [f32; REGRESSOR_DIM],
     /// c_x.
     #[serde(with = "crate::io::fixed::f64s")]
     pub offset: [f64; OUTPUT_DIM],
-    /// A_x, row-major REGRESSOR_DIM × OUTPUT_DIM; empty when the cell keeps [`LocalMap::gain`]
-    /// instead.
+    /// A_x, row-major REGRESSOR_DIM × OUTPUT_DIM; empty when the cell keeps
+    /// [`LocalMapRow::gain`] instead.
     #[serde(with = "crate::io::packed")]
     pub slope: Vec<f64>,
     /// The slope of a cell with fewer events n than REGRESSOR_DIM, as its exact low-rank
     /// form: the ridge solution shrunk towards the region's slope A_R is
     /// A_x = A_R + Z_cᵀ G, G = (Z_c Z_cᵀ + λI)⁻¹ (O_c − Z_c A_R) (Woodbury), with Z_c the
-    /// cell's centred events (rows of [`LocalMap::events`] minus z̄_x) and O_c its centred
+    /// cell's centred events (rows of [`LocalMapRow::events`] minus z̄_x) and O_c its centred
     /// outputs. G is n × OUTPUT_DIM, row-major: a cell of 3 events keeps 18 numbers instead
     /// of 198, the same map up to rounding. Empty: `slope` holds A_x.
     #[serde(default)]
@@ -189,7 +190,7 @@ pub struct LocalMap {
     pub hi: Option<[f64; OUTPUT_DIM]>,
     /// The cell's events z_e (row-major, REGRESSOR_DIM each) and their residuals
     /// r_e = o_e − (c + A(z_e − z̄)) (OUTPUT_DIM each), for the event correction (and the
-    /// events for a low-rank slope, [`LocalMap::gain`]).
+    /// events for a low-rank slope, [`LocalMapRow::gain`]).
     #[serde(default)]
     #[serde(with = "crate::io::packed32")]
     pub events: Vec<f32>,
@@ -204,6 +205,64 @@ pub struct LocalMap {
     /// slope, fitted mostly on pushed events, makes it drift.
     #[serde(default)]
     pub at_rest: Vec<bool>,
+}
+
+/// One node's affine map in memory: its fixed-size parts inline, and where its events,
+/// residuals and low-rank gain (see [`LocalMapRow`]) lie in its region's pool
+/// ([`LocalMaps::cell`] reads them). A region's maps are most of a model's memory: three
+/// arrays per cell would be three allocations and five headers for each of ~92,000 cells at
+/// 20,000 trials, long-lived small chunks scattered among a training run's temporaries; one pool
+/// per region is one allocation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LocalMap {
+    pub centre: [f32; REGRESSOR_DIM],
+    pub offset: [f64; OUTPUT_DIM],
+    pub slope: Vec<f64>,
+    pub lo: Option<[f64; OUTPUT_DIM]>,
+    pub hi: Option<[f64; OUTPUT_DIM]>,
+    span: Span,
+}
+
+/// Where a cell's arrays lie: `events`, `residuals` and `gain` values one after another from
+/// `start` in the pool, and `at_rest` flags from `rest` in the flags.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Span {
+    start: u32,
+    events: u32,
+    residuals: u32,
+    gain: u32,
+    rest: u32,
+    rest_len: u32,
+}
+
+/// A cell's map with its arrays, wherever they are kept: what predictions compute on.
+#[derive(Clone, Copy, Debug)]
+struct Cell<'a> {
+    centre: &'a [f32; REGRESSOR_DIM],
+    offset: &'a [f64; OUTPUT_DIM],
+    slope: &'a [f64],
+    gain: &'a [f32],
+    lo: Option<&'a [f64; OUTPUT_DIM]>,
+    hi: Option<&'a [f64; OUTPUT_DIM]>,
+    events: &'a [f32],
+    residuals: &'a [f32],
+    at_rest: &'a [bool],
+}
+
+impl LocalMapRow {
+    fn cell(&self) -> Cell<'_> {
+        Cell {
+            centre: &self.centre,
+            offset: &self.offset,
+            slope: &self.slope,
+            gain: &self.gain,
+            lo: self.lo.as_ref(),
+            hi: self.hi.as_ref(),
+            events: &self.events,
+            residuals: &self.residuals,
+            at_rest: &self.at_rest,
+        }
+    }
 }
 
 /// Radius (metres) at which a rotation counts as a displacement for
@@ -308,14 +367,14 @@ fn event_correction(
     (out, still, rest / total)
 }
 
-impl LocalMap {
+impl Cell<'_> {
     /// The affine prediction plus the event correction: with the rest events' share ρ of the
-    /// kernel weight (see [`LocalMap::at_rest`]),
+    /// kernel weight (see [`LocalMapRow::at_rest`]),
     /// ô = (1 − ρ)(c + A(z − z̄)) + Σ_{moving} w_e r_e / W + Σ_{rest} w_e o_e / W, the
     /// affine map plus the correction when no event is at rest.
     fn apply(&self, z: &[f64], h: f64, region_slope: &[f64]) -> [f64; OUTPUT_DIM] {
         let mut o = self.affine(z, region_slope);
-        let (c, still, rho) = event_correction(&self.events, &self.residuals, &self.at_rest, z, h);
+        let (c, still, rho) = event_correction(self.events, self.residuals, self.at_rest, z, h);
         if rho > 0.0 {
             for ((ok, ck), sk) in o.iter_mut().zip(c).zip(still) {
                 *ok = (1.0 - rho) * *ok + ck + sk;
@@ -331,13 +390,13 @@ impl LocalMap {
     /// c + A(z − z̄), A the cell's slope (with a low-rank one, `region_slope` plus its
     /// correction).
     fn affine(&self, z: &[f64], region_slope: &[f64]) -> [f64; OUTPUT_DIM] {
-        let mut o = self.offset;
+        let mut o = *self.offset;
         let slope = if self.gain.is_empty() {
-            &self.slope
+            self.slope
         } else {
             region_slope
         };
-        for (k, (zk, ck)) in z.iter().zip(&self.centre).enumerate() {
+        for (k, (zk, ck)) in z.iter().zip(self.centre).enumerate() {
             let d = zk - f64::from(*ck);
             if d == 0.0 {
                 continue;
@@ -355,7 +414,7 @@ impl LocalMap {
         {
             let p: f64 = ze
                 .iter()
-                .zip(&self.centre)
+                .zip(self.centre)
                 .zip(z)
                 .map(|((&e, &c), zk)| {
                     let c = f64::from(c);
@@ -372,12 +431,12 @@ impl LocalMap {
     fn finish(&self, mut o: [f64; OUTPUT_DIM]) -> [f64; OUTPUT_DIM] {
         // A query far outside anything seen (a pose of 1e308 m reaches the API as a finite
         // number) overflows the affine part to ±inf or NaN: fall back to the cell's mean motion.
-        for (ok, ck) in o.iter_mut().zip(&self.offset) {
+        for (ok, ck) in o.iter_mut().zip(self.offset) {
             if !ok.is_finite() {
                 *ok = *ck;
             }
         }
-        if let (Some(lo), Some(hi)) = (&self.lo, &self.hi) {
+        if let (Some(lo), Some(hi)) = (self.lo, self.hi) {
             for ((ok, lo), hi) in o.iter_mut().zip(lo).zip(hi) {
                 *ok = ok.clamp(*lo, *hi);
             }
@@ -387,7 +446,9 @@ impl LocalMap {
 }
 
 /// The maps of one region: one per input node, and the region's map for nodes without events.
+/// Stored as [`LocalMapsRow`], the same fields with each cell's arrays of its own.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(from = "LocalMapsRow", into = "LocalMapsRow")]
 pub struct LocalMaps {
     pub nodes: Vec<Option<LocalMap>>,
     pub region: LocalMap,
@@ -395,13 +456,103 @@ pub struct LocalMaps {
     /// mean of its events' residuals, Σ w_e r_e / Σ w_e, w_e = exp(−‖z − z_e‖²/2h²). As
     /// h → ∞ this is the affine map (its residuals average to zero); as h → 0 it is the nearest
     /// event of the cell moved along the cell's slope. 0: off.
-    #[serde(default)]
     pub bandwidth: f64,
     /// Per node, its neighbours in the input quantizer's graph: with
     /// [`LocalMapParams::neighbour_cells`] the event correction also weighs their events (each
     /// with its own node's map), as Fritzke's network adapts the winner and its neighbours.
-    #[serde(default)]
     pub neighbours: Vec<Vec<u32>>,
+    /// Every cell's events, residuals and gain (see [`Span`]), without spare capacity: a
+    /// published model keeps its maps for as long as it serves.
+    pool: Vec<f32>,
+    rest: Vec<bool>,
+}
+
+/// [`LocalMaps`] as a store's rows keep it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct LocalMapsRow {
+    nodes: Vec<Option<LocalMapRow>>,
+    region: LocalMapRow,
+    #[serde(default)]
+    bandwidth: f64,
+    #[serde(default)]
+    neighbours: Vec<Vec<u32>>,
+}
+
+impl From<LocalMapsRow> for LocalMaps {
+    fn from(row: LocalMapsRow) -> LocalMaps {
+        let cells = row
+            .nodes
+            .iter()
+            .flatten()
+            .chain(std::iter::once(&row.region));
+        let (values, flags) = cells.fold((0, 0), |(v, f), m| {
+            (
+                v + m.events.len() + m.residuals.len() + m.gain.len(),
+                f + m.at_rest.len(),
+            )
+        });
+        let mut pool = Vec::with_capacity(values);
+        let mut rest = Vec::with_capacity(flags);
+        let mut pack = |m: LocalMapRow| {
+            // A region's pool holds the events of at most its reservoir's trials.
+            let at = |n: usize| u32::try_from(n).expect("a region's maps fit in u32 indices");
+            let span = Span {
+                start: at(pool.len()),
+                events: at(m.events.len()),
+                residuals: at(m.residuals.len()),
+                gain: at(m.gain.len()),
+                rest: at(rest.len()),
+                rest_len: at(m.at_rest.len()),
+            };
+            pool.extend_from_slice(&m.events);
+            pool.extend_from_slice(&m.residuals);
+            pool.extend_from_slice(&m.gain);
+            rest.extend_from_slice(&m.at_rest);
+            LocalMap {
+                centre: m.centre,
+                offset: m.offset,
+                slope: m.slope,
+                lo: m.lo,
+                hi: m.hi,
+                span,
+            }
+        };
+        let nodes = row.nodes.into_iter().map(|m| m.map(&mut pack)).collect();
+        let region = pack(row.region);
+        LocalMaps {
+            nodes,
+            region,
+            bandwidth: row.bandwidth,
+            neighbours: row.neighbours,
+            pool,
+            rest,
+        }
+    }
+}
+
+impl From<LocalMaps> for LocalMapsRow {
+    fn from(maps: LocalMaps) -> LocalMapsRow {
+        let unpack = |m: &LocalMap| {
+            let c = maps.cell(m);
+            LocalMapRow {
+                centre: m.centre,
+                offset: m.offset,
+                slope: m.slope.clone(),
+                gain: c.gain.to_vec(),
+                lo: m.lo,
+                hi: m.hi,
+                events: c.events.to_vec(),
+                residuals: c.residuals.to_vec(),
+                at_rest: c.at_rest.to_vec(),
+            }
+        };
+        LocalMapsRow {
+            nodes: maps.nodes.iter().map(|m| m.as_ref().map(unpack)).collect(),
+            region: unpack(&maps.region),
+            bandwidth: maps.bandwidth,
+            neighbours: maps.neighbours.clone(),
+        }
+    }
 }
 
 /// Builds z(t) = [i(t), s(t), o(t−1), δa(t)] (normalised parts; δa in the units of the
@@ -464,9 +615,9 @@ impl Moments {
 
     /// A map with this cell's centre, offset and clamp range (`margin[j]` widens the range of
     /// output j on each side), and no slope yet.
-    fn centred(&self, margin: &[f64]) -> LocalMap {
+    fn centred(&self, margin: &[f64]) -> LocalMapRow {
         let n = self.n as f64;
-        LocalMap {
+        LocalMapRow {
             centre: std::array::from_fn(|i| (self.sz[i] / n) as f32),
             offset: std::array::from_fn(|j| self.so[j] / n),
             slope: Vec::new(),
@@ -479,7 +630,7 @@ impl Moments {
         }
     }
 
-    /// [`Moments::fit`] in its low-rank form ([`LocalMap::gain`]) from the cell's own events
+    /// [`Moments::fit`] in its low-rank form ([`LocalMapRow::gain`]) from the cell's own events
     /// (the ones these moments were summed over, in order).
     fn fit_low_rank(
         &self,
@@ -487,7 +638,7 @@ impl Moments {
         ridge: f64,
         prior: &DMatrix<f64>,
         margin: &[f64],
-    ) -> Option<LocalMap> {
+    ) -> Option<LocalMapRow> {
         if self.n == 0 || events.len() != self.n {
             return None;
         }
@@ -519,7 +670,7 @@ impl Moments {
 
     /// The ridge fit shrunk towards `prior` (REGRESSOR_DIM × OUTPUT_DIM).
     /// `margin[j]` widens the clamp range of output j on each side.
-    fn fit(&self, ridge: f64, prior: &DMatrix<f64>, margin: &[f64]) -> Option<LocalMap> {
+    fn fit(&self, ridge: f64, prior: &DMatrix<f64>, margin: &[f64]) -> Option<LocalMapRow> {
         if self.n == 0 {
             return None;
         }
@@ -553,7 +704,7 @@ impl Moments {
         if flat.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        Some(LocalMap {
+        Some(LocalMapRow {
             slope: flat,
             ..self.centred(margin)
         })
@@ -572,7 +723,7 @@ impl LocalMaps {
         Self::fit_with_rest(q_in, events, params, None)
     }
 
-    /// [`Self::fit`], marking the events at rest by `rest` (see [`LocalMap::at_rest`]).
+    /// [`Self::fit`], marking the events at rest by `rest` (see [`LocalMapRow::at_rest`]).
     pub fn fit_with_rest<'a>(
         q_in: &RobustGng,
         events: impl Iterator<Item = (&'a [f64], &'a [f64])> + Clone,
@@ -601,7 +752,7 @@ impl LocalMaps {
             .collect();
         let region = all.fit(params.region_ridge, &zero, &margin)?;
         let prior = DMatrix::from_row_slice(REGRESSOR_DIM, OUTPUT_DIM, &region.slope);
-        let mut nodes: Vec<Option<LocalMap>> = per_node
+        let mut nodes: Vec<Option<LocalMapRow>> = per_node
             .iter()
             .zip(&members)
             .map(|(m, own)| {
@@ -628,7 +779,7 @@ impl LocalMaps {
         if bandwidth > 0.0 {
             for (&(z, o), &x) in events.iter().zip(&cells) {
                 if let Some(Some(m)) = nodes.get_mut(x) {
-                    let p = m.affine(z, &region.slope);
+                    let p = m.cell().affine(z, &region.slope);
                     // A low-rank cell holds its events already.
                     if m.gain.is_empty() {
                         m.events.extend(z.iter().map(|&v| single(v)));
@@ -647,15 +798,10 @@ impl LocalMaps {
                 }
             }
             // Cells without a rest event keep no flags (nor the models saved before them).
-            // The rest lose the spare capacity of growing: a published model keeps its maps
-            // for as long as it serves, and they are most of its memory.
             for m in nodes.iter_mut().flatten() {
                 if !m.at_rest.iter().any(|&r| r) {
                     m.at_rest = Vec::new();
                 }
-                m.events.shrink_to_fit();
-                m.residuals.shrink_to_fit();
-                m.at_rest.shrink_to_fit();
             }
         }
 
@@ -667,12 +813,56 @@ impl LocalMaps {
                 neighbours[b].push(a as u32);
             }
         }
-        Some(LocalMaps {
+        Some(LocalMaps::from(LocalMapsRow {
             nodes,
             region,
             bandwidth,
             neighbours,
-        })
+        }))
+    }
+
+    /// `m` (one of these maps') with its arrays.
+    fn cell<'m>(&'m self, m: &'m LocalMap) -> Cell<'m> {
+        let Span {
+            start,
+            events,
+            residuals,
+            gain,
+            rest,
+            rest_len,
+        } = m.span;
+        let (start, events, residuals) = (start as usize, events as usize, residuals as usize);
+        let values = &self.pool[start..start + events + residuals + gain as usize];
+        let (events, values) = values.split_at(events);
+        let (residuals, gain) = values.split_at(residuals);
+        Cell {
+            centre: &m.centre,
+            offset: &m.offset,
+            slope: &m.slope,
+            gain,
+            lo: m.lo.as_ref(),
+            hi: m.hi.as_ref(),
+            events,
+            residuals,
+            at_rest: &self.rest[rest as usize..(rest + rest_len) as usize],
+        }
+    }
+
+    /// Node `x`'s events: REGRESSOR_DIM values each, row-major (empty without a map there).
+    pub fn events_of(&self, x: usize) -> &[f32] {
+        self.nodes
+            .get(x)
+            .and_then(Option::as_ref)
+            .map_or(&[], |m| self.cell(m).events)
+    }
+
+    /// Node `x`'s at-rest flags, one per event (see [`LocalMapRow::at_rest`]); empty when no
+    /// event is.
+    pub fn at_rest_of(&self, x: usize) -> &[bool] {
+        self.nodes
+            .get(x)
+            .and_then(Option::as_ref)
+            .map_or(&[], |m| self.cell(m).at_rest)
     }
 
     /// ô(t) (normalised) for an event whose input falls in node `x`.
@@ -682,11 +872,11 @@ impl LocalMaps {
 
     /// Node `x`'s map and those of its graph neighbours, each with its region's slope (a
     /// low-rank cell's map needs it).
-    fn cells_around<'m>(&'m self, x: usize, out: &mut Vec<(&'m LocalMap, &'m [f64])>) {
+    fn cells_around<'m>(&'m self, x: usize, out: &mut Vec<(Cell<'m>, &'m [f64])>) {
         let around = self.neighbours.get(x).map_or(&[][..], Vec::as_slice);
         for c in std::iter::once(x).chain(around.iter().map(|&c| c as usize)) {
             if let Some(Some(m)) = self.nodes.get(c) {
-                out.push((m, &self.region.slope));
+                out.push((self.cell(m), &self.region.slope));
             }
         }
     }
@@ -701,15 +891,16 @@ impl LocalMaps {
         pooled: &[(&LocalMaps, usize)],
     ) -> [f64; OUTPUT_DIM] {
         let Some(Some(own)) = self.nodes.get(x) else {
-            return self.region.apply(z, 0.0, &[]);
+            return self.cell(&self.region).apply(z, 0.0, &[]);
         };
+        let own = self.cell(own);
         if self.bandwidth <= 0.0 || self.neighbours.get(x).is_none() {
             return own.apply(z, self.bandwidth, &self.region.slope);
         }
         // The events of the node and of its neighbours (and of the pooled regions' cells), each
         // from its own node's map: Σ w_e (c_{x_e} + A_{x_e}(z − z̄_{x_e}) + r_e) / Σ w_e, clamped
         // to the range of the cells that contributed.
-        let mut cells: Vec<(&LocalMap, &[f64])> = Vec::with_capacity(8 * (1 + pooled.len()));
+        let mut cells: Vec<(Cell, &[f64])> = Vec::with_capacity(8 * (1 + pooled.len()));
         self.cells_around(x, &mut cells);
         for (maps, px) in pooled {
             maps.cells_around(*px, &mut cells);
@@ -753,7 +944,7 @@ impl LocalMaps {
                     o[j] += w * (affine[c][j] + f64::from(r[j]));
                 }
             }
-            if let (Some(clo), Some(chi)) = (&cells[c].0.lo, &cells[c].0.hi) {
+            if let (Some(clo), Some(chi)) = (cells[c].0.lo, cells[c].0.hi) {
                 for j in 0..OUTPUT_DIM {
                     lo[j] = lo[j].min(clo[j]);
                     hi[j] = hi[j].max(chi[j]);
@@ -890,7 +1081,10 @@ mod tests {
             assert!(low.slope.is_empty());
             for _ in 0..10 {
                 let z: Vec<f64> = (0..REGRESSOR_DIM).map(|_| 2.0 * next()).collect();
-                let (a, b) = (full.affine(&z, &[]), low.affine(&z, &prior_flat));
+                let (a, b) = (
+                    full.cell().affine(&z, &[]),
+                    low.cell().affine(&z, &prior_flat),
+                );
                 // The same map up to the f32 in which a cell keeps its events and gain.
                 for j in 0..OUTPUT_DIM {
                     assert!((a[j] - b[j]).abs() < 1e-6, "n = {n}: {a:?} against {b:?}");
@@ -901,7 +1095,7 @@ mod tests {
 
     #[test]
     fn an_overflowing_query_falls_back_to_the_cell_mean() {
-        let map = LocalMap {
+        let map = LocalMapRow {
             centre: [0.0; REGRESSOR_DIM],
             offset: [0.5; OUTPUT_DIM],
             slope: vec![1.0; REGRESSOR_DIM * OUTPUT_DIM],
@@ -915,10 +1109,10 @@ mod tests {
         let mut z = vec![0.0; REGRESSOR_DIM];
         z[0] = f64::MAX;
         z[1] = f64::MAX;
-        assert_eq!(map.apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
+        assert_eq!(map.cell().apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
         z[0] = -f64::MAX;
         z[1] = -f64::MAX;
-        assert_eq!(map.apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
+        assert_eq!(map.cell().apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
     }
 
     #[test]
@@ -1024,11 +1218,10 @@ mod tests {
         let sharp = fit(0.02);
         let wide = fit(1e6);
         // 41 events grew the cell's arrays one at a time; what a published model keeps is
-        // exactly their size.
-        let cell = sharp.nodes[0].as_ref().unwrap();
-        assert_eq!(cell.events.len(), 41 * REGRESSOR_DIM);
-        assert_eq!(cell.events.capacity(), cell.events.len());
-        assert_eq!(cell.residuals.capacity(), cell.residuals.len());
+        // exactly their size, in one pool.
+        assert_eq!(sharp.events_of(0).len(), 41 * REGRESSOR_DIM);
+        assert_eq!(sharp.pool.capacity(), sharp.pool.len());
+        assert_eq!(sharp.pool.len(), 41 * (REGRESSOR_DIM + OUTPUT_DIM));
         assert!(worst(&affine) > 0.1, "{}", worst(&affine));
         assert!(worst(&sharp) < 0.03, "{}", worst(&sharp));
         let mut z = vec![0.0; REGRESSOR_DIM];
@@ -1143,6 +1336,82 @@ mod tests {
     }
 
     #[test]
+    fn a_region_s_cells_share_one_pool_and_are_written_as_rows_of_their_own() {
+        // Three nodes: 40 events near the first (a full slope), 3 near the second (a low-rank
+        // one), none near the third; some events at rest.
+        let mut protos = [[0.0; INPUT_DIM]; 3];
+        protos[0][0] = -1.0;
+        protos[1][0] = 1.0;
+        protos[2][1] = 5.0;
+        let q = quantizer(&protos);
+        let data: Vec<(Vec<f64>, Vec<f64>)> = (0..43)
+            .map(|i| {
+                let mut z = vec![0.0; REGRESSOR_DIM];
+                z[0] = if i < 40 { -1.0 } else { 1.0 };
+                for (k, v) in z.iter_mut().enumerate().skip(1) {
+                    *v = 0.1 * ((i * 7 + k * 3) as f64).sin();
+                }
+                let mut o = vec![0.0; OUTPUT_DIM];
+                if i % 5 != 0 {
+                    o[0] = z[1] + 0.5 * z[2];
+                    o[1] = -z[3];
+                } else {
+                    z[INPUT_DIM + STATE_DIM..INPUT_DIM + STATE_DIM + OUTPUT_DIM].fill(0.0);
+                }
+                (z, o)
+            })
+            .collect();
+        let params = LocalMapParams {
+            bandwidth: 0.05,
+            ..LocalMapParams::default()
+        };
+        let rest = Rest {
+            output: [0.0; OUTPUT_DIM],
+            tolerance: [1e-9; OUTPUT_DIM],
+        };
+        let events = data.iter().map(|(z, o)| (z.as_slice(), o.as_slice()));
+        let maps = LocalMaps::fit_with_rest(&q, events, &params, Some(&rest)).unwrap();
+        let row = LocalMapsRow::from(maps.clone());
+        let (full, low) = (
+            row.nodes[0].as_ref().unwrap(),
+            row.nodes[1].as_ref().unwrap(),
+        );
+        assert!(row.nodes[2].is_none());
+        assert_eq!(
+            (full.slope.len(), full.gain.len()),
+            (REGRESSOR_DIM * OUTPUT_DIM, 0)
+        );
+        assert_eq!((low.slope.len(), low.gain.len()), (0, 3 * OUTPUT_DIM));
+        assert_eq!(full.at_rest.iter().filter(|&&r| r).count(), 8);
+        // One pool holds every cell's arrays, and nothing more.
+        let sizes = |m: &LocalMapRow| m.events.len() + m.residuals.len() + m.gain.len();
+        assert_eq!(
+            maps.pool.len(),
+            sizes(full) + sizes(low) + sizes(&row.region)
+        );
+        assert_eq!(maps.pool.capacity(), maps.pool.len());
+        assert_eq!(maps.events_of(1), &low.events[..]);
+        assert_eq!(maps.at_rest_of(0), &full.at_rest[..]);
+        // A row is the maps with each cell's own arrays: written as such, it loads to the same
+        // pool and the same predictions as the cells it was packed from.
+        let bytes = rmp_serde::to_vec_named(&maps).unwrap();
+        assert_eq!(bytes, rmp_serde::to_vec_named(&row).unwrap());
+        let back: LocalMaps = rmp_serde::from_slice(&bytes).unwrap();
+        assert_eq!(back, maps);
+        let no_neighbours = LocalMaps {
+            neighbours: Vec::new(),
+            ..maps.clone()
+        };
+        for (z, _) in &data {
+            for x in 0..2 {
+                let cell = row.nodes[x].as_ref().unwrap().cell();
+                let own = cell.apply(z, params.bandwidth, &row.region.slope);
+                assert_eq!(no_neighbours.predict(x, z), own);
+            }
+        }
+    }
+
+    #[test]
     fn rest_events_keep_an_untouched_object_still() {
         // One cell: the finger at z[1] touches the object at z[1] = 0; before that the object
         // is at rest (o = 0, and o(t−1) = 0 in z), after it moves with the finger and with the
@@ -1185,7 +1454,7 @@ mod tests {
         let events = || data.iter().map(|(z, o)| (z.as_slice(), o.as_slice()));
         let plain = LocalMaps::fit(&q, events(), &params).unwrap();
         let still = LocalMaps::fit_with_rest(&q, events(), &params, Some(&rest)).unwrap();
-        let marked = &still.nodes[0].as_ref().unwrap().at_rest;
+        let marked = still.at_rest_of(0);
         assert_eq!(marked.iter().filter(|&&r| r).count(), 21);
         let (mut drift_plain, mut drift_still) = (0.0f64, 0.0f64);
         for i in 0..19 {
