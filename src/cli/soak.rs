@@ -17,7 +17,10 @@
 //!   own JSON (the bytes of the trial bodies posted by this run plus, at the start, the trials
 //!   already stored, counted at this run's mean trial size);
 //! - the server's resident memory (`VmRSS`, with `--pid`);
-//! - the one-step prediction latency p50/p99 over the interval, and 503 `no_model` answers.
+//! - the one-step prediction latency p50/p99 over the interval as the client measures it, the
+//!   p99 of the service's own handling of those requests (its `predict/step` duration
+//!   histogram), and 503 `no_model` answers. On a machine the robots' simulations share, the
+//!   difference is mostly time spent waiting for a core, in the client or in the server.
 //!
 //! The run ends when the scene has learnt `--trials` trials more than at the start (or after
 //! `--max-seconds`), then prints a summary. The exit status is 1 if a request failed other than
@@ -94,6 +97,10 @@ pub struct SoakRow {
     pub rss_mib: Option<f64>,
     pub predict_p50_ms: Option<f64>,
     pub predict_p99_ms: Option<f64>,
+    /// The p99 of the `predict/step` handler's own duration over the interval (the service's
+    /// histogram, interpolated in its power-of-two buckets): the service's part of
+    /// `predict_p99_ms`, which also counts the client's and the network's.
+    pub server_p99_ms: Option<f64>,
     pub predictions: u64,
     pub no_model: u64,
     pub queue_pending: i64,
@@ -137,16 +144,90 @@ fn load_avg() -> Option<f64> {
         .ok()
 }
 
-/// The service's count of model-row bytes written, from `GET /metrics`; `None` if the
-/// metrics are not reachable.
-async fn row_bytes_written(client: &ApiClient) -> Option<u64> {
-    let (status, text) = client.get_text("/metrics").await.ok()?;
-    if !status.is_success() {
-        return None;
+/// What the soak reads from the service's `GET /metrics` at each row.
+#[derive(Clone, Debug, Default)]
+struct ServiceCounters {
+    /// `pushlearn_model_bytes_written_total`.
+    row_bytes: Option<u64>,
+    /// The `predict/step` handler's duration histogram: cumulative counts per upper bound
+    /// (seconds, the last `+Inf`), as the service exports them.
+    predict_buckets: Vec<(f64, u64)>,
+}
+
+const PREDICT_STEP_ROUTE: &str = "route=\"/v1/scenes/{scene}/predict/step\"";
+
+impl ServiceCounters {
+    fn parse(text: &str) -> ServiceCounters {
+        let row_bytes = text
+            .lines()
+            .find_map(|l| l.strip_prefix("pushlearn_model_bytes_written_total "))
+            .and_then(|v| v.trim().parse().ok());
+        let predict_buckets = text
+            .lines()
+            .filter(|l| {
+                l.starts_with("pushlearn_http_request_duration_seconds_bucket{")
+                    && l.contains(PREDICT_STEP_ROUTE)
+            })
+            .filter_map(|l| {
+                let le = l.split("le=\"").nth(1)?.split('"').next()?;
+                let le = if le == "+Inf" {
+                    f64::INFINITY
+                } else {
+                    le.parse().ok()?
+                };
+                let count = l.rsplit(' ').next()?.trim().parse().ok()?;
+                Some((le, count))
+            })
+            .collect();
+        ServiceCounters {
+            row_bytes,
+            predict_buckets,
+        }
     }
-    text.lines()
-        .find_map(|l| l.strip_prefix("pushlearn_model_bytes_written_total "))
-        .and_then(|v| v.trim().parse().ok())
+
+    /// The quantile `q` of the handler durations (ms) recorded since `before`, interpolated
+    /// linearly inside its bucket as Prometheus' `histogram_quantile` does (the buckets double,
+    /// so it is known to within a factor of 2); `None` without requests in between or when the
+    /// bucket bounds differ.
+    fn predict_quantile_ms(&self, before: &ServiceCounters, q: f64) -> Option<f64> {
+        let now = &self.predict_buckets;
+        let old = &before.predict_buckets;
+        let same_bounds = old.is_empty()
+            || (old.len() == now.len() && old.iter().zip(now).all(|(a, b)| a.0 == b.0));
+        if !same_bounds {
+            return None;
+        }
+        let delta: Vec<(f64, u64)> = now
+            .iter()
+            .enumerate()
+            .map(|(i, &(le, c))| (le, c.saturating_sub(old.get(i).map_or(0, |b| b.1))))
+            .collect();
+        let total = delta.last()?.1;
+        if total == 0 {
+            return None;
+        }
+        let rank = q * total as f64;
+        let (mut lo, mut below) = (0.0, 0u64);
+        for &(le, count) in &delta {
+            if count as f64 >= rank {
+                if le.is_infinite() {
+                    return Some(lo * 1e3);
+                }
+                let inside = (count - below).max(1) as f64;
+                return Some((lo + (le - lo) * (rank - below as f64) / inside) * 1e3);
+            }
+            (lo, below) = (le, count);
+        }
+        None
+    }
+}
+
+/// What the soak reads from the service's `GET /metrics`; empty if they are not reachable.
+async fn service_counters(client: &ApiClient) -> ServiceCounters {
+    match client.get_text("/metrics").await {
+        Ok((status, text)) if status.is_success() => ServiceCounters::parse(&text),
+        _ => ServiceCounters::default(),
+    }
 }
 
 async fn scene_json(client: &ApiClient, path: &str) -> anyhow::Result<Value> {
@@ -300,12 +381,12 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
     let mut last_learnt = start_learnt;
     let mut last_t = 0.0;
     let mut last_written = args.pid.and_then(|p| proc_field(p, "io", "write_bytes:"));
-    let mut last_rows = row_bytes_written(&client).await;
+    let mut last_counters = service_counters(&client).await;
     let mut tick = tokio::time::interval(Duration::from_secs(args.every));
     tick.tick().await;
     if !args.json {
         println!(
-            "{:>7} {:>8} {:>9} {:>12} {:>11} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
+            "{:>7} {:>8} {:>9} {:>12} {:>11} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
             "seconds",
             "learnt",
             "learnt/s",
@@ -316,6 +397,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
             "RSS MiB",
             "p50 ms",
             "p99 ms",
+            "srv p99",
             "503",
             "pending",
             "leaves",
@@ -338,7 +420,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
         let scene = scene_json(&client, &scene_path).await?;
         let learnt = scene["trials_learnt"].as_i64().unwrap_or(0);
         let written = args.pid.and_then(|p| proc_field(p, "io", "write_bytes:"));
-        let row_bytes = row_bytes_written(&client).await;
+        let counters = service_counters(&client).await;
         let d_learnt = learnt - last_learnt;
         let per_trial = |now: Option<u64>, before: Option<u64>| match (now, before) {
             (Some(w), Some(l)) if d_learnt > 0 => {
@@ -347,7 +429,8 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
             _ => None,
         };
         let bytes_written_per_trial = per_trial(written, last_written);
-        let row_bytes_per_trial = per_trial(row_bytes, last_rows);
+        let row_bytes_per_trial = per_trial(counters.row_bytes, last_counters.row_bytes);
+        let server_p99 = counters.predict_quantile_ms(&last_counters, 0.99);
         let (p50, p99, n, no_model, json_bytes, posted) = {
             let mut sh = shared.lock().await;
             let h = sh.latencies.as_mut().expect("histogram");
@@ -387,6 +470,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
                 .map(|kb| kb as f64 / 1024.0),
             predict_p50_ms: p50,
             predict_p99_ms: p99,
+            server_p99_ms: server_p99,
             predictions: n,
             no_model,
             queue_pending: scene["queue_pending"].as_i64().unwrap_or(0),
@@ -398,7 +482,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
             println!("{}", serde_json::to_string(&row)?);
         } else {
             println!(
-                "{:>7.0} {:>8} {:>9.2} {:>12} {:>11} {:>9} {:>7} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
+                "{:>7.0} {:>8} {:>9.2} {:>12} {:>11} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8} {:>6} {:>7} {:>7} {:>5}",
                 row.seconds,
                 row.trials_learnt,
                 row.learnt_per_s,
@@ -409,6 +493,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
                 f(row.rss_mib, 1),
                 f(row.predict_p50_ms, 2),
                 f(row.predict_p99_ms, 2),
+                f(row.server_p99_ms, 2),
                 row.no_model,
                 row.queue_pending,
                 row.regions,
@@ -419,7 +504,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
         last_learnt = learnt;
         last_t = t;
         last_written = written;
-        last_rows = row_bytes;
+        last_counters = counters;
         if learnt >= target
             || failed.is_some()
             || (args.max_seconds > 0 && t >= args.max_seconds as f64)
@@ -459,6 +544,10 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
             .iter()
             .filter_map(|r| r.predict_p99_ms)
             .fold(0.0f64, f64::max);
+        let server_p99 = rows
+            .iter()
+            .filter_map(|r| r.server_p99_ms)
+            .fold(0.0f64, f64::max);
         let rss = rows.iter().filter_map(|r| r.rss_mib).fold(0.0f64, f64::max);
         let summary = json!({
             "seconds": secs,
@@ -466,6 +555,7 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
             "mean_learnt_per_s": n as f64 / secs.max(1e-9),
             "intervals_learning": learnt.len(),
             "max_predict_p99_ms": p99,
+            "max_server_p99_ms": server_p99,
             "max_rss_mib": rss,
             "final_store_mib": last.store_mib,
             "final_store_over_json": last.store_over_json,
@@ -477,4 +567,73 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metrics(counts: &[(&str, u64)], bytes: u64) -> String {
+        let mut text = format!(
+            "# TYPE pushlearn_model_bytes_written counter\npushlearn_model_bytes_written_total {bytes}\n"
+        );
+        for (le, c) in counts {
+            // Another route's buckets must not be counted.
+            text.push_str(&format!(
+                "pushlearn_http_request_duration_seconds_bucket{{le=\"{le}\",method=\"GET\",route=\"/healthz\"}} 999\n"
+            ));
+            text.push_str(&format!(
+                "pushlearn_http_request_duration_seconds_bucket{{le=\"{le}\",method=\"POST\",route=\"/v1/scenes/{{scene}}/predict/step\"}} {c}\n"
+            ));
+        }
+        text
+    }
+
+    #[test]
+    fn the_server_p99_is_read_from_the_interval_s_bucket_counts() {
+        let before = ServiceCounters::parse(&metrics(
+            &[("0.0001", 0), ("0.0002", 50), ("0.0004", 90), ("+Inf", 100)],
+            7,
+        ));
+        assert_eq!(before.row_bytes, Some(7));
+        assert_eq!(before.predict_buckets.len(), 4);
+        // Over the interval: 100 requests more, 80 within 0.2 ms, 19 in (0.2, 0.4], 1 beyond.
+        let now = ServiceCounters::parse(&metrics(
+            &[
+                ("0.0001", 0),
+                ("0.0002", 130),
+                ("0.0004", 189),
+                ("+Inf", 200),
+            ],
+            9,
+        ));
+        // The 50th of 100 is the 50th of the 80 in (0.1, 0.2] ms.
+        let p50 = now.predict_quantile_ms(&before, 0.5).unwrap();
+        assert!((p50 - (0.1 + 0.1 * 50.0 / 80.0)).abs() < 1e-9, "{p50}");
+        // The 99th is the last of the 19 in (0.2, 0.4] ms.
+        let p99 = now.predict_quantile_ms(&before, 0.99).unwrap();
+        assert!((p99 - 0.4).abs() < 1e-9, "{p99}");
+        // Beyond the last finite bound, the quantile is that bound.
+        let p999 = now.predict_quantile_ms(&before, 0.999).unwrap();
+        assert!((p999 - 0.4).abs() < 1e-9, "{p999}");
+        // Without requests in between, none.
+        assert_eq!(now.predict_quantile_ms(&now, 0.99), None);
+        // From no earlier reading, the whole histogram counts.
+        let all = now
+            .predict_quantile_ms(&ServiceCounters::default(), 0.5)
+            .unwrap();
+        assert!((all - (0.1 + 0.1 * 100.0 / 130.0)).abs() < 1e-9, "{all}");
+    }
+
+    #[test]
+    fn other_bucket_bounds_give_no_server_quantile() {
+        let before = ServiceCounters::parse(&metrics(&[("0.001", 5), ("+Inf", 5)], 0));
+        let now = ServiceCounters::parse(&metrics(&[("0.002", 9), ("+Inf", 9)], 0));
+        assert_eq!(now.predict_quantile_ms(&before, 0.99), None);
+        assert!(
+            ServiceCounters::parse("garbage\n")
+                .predict_buckets
+                .is_empty()
+        );
+    }
 }
