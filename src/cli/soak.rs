@@ -3,7 +3,8 @@
 //! flat as trials accumulate").
 //!
 //! `--robots` robot tasks run the loop of `pushlearn robot` (ask `actions/next`, simulate the
-//! push with rapier, post the trial; wait while more than `--max-pending` trials are queued),
+//! push with rapier on threads at nice `--sim-nice`, post the trial; wait while more than
+//! `--max-pending` trials are queued),
 //! and one task sends one-step predictions (`predict/step`, a prefix of a recently simulated
 //! trial) at `--predict-rate` per second. Every `--every` seconds a row is printed:
 //!
@@ -59,6 +60,12 @@ pub struct SoakArgs {
     /// A robot waits while more than this many trials are queued for training.
     #[arg(long, default_value_t = 30)]
     pub max_pending: i64,
+    /// Nice value of the threads that simulate the robots' pushes. The simulation stands in
+    /// for the world, which on a real robot takes no CPU from the computer that runs the
+    /// service; at the controller's priority (0) its physics delays the predictions this run
+    /// measures on a machine it shares (README, "Running for weeks").
+    #[arg(long, default_value_t = 10)]
+    pub sim_nice: i32,
     /// One-step predictions sent per second.
     #[arg(long, default_value_t = 20.0)]
     pub predict_rate: f64,
@@ -277,7 +284,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
         );
         let (scene_path, run_id, next_body) =
             (scene_path.clone(), run_id.clone(), next_body.clone());
-        let max_pending = args.max_pending;
+        let (max_pending, sim_nice) = (args.max_pending, args.sim_nice);
         let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(r as u64));
         tasks.push(tokio::spawn(async move {
             while !stop.load(Ordering::Relaxed) {
@@ -300,10 +307,13 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
                     .context("actions/next: unexpected reply")?;
                 let seed: u64 = rng.random();
                 let s = sim.clone();
-                let trial = tokio::task::spawn_blocking(move || s.try_run(&action, seed))
-                    .await
-                    .context("the simulation panicked")?
-                    .map_err(|e| anyhow::anyhow!("the service chose a refused action: {e}"))?;
+                let trial = tokio::task::spawn_blocking(move || {
+                    crate::training::nice_this_thread(sim_nice);
+                    s.try_run(&action, seed)
+                })
+                .await
+                .context("the simulation panicked")?
+                .map_err(|e| anyhow::anyhow!("the service chose a refused action: {e}"))?;
                 let body = serde_json::to_vec(&trial)?;
                 let len = body.len() as u64;
                 let reply = client

@@ -297,8 +297,7 @@ pub fn release_free_memory() {
 fn lower_priority(config: &TrainingConfig) {
     #[cfg(target_os = "linux")]
     {
-        // SAFETY: neither call has memory-safety preconditions; on Linux, pid 0 and who 0
-        // with PRIO_PROCESS name the calling thread, not the process.
+        // SAFETY: no memory-safety preconditions; on Linux, pid 0 names the calling thread.
         unsafe {
             if config.idle {
                 let param = libc::sched_param { sched_priority: 0 };
@@ -306,13 +305,24 @@ fn lower_priority(config: &TrainingConfig) {
                     return;
                 }
             }
-            if config.nice > 0 {
-                libc::setpriority(libc::PRIO_PROCESS, 0, config.nice.min(19));
-            }
+        }
+    }
+    nice_this_thread(config.nice);
+}
+
+/// Sets the calling thread's nice value to `nice` (at most 19) if it is positive; a failure
+/// or another system leaves it as it was.
+pub fn nice_this_thread(nice: i32) {
+    #[cfg(target_os = "linux")]
+    if nice > 0 {
+        // SAFETY: no memory-safety preconditions; on Linux, PRIO_PROCESS with who 0 names the
+        // calling thread, not the process.
+        unsafe {
+            libc::setpriority(libc::PRIO_PROCESS, 0, nice.min(19));
         }
     }
     #[cfg(not(target_os = "linux"))]
-    let _ = config;
+    let _ = nice;
 }
 
 /// Runs a training job on a thread of its own at a lower priority, so request handling keeps
