@@ -77,7 +77,7 @@ pub struct LocalMapParams {
     pub rollout_cuts: usize,
     /// Largest displacement per step (metres) of an object left to itself: an event whose
     /// previous and own motions are both within it (positions, and angles times
-    /// [`REST_RADIUS`]) is a rest event (see [`LocalMapRow::at_rest`]); 0 turns rest events off.
+    /// [`REST_RADIUS`]) is a rest event (see [`LocalMaps::at_rest_of`]); 0 turns rest events off.
     pub rest_tolerance: f64,
     /// In a scene whose tracker is noisy (its poses filtered), the rest tolerance is at least
     /// this many of the tracker's position deviations (see [`Learner::rest_tolerance`]); 0 keeps
@@ -208,11 +208,11 @@ struct LocalMapRow {
 }
 
 /// One node's affine map in memory: its fixed-size parts inline, and where its events,
-/// residuals and low-rank gain (see [`LocalMapRow`]) lie in its region's pool
-/// ([`LocalMaps::cell`] reads them). A region's maps are most of a model's memory: three
-/// arrays per cell would be three allocations and five headers for each of ~92,000 cells at
-/// 20,000 trials, long-lived small chunks scattered among a training run's temporaries; one pool
-/// per region is one allocation.
+/// residuals and low-rank gain (a row's `LocalMapRow`) lie in its region's pool
+/// ([`LocalMaps::events_of`], [`LocalMaps::at_rest_of`]). A region's maps are most of a
+/// model's memory: three arrays per cell would be three allocations and five headers for each
+/// of ~92,000 cells at 20,000 trials, long-lived small chunks scattered among a training run's
+/// temporaries; one pool per region is one allocation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LocalMap {
     pub centre: [f32; REGRESSOR_DIM],
@@ -446,7 +446,7 @@ impl Cell<'_> {
 }
 
 /// The maps of one region: one per input node, and the region's map for nodes without events.
-/// Stored as [`LocalMapsRow`], the same fields with each cell's arrays of its own.
+/// Stored as `LocalMapsRow`, the same fields with each cell's arrays of its own.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(from = "LocalMapsRow", into = "LocalMapsRow")]
 pub struct LocalMaps {
@@ -723,7 +723,7 @@ impl LocalMaps {
         Self::fit_with_rest(q_in, events, params, None)
     }
 
-    /// [`Self::fit`], marking the events at rest by `rest` (see [`LocalMapRow::at_rest`]).
+    /// [`Self::fit`], marking the events at rest by `rest` (see [`LocalMaps::at_rest_of`]).
     pub fn fit_with_rest<'a>(
         q_in: &RobustGng,
         events: impl Iterator<Item = (&'a [f64], &'a [f64])> + Clone,
@@ -856,8 +856,9 @@ impl LocalMaps {
             .map_or(&[], |m| self.cell(m).events)
     }
 
-    /// Node `x`'s at-rest flags, one per event (see [`LocalMapRow::at_rest`]); empty when no
-    /// event is.
+    /// Node `x`'s at-rest flags, one per event: whether the object was left to itself (see
+    /// [`LocalMapParams::rest_tolerance`]), so that the event stands for its own output in the
+    /// event correction; empty when no event is.
     pub fn at_rest_of(&self, x: usize) -> &[bool] {
         self.nodes
             .get(x)

@@ -985,7 +985,7 @@ impl Learner {
         }
     }
 
-    /// The rest events' definition in normalised outputs ([`decode::LocalMap::at_rest`]):
+    /// The rest events' definition in normalised outputs ([`decode::LocalMaps::at_rest_of`]):
     /// the normalised no-motion and [`LocalMapParams::rest_tolerance`] scaled; `None` when
     /// the tolerance is 0 or there is no scaling yet.
     fn rest_events(&self) -> Option<decode::Rest> {
