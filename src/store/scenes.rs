@@ -129,13 +129,15 @@ impl Store {
         Ok(())
     }
 
-    /// Number of trials stored for a scene.
+    /// Number of trials stored for a scene: the count the triggers of migration 0003 keep,
+    /// not a scan of its trials (0 for an unknown scene).
     pub async fn trial_count(&self, scene_id: SceneId) -> Result<i64, StoreError> {
         Ok(
-            sqlx::query_scalar("SELECT COUNT(*) FROM trials WHERE scene_id = ?")
+            sqlx::query_scalar("SELECT trial_count FROM scenes WHERE id = ?")
                 .bind(scene_id)
-                .fetch_one(&self.pool)
-                .await?,
+                .fetch_optional(&self.pool)
+                .await?
+                .unwrap_or(0),
         )
     }
 }

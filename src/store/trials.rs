@@ -265,6 +265,76 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn a_scene_s_trial_count_follows_its_stored_trials_without_a_scan() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open_temp(dir.path()).await;
+        let a = store.scene_by_name("default").await.unwrap().unwrap();
+        let b = store
+            .create_scene(&crate::store::NewScene {
+                name: "other".into(),
+                object_kind: "cylinder".into(),
+                settings: serde_json::json!({}),
+            })
+            .await
+            .unwrap();
+        let mut ids = Vec::new();
+        for i in 0..3 {
+            let key = format!("k{i}");
+            let t = trial(4, 0.1 * i as f64);
+            match store
+                .insert_trial(a.id, RegionKey::ROOT, &t, Some(&key))
+                .await
+                .unwrap()
+            {
+                InsertOutcome::Created { id, .. } => ids.push(id),
+                other => panic!("{other:?}"),
+            }
+            // The same key again stores nothing, and counts nothing.
+            let again = store
+                .insert_trial(a.id, RegionKey::ROOT, &t, Some(&key))
+                .await;
+            assert!(matches!(again.unwrap(), InsertOutcome::Replayed { .. }));
+        }
+        store
+            .insert_trial(b.id, RegionKey::ROOT, &trial(3, 0.2), None)
+            .await
+            .unwrap();
+        let counted = |scene| {
+            let store = &store;
+            async move {
+                let scan: i64 =
+                    sqlx::query_scalar("SELECT COUNT(*) FROM trials WHERE scene_id = ?")
+                        .bind(scene)
+                        .fetch_one(store.pool())
+                        .await
+                        .unwrap();
+                (store.trial_count(scene).await.unwrap(), scan)
+            }
+        };
+        assert_eq!(counted(a.id).await, (3, 3));
+        assert_eq!(counted(b.id).await, (1, 1));
+        // A trial removed (no route does; a repair by hand might) leaves its scene's count.
+        sqlx::query("DELETE FROM idempotency_keys WHERE trial_id = ?")
+            .bind(ids[0])
+            .execute(store.pool())
+            .await
+            .unwrap();
+        sqlx::query("DELETE FROM training_queue WHERE trial_id = ?")
+            .bind(ids[0])
+            .execute(store.pool())
+            .await
+            .unwrap();
+        sqlx::query("DELETE FROM trials WHERE id = ?")
+            .bind(ids[0])
+            .execute(store.pool())
+            .await
+            .unwrap();
+        assert_eq!(counted(a.id).await, (2, 2));
+        assert_eq!(counted(b.id).await, (1, 1));
+        assert_eq!(store.trial_count(SceneId(999)).await.unwrap(), 0);
+    }
+
+    #[tokio::test]
     async fn insert_is_idempotent_per_key_and_queues_work() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open_temp(dir.path()).await;
