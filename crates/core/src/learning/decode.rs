@@ -225,7 +225,7 @@ pub struct LocalMap {
 
 /// Where a cell's arrays lie: `events`, `residuals` and `gain` values one after another from
 /// `start` in the pool, and `at_rest` flags from `rest` in the flags.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct Span {
     start: u32,
     events: u32,
@@ -447,8 +447,8 @@ impl Cell<'_> {
 
 /// The maps of one region: one per input node, and the region's map for nodes without events.
 /// Stored as `LocalMapsRow`, the same fields with each cell's arrays of its own.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(from = "LocalMapsRow", into = "LocalMapsRow")]
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(from = "LocalMapsRow")]
 pub struct LocalMaps {
     pub nodes: Vec<Option<LocalMap>>,
     pub region: LocalMap,
@@ -530,8 +530,15 @@ impl From<LocalMapsRow> for LocalMaps {
     }
 }
 
-impl From<LocalMaps> for LocalMapsRow {
-    fn from(maps: LocalMaps) -> LocalMapsRow {
+/// Written as its row, made from the pool without copying the maps first.
+impl Serialize for LocalMaps {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        LocalMapsRow::from(self).serialize(s)
+    }
+}
+
+impl From<&LocalMaps> for LocalMapsRow {
+    fn from(maps: &LocalMaps) -> LocalMapsRow {
         let unpack = |m: &LocalMap| {
             let c = maps.cell(m);
             LocalMapRow {
@@ -1372,7 +1379,7 @@ mod tests {
         };
         let events = data.iter().map(|(z, o)| (z.as_slice(), o.as_slice()));
         let maps = LocalMaps::fit_with_rest(&q, events, &params, Some(&rest)).unwrap();
-        let row = LocalMapsRow::from(maps.clone());
+        let row = LocalMapsRow::from(&maps);
         let (full, low) = (
             row.nodes[0].as_ref().unwrap(),
             row.nodes[1].as_ref().unwrap(),
