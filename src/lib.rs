@@ -14,6 +14,7 @@ pub mod api;
 pub mod cli;
 pub mod config;
 pub mod metrics;
+pub mod sched;
 pub mod service;
 pub mod store;
 pub mod training;

@@ -30,6 +30,8 @@ pub enum StartError {
     Insecure { addr: SocketAddr },
     #[error(transparent)]
     Store(#[from] StoreError),
+    #[error(transparent)]
+    Training(#[from] crate::training::SpawnError),
     #[error("cannot listen on {addr}: {reason}")]
     Bind {
         addr: SocketAddr,
@@ -131,7 +133,13 @@ impl Service {
             notify: state.queue.clone(),
             shutdown: shutdown_rx.clone(),
         };
-        let worker = tokio::spawn(worker.run());
+        let worker = match worker.spawn().await {
+            Ok(w) => w,
+            Err(e) => {
+                store.close().await;
+                return Err(e.into());
+            }
+        };
         let app = router(state.clone());
         let mut server_shutdown = shutdown_rx;
         let server = tokio::spawn(async move {

@@ -25,6 +25,9 @@ pub fn block_on<T>(
     use anyhow::Context;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
+        .on_thread_start(|| {
+            crate::sched::short_slices_this_thread();
+        })
         .build()
         .context("cannot start the async runtime")?;
     runtime.block_on(future)

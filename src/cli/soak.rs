@@ -308,7 +308,7 @@ pub async fn run_soak(args: &SoakArgs) -> anyhow::Result<Vec<SoakRow>> {
                 let seed: u64 = rng.random();
                 let s = sim.clone();
                 let trial = tokio::task::spawn_blocking(move || {
-                    crate::training::nice_this_thread(sim_nice);
+                    crate::sched::nice_this_thread(sim_nice);
                     s.try_run(&action, seed)
                 })
                 .await

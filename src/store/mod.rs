@@ -240,6 +240,29 @@ impl Store {
         &self.pool
     }
 
+    /// A handle on the same database with a pool of its own of `max_connections`, opened
+    /// from the calling thread and never reaped. Each SQLite connection runs its statements on
+    /// a thread it starts when it opens, which inherits the opener's priority: so the
+    /// statements of a niced caller run niced. Closing it leaves the data directory locked.
+    pub async fn with_own_pool(&self, max_connections: u32) -> Result<Store, StoreError> {
+        let pool = SqlitePoolOptions::new()
+            .max_connections(max_connections)
+            .min_connections(0)
+            // A connection reopened later would be opened by whichever thread asked first.
+            .idle_timeout(None)
+            .max_lifetime(None)
+            .connect_lazy_with(SqliteConnectOptions::clone(&self.pool.connect_options()));
+        let mut opened = Vec::with_capacity(max_connections as usize);
+        for _ in 0..max_connections {
+            opened.push(pool.acquire().await?);
+        }
+        drop(opened);
+        Ok(Store {
+            pool,
+            lock: Arc::new(Mutex::new(None)),
+        })
+    }
+
     /// Waits for open connections to finish and closes the pool (at shutdown).
     pub async fn close(&self) {
         self.pool.close().await;

@@ -249,7 +249,7 @@ impl TrainingJob for NoLearner {
     }
 }
 
-/// The background worker. Construct it, then `tokio::spawn(worker.run())`.
+/// The background worker. Construct it, then [`Worker::spawn`] it.
 pub struct Worker {
     pub store: Store,
     pub job: Arc<dyn TrainingJob>,
@@ -307,22 +307,7 @@ fn lower_priority(config: &TrainingConfig) {
             }
         }
     }
-    nice_this_thread(config.nice);
-}
-
-/// Sets the calling thread's nice value to `nice` (at most 19) if it is positive; a failure
-/// or another system leaves it as it was.
-pub fn nice_this_thread(nice: i32) {
-    #[cfg(target_os = "linux")]
-    if nice > 0 {
-        // SAFETY: no memory-safety preconditions; on Linux, PRIO_PROCESS with who 0 names the
-        // calling thread, not the process.
-        unsafe {
-            libc::setpriority(libc::PRIO_PROCESS, 0, nice.min(19));
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = nice;
+    crate::sched::nice_this_thread(config.nice);
 }
 
 /// Runs a training job on a thread of its own at a lower priority, so request handling keeps
@@ -375,8 +360,73 @@ fn backoff_ms(attempts: i64, config: &TrainingConfig) -> i64 {
     base.saturating_mul(factor).min(300_000)
 }
 
+/// Connections of the worker's own pool: one for its queries and one for a job's reads.
+const WORKER_CONNECTIONS: u32 = 2;
+
+/// Why the worker did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SpawnError {
+    #[error("cannot start the training thread: {0}")]
+    Thread(std::io::Error),
+    #[error("the training thread cannot open its database connections: {0}")]
+    Store(StoreError),
+    #[error("the training thread ended while starting")]
+    Ended,
+}
+
 impl Worker {
-    pub async fn run(mut self) {
+    /// Starts the worker on a thread of its own at the training's nice value, with a runtime
+    /// and a pool of database connections of its own opened from that thread: SQLite runs
+    /// each connection's statements on a thread the connection starts, which inherits the
+    /// opener's priority, so the reads and writes of training (and the decoding of the trials
+    /// it reads) yield the cores to request handling as the learning does. The returned task
+    /// ends when the worker stops.
+    pub async fn spawn(self) -> Result<tokio::task::JoinHandle<()>, SpawnError> {
+        let (started_tx, started_rx) = tokio::sync::oneshot::channel();
+        let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
+        std::thread::Builder::new()
+            .name("pushlearn-trainer".into())
+            .spawn(move || {
+                // Never SCHED_IDLE here: this thread's connection holds the write lock while
+                // a batch commits, and an idle-class holder would stall every trial stored.
+                crate::sched::nice_this_thread(self.config.nice);
+                let runtime = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(r) => r,
+                    Err(e) => {
+                        let _ = started_tx.send(Err(SpawnError::Thread(e)));
+                        return;
+                    }
+                };
+                runtime.block_on(async move {
+                    let store = match self.store.with_own_pool(WORKER_CONNECTIONS).await {
+                        Ok(store) => store,
+                        Err(e) => {
+                            let _ = started_tx.send(Err(SpawnError::Store(e)));
+                            return;
+                        }
+                    };
+                    let _ = started_tx.send(Ok(()));
+                    Worker {
+                        store: store.clone(),
+                        ..self
+                    }
+                    .run()
+                    .await;
+                    store.pool().close().await;
+                });
+                let _ = done_tx.send(());
+            })
+            .map_err(SpawnError::Thread)?;
+        started_rx.await.map_err(|_| SpawnError::Ended)??;
+        Ok(tokio::spawn(async move {
+            let _ = done_rx.await;
+        }))
+    }
+
+    async fn run(mut self) {
         tracing::info!("training worker started");
         loop {
             if *self.shutdown.borrow() {

@@ -309,3 +309,62 @@ async fn second_service_and_locked_database_are_clear_startup_errors() {
     );
     assert!(sigterm_and_wait(served).success());
 }
+
+/// Name, nice value and (on kernels that show it) time slice in ns of each thread of `pid`.
+#[cfg(target_os = "linux")]
+fn threads_of(pid: u32) -> Vec<(String, i64, Option<u64>)> {
+    let mut out = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let dir = task.unwrap().path();
+        let Ok(stat) = std::fs::read_to_string(dir.join("stat")) else {
+            continue;
+        };
+        let name = stat[stat.find('(').unwrap() + 1..stat.rfind(')').unwrap()].to_owned();
+        let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split(' ').collect();
+        let nice = fields[16].parse().unwrap();
+        let slice = std::fs::read_to_string(dir.join("sched"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("se.slice"))
+                    .and_then(|l| l.split(':').nth(1))
+                    .and_then(|v| v.trim().parse().ok())
+            });
+        out.push((name, nice, slice));
+    }
+    out
+}
+
+#[cfg(target_os = "linux")]
+#[tokio::test]
+async fn training_statements_run_niced_and_request_threads_ask_for_short_slices() {
+    let dir = tempfile::tempdir().unwrap();
+    let served = serve(dir.path(), &[("PUSHLEARN_TRAINING__NICE", "7")]);
+    let threads = threads_of(served.child.id());
+    let named = |prefix: &str| -> Vec<&(String, i64, Option<u64>)> {
+        threads.iter().filter(|t| t.0.starts_with(prefix)).collect()
+    };
+    // The trainer's own connections (two) were opened from its niced thread, so SQLite runs
+    // their statements at its priority; the requests' connections stay at the default.
+    let trainer = named("pushlearn-train");
+    assert_eq!(trainer.len(), 1, "{threads:?}");
+    assert_eq!(trainer[0].1, 7, "{threads:?}");
+    let sqlite = named("sqlx-sqlite");
+    assert_eq!(sqlite.iter().filter(|t| t.1 == 7).count(), 2, "{threads:?}");
+    assert!(sqlite.iter().any(|t| t.1 == 0), "{threads:?}");
+    let workers = named("tokio-rt");
+    assert!(!workers.is_empty(), "{threads:?}");
+    // Custom slices came with Linux 6.12; there every worker shows the 0.1 ms it asked for.
+    let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap();
+    let mut version = release
+        .split(['.', '-'])
+        .map(|p| p.parse::<u32>().unwrap_or(0));
+    let slices = (version.next().unwrap_or(0), version.next().unwrap_or(0)) >= (6, 12);
+    for w in &workers {
+        assert_eq!(w.1, 0, "{threads:?}");
+        if slices && w.2.is_some() {
+            assert_eq!(w.2, Some(100_000), "{threads:?}");
+        }
+    }
+    drop(served);
+}
