@@ -2,6 +2,33 @@
 //! implementation live in `pushlearn::cli::<name>`; this file only wires them together.
 use clap::{Parser, Subcommand};
 
+/// jemalloc, not glibc's malloc: the service frees a batch's transients (trials read back, a
+/// region's events gathered for a fit, rows encoded) and the model versions it replaces while
+/// it answers requests. glibc returns freed memory only when `malloc_trim` walks its arenas,
+/// holding each arena's lock for 9-17 ms at 21,000 trials, and a request thread that allocated
+/// in a locked arena waited: the one-step p99 per 30 s rose to 5.2-8.5 ms in a third of the
+/// intervals. jemalloc's tcaches serve a request without arena locks, and its background thread
+/// returns freed pages at once. README, "Running for weeks".
+#[cfg(not(target_env = "msvc"))]
+#[global_allocator]
+static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
+/// jemalloc's options (its `malloc_conf`; `_RJEM_MALLOC_CONF` in the environment adds to them):
+/// two arenas as glibc had, freed pages returned at once (no decay) by a background thread.
+/// Two arenas and no decay held the resident size of a continuation on 21,000 trials at
+/// 246-267 MiB, where jemalloc's defaults held 300-317 MiB.
+#[cfg(not(target_env = "msvc"))]
+#[unsafe(export_name = "_rjem_malloc_conf")]
+static MALLOC_CONF: MallocConf =
+    MallocConf(c"background_thread:true,narenas:2,dirty_decay_ms:0,muzzy_decay_ms:0".as_ptr());
+
+/// A C string pointer jemalloc reads once, before `main`.
+#[repr(transparent)]
+struct MallocConf(*const std::ffi::c_char);
+
+// SAFETY: it points to a string literal, never written.
+unsafe impl Sync for MallocConf {}
+
 #[derive(Parser)]
 #[command(
     name = "pushlearn",

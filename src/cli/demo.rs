@@ -46,7 +46,6 @@ pub struct DemoArgs {
 }
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
-    crate::training::tune_allocator();
     let mut config = Config::load(None)?;
     config.server.listen = args.listen;
     config.server.data_dir = args.data_dir.clone();

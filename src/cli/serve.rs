@@ -100,7 +100,6 @@ impl ShutdownSignals {
 
 /// Runs the service with the given training job until SIGTERM/Ctrl-C.
 pub fn run_with_job(args: &ServeArgs, job: Arc<dyn TrainingJob>) -> anyhow::Result<()> {
-    crate::training::tune_allocator();
     let config = resolve_config(args)?;
     init_logging(&config);
     super::block_on(async move {

@@ -209,7 +209,6 @@ pub async fn load_published(
                     model: live,
                 };
                 models.update(|m| m.with_scene(scene.id, snapshot.clone()));
-                release_free_memory();
                 metrics
                     .model_version
                     .get_or_create(&RegionLabels {
@@ -258,39 +257,6 @@ pub struct Worker {
     pub config: TrainingConfig,
     pub notify: QueueNotifier,
     pub shutdown: watch::Receiver<bool>,
-}
-
-/// Caps glibc's malloc arenas at one per core (its default is eight per core), unless
-/// `MALLOC_ARENA_MAX` says otherwise: with an arena per thread that ever contended, the
-/// short-lived transients of training runs (trials read back, a region's events gathered for a
-/// fit, rows encoded) leave holes among the long-lived models in many arenas, which
-/// `malloc_trim` cannot return. In the 20,000-trial soak on 2 cores the service ended at
-/// 446 MiB resident with the default, after a jump of about 100 MiB between 16,000 and 19,000
-/// trials that every soak showed, and at 299 MiB with two arenas, learning as fast (10.6
-/// against 10.0 trials/s) but with the prediction p99 about 1 ms higher (the handlers share
-/// arenas with the training threads). README, "Running for weeks". Call it before the runtime
-/// starts its threads. A no-op elsewhere.
-pub fn tune_allocator() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
-        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
-        let arenas = libc::c_int::try_from(cores).unwrap_or(libc::c_int::MAX);
-        // SAFETY: mallopt only sets a parameter of the allocator, under the allocator's lock.
-        unsafe {
-            libc::mallopt(libc::M_ARENA_MAX, arenas);
-        }
-    }
-}
-
-/// Returns the heap memory freed since the last call to the operating system (glibc keeps it
-/// otherwise: after a model's rows were decoded, or a batch's trials read back and dropped,
-/// the resident size would stay at its high-water mark). A no-op elsewhere.
-pub fn release_free_memory() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: malloc_trim only walks the allocator's own free lists.
-    unsafe {
-        libc::malloc_trim(0);
-    }
 }
 
 /// Lowers the calling thread's priority as `config` says; a failure leaves it as it was.
@@ -615,20 +581,17 @@ impl Worker {
                 .set(next_version);
         }
         // Freeing the replaced model (the old versions of the regions the batch changed:
-        // thousands of allocations) and trimming the heap take milliseconds on a large model:
-        // blocking work, kept off the runtime's workers (moving it off them did not measurably
-        // change the prediction p99; README, "Running for weeks").
-        let (free_seconds, trim_seconds) = tokio::task::spawn_blocking(move || {
+        // thousands of allocations) takes milliseconds on a large model: blocking work, kept
+        // off the runtime's workers.
+        let free_seconds = tokio::task::spawn_blocking(move || {
             let clock = Instant::now();
             drop(replaced);
-            let freed = clock.elapsed();
-            release_free_memory();
-            (freed.as_secs_f64(), (clock.elapsed() - freed).as_secs_f64())
+            clock.elapsed().as_secs_f64()
         })
         .await
         .unwrap_or_default();
         tracing::info!(scene = %scene_name, region = g.region.0, items = items.len(),
-            seconds, free_seconds, trim_seconds, outcome = label, "training run finished");
+            seconds, free_seconds, outcome = label, "training run finished");
         Ok(())
     }
 }
