@@ -104,8 +104,8 @@ pub struct TrainingConfig {
     /// Most trials one training job learns before it publishes, so a burst of trials still
     /// yields a model every few seconds.
     pub max_batch: u32,
-    /// Nice value of the training threads (0-19; Linux): training yields the cores to request
-    /// handling, so predictions do not queue behind it.
+    /// Nice value of the training threads and of their SQLite statements (0-19; Linux):
+    /// training yields the cores to request handling, so predictions do not queue behind it.
     #[serde(default = "default_training_nice")]
     pub nice: i32,
     /// Run the training threads under SCHED_IDLE (Linux), preempted at once by any other

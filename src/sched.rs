@@ -87,15 +87,14 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn a_short_slice_keeps_the_thread_s_nice_value() {
-        let (took, nice) = std::thread::spawn(|| {
+        let nice = std::thread::spawn(|| {
             nice_this_thread(5);
-            let took = short_slices_this_thread();
+            short_slices_this_thread();
             // SAFETY: a plain query of the calling thread's nice value.
-            (took, unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) })
+            unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
         })
         .join()
         .unwrap();
         assert_eq!(nice, 5, "the slice request kept the nice value");
-        let _ = took;
     }
 }

@@ -581,15 +581,11 @@ impl Worker {
                 .set(next_version);
         }
         // Freeing the replaced model (the old versions of the regions the batch changed:
-        // thousands of allocations) takes milliseconds on a large model: blocking work, kept
-        // off the runtime's workers.
-        let free_seconds = tokio::task::spawn_blocking(move || {
-            let clock = Instant::now();
-            drop(replaced);
-            clock.elapsed().as_secs_f64()
-        })
-        .await
-        .unwrap_or_default();
+        // thousands of allocations) takes milliseconds on a large model; this thread is the
+        // worker's own, so no request waits for it.
+        let clock = Instant::now();
+        drop(replaced);
+        let free_seconds = clock.elapsed().as_secs_f64();
         tracing::info!(scene = %scene_name, region = g.region.0, items = items.len(),
             seconds, free_seconds, outcome = label, "training run finished");
         Ok(())
