@@ -735,22 +735,11 @@ impl Learner {
 
     /// What fitting a region's quantizers needs besides its model and points.
     fn fit_job(&self, region: RegionId) -> FitJob {
-        // The shorter warm start is for a region whose refit sees a share of its data change:
-        // a full reservoir (one trial replaces one of `max_region_trials`), or a region that
-        // refits only once `refit_share` of its trials are new (from 12 trials with the
-        // default: past φ, so it may not split). Either way the data moves by a share and the
-        // minimum is near. A region that refits on every trial, as in the thesis, keeps T_m.
-        let trials = self.regions[region].trials.len();
-        let short = trials >= self.reservoir_cap() || self.refit_due(trials) > 1;
-        let warm = |p: &quantize::Params| quantize::Params {
-            warm_t_m: if short { p.warm_t_m } else { None },
-            ..p.clone()
-        };
         FitJob {
             seed_in: self.seed(region, 1),
             seed_out: self.seed(region, 2),
-            p_in: warm(&self.params.input_quantizer),
-            p_out: warm(&self.params.output_quantizer),
+            p_in: self.params.input_quantizer.clone(),
+            p_out: self.params.output_quantizer.clone(),
             cap: self.params.history_cap,
             iteration: self.learnt,
             progress: self.params.policy.progress,
@@ -1456,10 +1445,10 @@ mod tests {
     }
 
     #[test]
-    fn a_region_that_refits_on_a_share_of_new_trials_warm_starts_short() {
-        // One region that may not split: below 12 trials it refits on every trial with the
-        // thesis's T_m; from 12 on it refits once a sixth of its trials are new, and that warm
-        // start stops after warm_t_m epochs without a lower MDL, as a full reservoir's does.
+    fn every_warm_start_stops_after_warm_t_m_epochs_and_a_cold_fit_after_t_m() {
+        // The first fit of a region's quantizers is cold and waits the thesis's T_m epochs
+        // without a lower MDL; every later fit warm-starts from the previous minimum and waits
+        // warm_t_m, whether the region refits on every trial (below 12 trials) or on a share.
         let params = |warm_t_m| {
             let mut p = LearnerParams {
                 max_leaves: 1,
@@ -1469,32 +1458,32 @@ mod tests {
             p.output_quantizer.warm_t_m = warm_t_m;
             p
         };
-        let short = learnt(params(Some(WARM_T_M)), 0..11);
-        assert_eq!(short.fit_job(0).p_in.warm_t_m, None, "11 trials");
         let epochs = |l: &Learner| {
             let r = l.region(0).unwrap();
             let q = |q: &Option<RobustGng>| q.as_ref().unwrap().epochs();
             (q(&r.input_quantizer), q(&r.output_quantizer))
         };
-        let (mut short, mut long) = (short, learnt(params(None), 0..11));
-        assert_eq!(
-            epochs(&short),
-            epochs(&long),
-            "the same fits below 12 trials"
+        let p = params(Some(WARM_T_M));
+        let first = learnt(
+            LearnerParams {
+                scaling_trials: 1,
+                ..p.clone()
+            },
+            0..1,
         );
-        for k in 11..13 {
-            short.learn(sliding(k)).unwrap();
-            long.learn(sliding(k)).unwrap();
+        let cold = epochs(&first);
+        assert!(cold.0 >= 100 && cold.1 >= 100, "cold fit: {cold:?}");
+        for n in [11, 13] {
+            let (short, long) = (learnt(p.clone(), 0..n), learnt(params(None), 0..n));
+            assert_eq!(short.fit_job(0).p_in.warm_t_m, Some(WARM_T_M), "{n} trials");
+            let (s, l) = (epochs(&short), epochs(&long));
+            assert!(
+                s.0 < l.0 && s.1 < l.1,
+                "{n} trials: epochs {s:?} against {l:?}"
+            );
+            assert!(s.0 >= WARM_T_M && s.1 >= WARM_T_M, "{n} trials: {s:?}");
+            assert!(l.0 >= 100, "{n} trials: T_m is at least 100 epochs: {l:?}");
         }
-        assert_eq!(short.fit_job(0).p_in.warm_t_m, Some(WARM_T_M), "13 trials");
-        assert_eq!(
-            short.region(0).unwrap().unfitted,
-            0,
-            "the 13th trial refitted"
-        );
-        let (s, l) = (epochs(&short), epochs(&long));
-        assert!(s.0 < l.0 && s.1 < l.1, "epochs {s:?} against {l:?}");
-        assert!(l.0 >= 100, "the thesis's T_m is at least 100 epochs: {l:?}");
     }
 
     #[test]

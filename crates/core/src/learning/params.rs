@@ -66,17 +66,19 @@ impl Default for LearnerParams {
             // tell the object's speed apart; κ = 8 measured one-step NRMSE 0.034 against 0.066
             // at 100 trials (persistence 0.094), for about twice the training time.
             //
-            // Warm starts of a region with a full reservoir (`max_region_trials`) stop after
-            // T_m = 25 epochs without a lower MDL instead of the cold fit's 100 (`fit_job`).
-            // With 100, such a region kept growing its output quantizer by tiny MDL gains
-            // (540 output nodes, 275 input nodes, 0.75 s of CPU per trial, `bench learning
-            // --trials 100 --max-leaves 2`); with 25: 205 and 226 nodes, 0.15 s per trial.
-            // Applied to every warm start, 25 gave `experiment push --trials 500 --mode
-            // online --seed 1` one-step NRMSE 0.0395 against 0.0418, long-term 0.586 against
-            // 0.587, but a onset test of `predict` (20 trials) lost 4 % past its bound; 10
-            // gave 1,053 machine states against 117. Regions that refit on every trial keep
-            // T_m; since `refit_share`, a region of ≥ 12 trials that may not split refits on a
-            // share of new trials as a full reservoir does, and warm-starts as short.
+            // Every warm start stops after T_m = 25 epochs without a lower MDL instead of the
+            // cold fit's 100 (`quantize::Params::warm_t_m`): it begins at the previous MDL
+            // minimum, on data that grew by one trial or changed by a share, and the long wait
+            // that lets a cold fit grow through MDL plateaus is then spent confirming it. In a
+            // region with a full reservoir, 100 kept growing the output quantizer by tiny MDL
+            // gains (540 output nodes, 275 input nodes, 0.75 s of CPU per trial, `bench learning
+            // --trials 100 --max-leaves 2`; with 25: 205 and 226 nodes, 0.15 s). Regions that
+            // still split kept 100 until session 26: with 25 there too, `bench learning --trials
+            // 300 --physics varied` learns in 21 s instead of 43 (28 s of CPU instead of 69),
+            // and `experiment push` at 300 trials gave one-step 0.087 mm against 0.086 and
+            // long-term 4.92 against 4.92 (varied, seed 3), 2.24 / 2.72 against 2.22 / 2.78
+            // (fixed, `--noise`, seed 5); see README for 500 trials. 10 gave 1,053 machine
+            // states against 117.
             input_quantizer: quantize::Params {
                 kappa: 8.0,
                 warm_t_m: Some(WARM_T_M),
