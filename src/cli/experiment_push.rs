@@ -3,7 +3,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::experiments::push::{LearningMode, PushExperiment, format_table};
+use crate::experiments::push::{CEILING_DRAWS, LearningMode, PushExperiment, format_table};
 use crate::learning::params::LearnerParams;
 use crate::learning::policy::Within;
 use crate::learning::progress::RewardKind;
@@ -178,6 +178,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", format_table(&report.results));
+        println!(
+            "\nbehaviour from the action alone, at best (the majority of {CEILING_DRAWS} fresh simulations of each action of the first validation set): {:.4} wrong",
+            report.oracle_misclass_behavior
+        );
     }
     Ok(())
 }

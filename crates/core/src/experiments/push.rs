@@ -15,17 +15,18 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::features::FeatureScaling;
+use crate::features::{self, FeatureScaling, LabelThresholds};
 use crate::learning::evaluate::{
     EvalOptions, Evaluation, LONG_VARIANTS, References, STEP_VARIANTS, evaluate_with, variant_name,
 };
 use crate::learning::learner::Learner;
 use crate::learning::params::LearnerParams;
 use crate::learning::policy::{self, Within};
-use crate::learning::stats::{Tail, mean_ci};
+use crate::learning::stats::{Misclassification, Tail, mean_ci};
 use crate::learning::uncertainty::OutcomeMemory;
+use crate::parallel::map_pulled;
 use crate::sim::{ObjectKind, Physics, Simulator, TrackerNoise};
-use crate::trial::{Pose, Trial};
+use crate::trial::{Action, Behavior, Pose, Trial};
 
 /// How the next action is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -159,6 +160,10 @@ pub struct PushTrace {
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct PushReport {
     pub results: Vec<PushResult>,
+    /// The least share of the first validation set's trials any predictor of the behaviour
+    /// from the action alone gets wrong ([`behavior_ceiling`], [`CEILING_DRAWS`] draws): the
+    /// floor of every `misclass_behavior_trial`.
+    pub oracle_misclass_behavior: f64,
     #[serde(skip)]
     pub traces: Vec<PushTrace>,
     /// A learner at the largest size of the first mode and repeat, for trajectory plots.
@@ -183,6 +188,19 @@ pub fn random_trials(
     seed: u64,
     noise: Option<&TrackerNoise>,
 ) -> Vec<Trial> {
+    random_pushes(sim, n, seed, noise)
+        .into_iter()
+        .map(|(_, t)| t)
+        .collect()
+}
+
+/// [`random_trials`] with each trial's action.
+pub fn random_pushes(
+    sim: &Simulator,
+    n: usize,
+    seed: u64,
+    noise: Option<&TrackerNoise>,
+) -> Vec<(Action, Trial)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
         .map(|k| {
@@ -191,9 +209,49 @@ pub fn random_trials(
             if let Some(noise) = noise {
                 noise.apply(&mut t, &mut rng);
             }
-            t
+            (action, t)
         })
         .collect()
+}
+
+/// Physics draws per action of [`behavior_ceiling`] in `experiment push`.
+pub const CEILING_DRAWS: usize = 16;
+
+/// How often the behaviour of a push differs from the one most of `draws` fresh simulations of
+/// its action showed (new physics and start jitter each: everything the action leaves open).
+/// That majority is what the best predictor from the action alone would answer, so no
+/// `predict_concept` can be wrong less often, up to the draws' own sampling error: 0 on the
+/// fixed scene, whatever the varied scene's physical variation makes of its boundaries. Each
+/// push's behaviour is its simulator label (the truth, before any tracker noise).
+pub fn behavior_ceiling(
+    sim: &Simulator,
+    pushes: &[(Action, Trial)],
+    draws: usize,
+    seed: u64,
+    labels: &LabelThresholds,
+) -> Misclassification {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let label = |t: &Trial| t.behavior.unwrap_or_else(|| features::behavior(t, labels));
+    let majorities = map_pulled(
+        pushes.iter().enumerate().collect(),
+        threads,
+        |(k, (a, _))| {
+            let mut counts = [0usize; Behavior::ALL.len()];
+            for d in 0..draws {
+                counts[label(&sim.run(a, mix(seed, 9 + k as u64, d as u64))).index()] += 1;
+            }
+            // The first of the most frequent: ties go to the earlier behaviour.
+            (0..counts.len())
+                .rev()
+                .max_by_key(|&b| counts[b])
+                .unwrap_or(0)
+        },
+    );
+    let mut m = Misclassification::default();
+    for ((_, t), majority) in pushes.iter().zip(majorities) {
+        m.add(majority, label(t).index());
+    }
+    m
 }
 
 struct Checkpoint {
@@ -207,15 +265,22 @@ impl PushExperiment {
     pub fn run(&self, mut progress: impl FnMut(&str)) -> PushReport {
         let sim = Simulator::new(self.object, self.physics.config());
         let noise = self.noise.then(TrackerNoise::default);
-        let validation: Vec<Vec<Trial>> = (0..self.validation_sets)
+        let pushes: Vec<Vec<(Action, Trial)>> = (0..self.validation_sets)
             .map(|v| {
-                random_trials(
+                random_pushes(
                     &sim,
                     self.validation_trials,
                     mix(self.seed, 1, v as u64),
                     noise.as_ref(),
                 )
             })
+            .collect();
+        let ceiling = pushes.first().map(|p| {
+            behavior_ceiling(&sim, p, CEILING_DRAWS, self.seed, &self.params.labels).rate()
+        });
+        let validation: Vec<Vec<Trial>> = pushes
+            .into_iter()
+            .map(|p| p.into_iter().map(|(_, t)| t).collect())
             .collect();
         let mut sizes = self.sizes.clone();
         sizes.sort_unstable();
@@ -226,6 +291,7 @@ impl PushExperiment {
         // errors on different scalings do not compare.
         let fixed = FeatureScaling::fit(validation.first().map_or(&[][..], |v| v.as_slice()));
         let mut report = PushReport {
+            oracle_misclass_behavior: ceiling.unwrap_or(f64::NAN),
             validation_example: validation.first().cloned().unwrap_or_default(),
             ..PushReport::default()
         };
@@ -556,4 +622,31 @@ pub fn format_table(results: &[PushResult]) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ceiling(physics: Physics, seed: u64) -> Misclassification {
+        let sim = Simulator::new(ObjectKind::Polyflap, physics.config());
+        let pushes = random_pushes(&sim, 40, seed, None);
+        behavior_ceiling(&sim, &pushes, 8, seed, &LabelThresholds::default())
+    }
+
+    #[test]
+    fn the_behaviour_ceiling_is_exact_on_the_fixed_scene_and_not_on_the_varied_one() {
+        // The fixed scene's physics is the same at every push: every draw repeats the push.
+        let fixed = ceiling(Physics::Fixed, 3);
+        assert_eq!((fixed.wrong, fixed.total), (0, 40));
+        // On the varied scene pushes near a boundary between behaviours go either way, so some
+        // push does what most of its action's draws did not; most pushes are not near one.
+        let varied = ceiling(Physics::Varied, 3);
+        assert_eq!(varied.total, 40);
+        assert!(
+            varied.wrong > 0 && varied.rate() < 0.4,
+            "{} of 40",
+            varied.wrong
+        );
+    }
 }
