@@ -1078,7 +1078,7 @@ impl Learner {
             RewardKind::NormErrorL => model.reward(),
             RewardKind::LearningProgress => progress::reward_in_share(
                 &model.errors,
-                &model.behaviors,
+                progress::outcome_demand(&model.behaviors, model.trial_count, self.params.phi),
                 model.trial_count,
                 self.learnt,
                 share,

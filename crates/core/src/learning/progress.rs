@@ -31,10 +31,13 @@
 //! whose pushes slide or flip, as the physics of the trial decide, needs more of them to learn
 //! both outcomes and how often each comes, while a region whose pushes all slide needs the
 //! density of random pushes. The exploration term then counts the visits against N·v·(1 + κ·G)
-//! instead of N·v. Splits cut the uncertain regions down to the boundaries between behaviours,
-//! but a boundary leaf stays mixed down to `min_region_share` (the physics keep its outcome
-//! uncertain), so within 500 trials the pushes stay concentrated there and do not spread out
-//! again (README, issue 11, session 19).
+//! instead of N·v. Splits cut the uncertain regions down to the boundaries between behaviours;
+//! a leaf that holds more than φ trials is one that could not split (at `min_region_share`, or
+//! no cut passes Γ): its boundary is as fine as the tree will make it, and further pushes only
+//! refine how often each outcome comes, whose standard error falls as 1/√n. There the demand
+//! fades as φ/n ([`outcome_demand`]), so the pushes spread out again once the boundaries are
+//! cut down, instead of staying on outcomes that are uncertain by nature, the "noisy TV" that
+//! a reward on uncertainty alone never leaves (session 19 measured that within 500 trials).
 use serde::{Deserialize, Serialize};
 
 use super::evaluate::add;
@@ -93,6 +96,18 @@ pub fn impurity(behaviors: &[Behavior]) -> f64 {
         .sum::<f64>()
 }
 
+/// How much denser than random pushes a region asks to be pushed for the uncertainty of its
+/// outcomes (G of the module docs): the Gini impurity of its last `behaviors`, faded as φ/n
+/// once the region holds `region_trials` = n > `phi` trials, that is once it could not split.
+pub fn outcome_demand(behaviors: &[Behavior], region_trials: usize, phi: usize) -> f64 {
+    let fade = if region_trials > phi {
+        phi as f64 / region_trials as f64
+    } else {
+        1.0
+    };
+    impurity(behaviors) * fade
+}
+
 /// The relative decrease of the error over the last `2·window` values of `errors` (oldest
 /// first), clamped at 0; `None` with fewer than two errors.
 pub fn progress(errors: &[f64], window: usize) -> Option<f64> {
@@ -119,18 +134,19 @@ pub fn reward(
     total_trials: usize,
     params: &ProgressParams,
 ) -> Option<f64> {
-    reward_in_share(errors, &[], region_trials, total_trials, None, params)
+    reward_in_share(errors, 0.0, region_trials, total_trials, None, params)
 }
 
 /// [`reward`] for a region holding `share` of the action space (the share of the policy's
-/// uniform candidates that fall in it) whose last trials showed `behaviors`: the exploration
-/// term counts the region's trials against the N·share·(1 + κ·G) that random pushes, made
-/// denser where the outcome is uncertain, would have put there, c·sqrt(ln N · N·share·(1 +
+/// uniform candidates that fall in it) whose outcomes ask for `demand` = G
+/// ([`outcome_demand`]): the exploration term counts the region's trials against the
+/// N·share·(1 + κ·G) that random pushes, made denser where the outcome is uncertain, would have
+/// put there, c·sqrt(ln N · N·share·(1 +
 /// κ·G) / n), so a region visited less densely than that comes back into play whatever its
 /// size. Without a share it is UCB1's c·sqrt(ln N / n).
 pub fn reward_in_share(
     errors: &[f64],
-    behaviors: &[Behavior],
+    demand: f64,
     region_trials: usize,
     total_trials: usize,
     share: Option<f64>,
@@ -140,7 +156,7 @@ pub fn reward_in_share(
     let n = region_trials.max(1) as f64;
     let total = (total_trials.max(1) as f64).max(n);
     let visits = match share {
-        Some(v) if v > 0.0 => n / (total * v * (1.0 + params.uncertainty * impurity(behaviors))),
+        Some(v) if v > 0.0 => n / (total * v * (1.0 + params.uncertainty * demand)),
         _ => n,
     };
     Some(lp + params.exploration * (total.ln() / visits).sqrt())
@@ -211,21 +227,21 @@ mod tests {
         let p = ProgressParams::default();
         let e = [1.0, 1.0, 1.0, 1.0];
         // At the density random pushes give (n = N·share) the term is c·sqrt(ln N).
-        let at_random = reward_in_share(&e, &[], 100, 1000, Some(0.1), &p).unwrap();
+        let at_random = reward_in_share(&e, 0.0, 100, 1000, Some(0.1), &p).unwrap();
         assert!(
             (at_random - p.exploration * 1000f64.ln().sqrt()).abs() < 1e-12,
             "{at_random}"
         );
         // The same visits in a region twice as large: visited half as densely, more reward.
-        let larger = reward_in_share(&e, &[], 100, 1000, Some(0.2), &p).unwrap();
+        let larger = reward_in_share(&e, 0.0, 100, 1000, Some(0.2), &p).unwrap();
         assert!((larger / at_random - 2f64.sqrt()).abs() < 1e-12);
         // No share (or an empty one): UCB1 on the visits alone, as `reward`.
         assert_eq!(
-            reward_in_share(&e, &[], 100, 1000, None, &p),
+            reward_in_share(&e, 0.0, 100, 1000, None, &p),
             reward(&e, 100, 1000, &p)
         );
         assert_eq!(
-            reward_in_share(&e, &[], 100, 1000, Some(0.0), &p),
+            reward_in_share(&e, 0.0, 100, 1000, Some(0.0), &p),
             reward(&e, 100, 1000, &p)
         );
     }
@@ -239,9 +255,9 @@ mod tests {
         assert!((impurity(&[Sliding, Flipping, Tilting]) - 2.0 / 3.0).abs() < 1e-12);
         let p = ProgressParams::default();
         let e = [1.0, 1.0, 1.0, 1.0];
-        let sure = reward_in_share(&e, &[Sliding; 4], 100, 1000, Some(0.1), &p).unwrap();
+        let sure = reward_in_share(&e, impurity(&[Sliding; 4]), 100, 1000, Some(0.1), &p).unwrap();
         let mixed = [Sliding, Flipping, Sliding, Flipping];
-        let unsure = reward_in_share(&e, &mixed, 100, 1000, Some(0.1), &p).unwrap();
+        let unsure = reward_in_share(&e, impurity(&mixed), 100, 1000, Some(0.1), &p).unwrap();
         // The same visits count as 1 + κ/2 times fewer against the density asked for.
         assert!(
             (unsure / sure - (1.0 + p.uncertainty / 2.0).sqrt()).abs() < 1e-12,
@@ -249,15 +265,36 @@ mod tests {
         );
         // So the uncertain region is pushed until it holds 1 + κ/2 times the trials.
         let n = (100.0 * (1.0 + p.uncertainty / 2.0)) as usize;
-        let caught_up = reward_in_share(&e, &mixed, n, 1000, Some(0.1), &p).unwrap();
+        let caught_up = reward_in_share(&e, impurity(&mixed), n, 1000, Some(0.1), &p).unwrap();
         assert!((caught_up - sure).abs() < 1e-9, "{caught_up} {sure}");
         let off = ProgressParams {
             uncertainty: 0.0,
             ..p
         };
         assert_eq!(
-            reward_in_share(&e, &mixed, 100, 1000, Some(0.1), &off),
-            reward_in_share(&e, &[], 100, 1000, Some(0.1), &off)
+            reward_in_share(&e, impurity(&mixed), 100, 1000, Some(0.1), &off),
+            reward_in_share(&e, 0.0, 100, 1000, Some(0.1), &off)
         );
+    }
+
+    #[test]
+    fn a_leaf_that_could_not_split_asks_for_less_as_its_trials_grow() {
+        use Behavior::{Flipping, Sliding};
+        let mixed = [Sliding, Flipping, Sliding, Flipping];
+        // Up to φ trials the leaf may still split: the whole impurity.
+        assert_eq!(outcome_demand(&mixed, 4, 10), 0.5);
+        assert_eq!(outcome_demand(&mixed, 10, 10), 0.5);
+        // Past φ it could not: the demand fades as φ/n, to half at 2φ.
+        assert!((outcome_demand(&mixed, 20, 10) - 0.25).abs() < 1e-12);
+        assert!(outcome_demand(&mixed, 40, 10) < outcome_demand(&mixed, 20, 10));
+        assert_eq!(outcome_demand(&[Sliding; 4], 40, 10), 0.0);
+        // So at twice the trials the settled leaf's term falls below the splittable one's
+        // would at the same share and visits.
+        let p = ProgressParams::default();
+        let e = [1.0, 1.0, 1.0, 1.0];
+        let settled = outcome_demand(&mixed, 20, 10);
+        let a = reward_in_share(&e, settled, 20, 1000, Some(0.01), &p).unwrap();
+        let b = reward_in_share(&e, impurity(&mixed), 20, 1000, Some(0.01), &p).unwrap();
+        assert!(a < b, "{a} {b}");
     }
 }
