@@ -100,12 +100,7 @@ pub fn impurity(behaviors: &[Behavior]) -> f64 {
 /// outcomes (G of the module docs): the Gini impurity of its last `behaviors`, faded as φ/n
 /// once the region holds `region_trials` = n > `phi` trials, that is once it could not split.
 pub fn outcome_demand(behaviors: &[Behavior], region_trials: usize, phi: usize) -> f64 {
-    let fade = if region_trials > phi {
-        phi as f64 / region_trials as f64
-    } else {
-        1.0
-    };
-    impurity(behaviors) * fade
+    impurity(behaviors) * (phi as f64 / region_trials.max(1) as f64).min(1.0)
 }
 
 /// The relative decrease of the error over the last `2·window` values of `errors` (oldest
