@@ -10,7 +10,7 @@
 //!   against the median of the neighbours' linear predictions (a sample farther than `gate`
 //!   noise deviations from it is replaced by it), then a local quadratic least-squares fit
 //!   (Savitzky–Golay) over a centred window of 2h + 1 poses, shifted inwards at the trial's
-//!   start and shortened symmetrically at its end. The width is chosen per trial and
+//!   start and end. The width is chosen per trial and
 //!   coordinate by Mallows' Cp (1973) with the scene's
 //!   estimated noise σ²: the h of least RSS(h) + 2σ²·tr H(h), H the smoother's hat matrix, an
 //!   unbiased estimate of the smoothed poses' squared error. A slide's steady motion takes a
@@ -115,6 +115,13 @@ pub struct FilterParams {
     /// spreads over the three coordinates, so positions take the mean square of the predicted
     /// step; an Euler angle takes its own rate, since a fall turns about one axis. 0 turns it off.
     pub motion_error: [f64; 2],
+    /// A filtered one-step prediction whose tilt is within this angle (rad) of a rest pose of
+    /// the trials lies on that face: its height and tilt are the face's, its x, y and yaw its
+    /// own ([`crate::learning::rest_poses`]). A resting or sliding object keeps its face, and
+    /// the face's height and tilt, averaged over many trials' last poses, are far more precise
+    /// than a jittery track's; clean tracks are never snapped (there the prediction is already
+    /// closer to the truth than the face's mean). 0 turns it off.
+    pub face_snap: f64,
 }
 
 impl Default for FilterParams {
@@ -128,7 +135,10 @@ impl Default for FilterParams {
             // Cp up to 8 / 12 / 20 3.52 / 3.29 / 3.33 and 7.80 / 7.77 / 7.78; README, "Sixth round".
             half_window: 12,
             causal_window: 12,
-            gain: 0.4,
+            // Session 28 (README, "Sixteenth round"): 0.4 held a resting or steadily sliding
+            // object's estimate at half a tracker deviation. 150 noisy fixed-scene pushes,
+            // one-step 2.165 mm at 0.4, 2.132 / 2.127 / 2.127 / 2.133 at 0.3 / 0.25 / 0.2 / 0.1.
+            gain: 0.2,
             // The gate compares a pose with extrapolations from its noisy neighbours (≈ 2.4σ
             // apart for white noise): 6σ keeps good poses and still catches the centimetre
             // outliers of a lost track.
@@ -144,6 +154,11 @@ impl Default for FilterParams {
             // with β = 0.5 on the mean square of all six, 2.4570 / 1.718° with β = 1 per
             // coordinate, and 2.4279 / 1.718° with this (k-NN 2.5667 mm / 1.724°).
             motion_error: [0.5, 1.0],
+            // Session 28 (README, "Sixteenth round"), 150 noisy fixed-scene pushes: one-step
+            // 2.165 mm / 0.899° unsnapped, 2.111 / 2.096 / 2.091 mm within 1° / 2° / 4°; with
+            // the gain and the smoother's end, 2.042 mm / 0.756° within 4°, 2.037 mm / 1.190°
+            // within 8° (the starts of falls put on the face).
+            face_snap: 4f64.to_radians(),
         }
     }
 }
@@ -368,20 +383,20 @@ pub fn limits(noise: &NoiseLevel, params: &FilterParams) -> [f64; 6] {
     [p, p, p, a, a, a]
 }
 
-/// The samples that smooth sample t: a centred window of 2h + 1, shortened symmetrically
-/// at the trial's end, and shifted inwards at its start. Every trial starts at rest, the
-/// finger still approaching, where a shortened window leaves the first two poses raw (a
-/// quadratic through 3 points is the points): the first motion o(0) of every noisy trial was
-/// tracker noise, which the local maps learnt and a rollout replayed as a 2 mm jump before the
-/// finger had touched anything. The end was left as it was: shifted there too, the rollouts
-/// of pushes that end in a fall got worse (README, "Twelfth round").
+/// The samples that smooth sample t: a centred window of 2h + 1, shifted inwards at the
+/// trial's ends. A shortened window leaves the end poses raw (a quadratic through 3 points is
+/// the points). Every trial starts at rest, the finger still approaching: raw there, the first
+/// motion o(0) of every noisy trial was tracker noise, which the local maps learnt and a
+/// rollout replayed as a 2 mm jump before the finger had touched anything. Every trial ends at
+/// rest as well, and raw last poses taught the maps of the resting object a millimetre of
+/// motion per step: on 150 noisy fixed-scene pushes the one-step prediction at the final rest
+/// moved the object by 0.84 mm a step (shifted: 0.38 mm), where it moves by less than 0.05 mm
+/// (README, "Sixteenth round"; the twelfth round kept the shortened end for long-term rollouts
+/// that end in a fall, 7.09 against 7.12 mm on one diagnostic set).
 fn window(n: usize, t: usize, h: usize) -> std::ops::Range<usize> {
-    if t < h {
-        0..(2 * h + 1).min(n)
-    } else {
-        let r = h.min(n - 1 - t);
-        t - r..t + r + 1
-    }
+    let w = (2 * h + 1).min(n);
+    let start = t.saturating_sub(h).min(n - w);
+    start..start + w
 }
 
 /// Local quadratic least squares over the [`window`] of each sample (Savitzky–Golay),
@@ -650,7 +665,7 @@ mod tests {
     }
 
     #[test]
-    fn a_trial_starting_at_rest_starts_smoothed() {
+    fn a_trial_starts_and_ends_smoothed_at_rest() {
         let sigma = 0.001;
         let noise = NoiseLevel {
             position: sigma,
@@ -659,11 +674,20 @@ mod tests {
         let params = FilterParams::default();
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let jitter = Normal::new(0.0, sigma).unwrap();
-        // At rest for 10 poses, then pushed along x at 2 mm per step.
+        // At rest for 10 poses, pushed along x at 2 mm per step, at rest for the last 10.
         let truth: Vec<Pose> = (0..40)
-            .map(|t| [0.002 * (t.max(10) - 10) as f64, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .map(|t| {
+                [
+                    0.002 * (t.clamp(10, 30) - 10) as f64,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                ]
+            })
             .collect();
-        let (mut first, mut raw) = (0.0, 0.0);
+        let (mut first, mut last, mut raw) = (0.0, 0.0, 0.0);
         let runs = 50;
         for _ in 0..runs {
             let noisy: Vec<Pose> = truth
@@ -675,14 +699,17 @@ mod tests {
                 })
                 .collect();
             let out = smooth_trial(&trial(noisy.clone()), &noise, &params);
-            // The first motion o(0), which every rollout starts with: ~0 in truth.
+            // The first motion o(0), which every rollout starts with, and the last, which the
+            // maps of a resting object learn: both ~0 in truth.
             first += (out.steps[1].object[1] - out.steps[0].object[1]).abs();
+            last += (out.steps[39].object[1] - out.steps[38].object[1]).abs();
             raw += (noisy[1][1] - noisy[0][1]).abs();
         }
-        let (first, raw) = (first / runs as f64, raw / runs as f64);
+        let (first, last, raw) = (first / runs as f64, last / runs as f64, raw / runs as f64);
         // Raw: |N(0, 2σ²)| ≈ 1.13σ; a shortened window leaves both poses raw.
         assert!(raw > 0.8 * sigma, "{raw}");
         assert!(first < 0.25 * sigma, "smoothed {first} against raw {raw}");
+        assert!(last < 0.25 * sigma, "smoothed {last} against raw {raw}");
     }
 
     #[test]

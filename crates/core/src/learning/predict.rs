@@ -723,6 +723,7 @@ impl Learner {
                 }
                 _ => current,
             };
+            let object = self.on_face(filtered.is_some(), object);
             return Ok(StepForecast {
                 object,
                 outputs: Vec::new(),
@@ -733,6 +734,7 @@ impl Learner {
             });
         };
         let object = decode(decoding, scaling, &m, &current, &ctx, &pred, carry.as_ref());
+        let object = self.on_face(filtered.is_some(), object);
         let outputs = pred
             .outputs
             .iter()
@@ -750,6 +752,16 @@ impl Learner {
             model_version: m.version,
             reanchored,
         })
+    }
+
+    /// A one-step prediction from a `filtered` history put on the face it lies near
+    /// ([`crate::features::filter::FilterParams::face_snap`]).
+    fn on_face(&self, filtered: bool, object: Pose) -> Pose {
+        let tolerance = self.params().filter.face_snap;
+        if !filtered || tolerance <= 0.0 {
+            return object;
+        }
+        self.rest.snap(&object, tolerance).unwrap_or(object)
     }
 
     /// The most probable concept symbol of the next step, one-step (see [`Self::predict_step`]).
@@ -1063,6 +1075,7 @@ fn still_concept() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::features::filter::FilterParams;
     use crate::geometry::pose_distance;
     use crate::learning::carry::CarryStats;
     use crate::learning::decode::LocalMapParams;
@@ -1207,6 +1220,44 @@ mod tests {
             }
         }
         assert!(still >= 2 && moving >= 2, "{still} still, {moving} moving");
+    }
+
+    #[test]
+    fn a_filtered_one_step_prediction_lies_on_the_face_it_is_near_and_a_raw_one_does_not() {
+        let mut l = trained(20);
+        // The trials rested 2° tilted and 1 mm up, and a 6° face of as many trials.
+        l.rest = crate::learning::rest_poses::RestPoses::default();
+        for _ in 0..3 {
+            l.rest.add(&[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]);
+            l.rest.add(&[0.0, 0.0, 0.003, 0.0, 6f64.to_radians(), 0.0]);
+        }
+        let t = sliding(23);
+        let steps = &t.steps[..8];
+        let predict = |l: &Learner| l.predict_step(&t.motor_command, steps).unwrap().object;
+        l.params.filter.enabled = Some(true);
+        l.params.filter.face_snap = 0.0;
+        let free = predict(&l);
+        l.params.filter.face_snap = FilterParams::default().face_snap;
+        let on_face = predict(&l);
+        assert!((on_face[3].to_degrees() - 2.0).abs() < 1e-6, "{on_face:?}");
+        assert!((on_face[2] - 0.001).abs() < 1e-12, "{on_face:?}");
+        assert_eq!((on_face[0], on_face[1]), (free[0], free[1]));
+        assert!(
+            (on_face[5] - free[5]).abs() < 1e-3,
+            "{on_face:?} against {free:?}"
+        );
+        // Only the near face: within 1°, its tilt, not the 6° face's.
+        l.params.filter.face_snap = 1f64.to_radians();
+        assert_eq!(predict(&l), free);
+        // A clean track is not filtered, and not snapped.
+        l.params.filter.enabled = Some(false);
+        l.params.filter.face_snap = FilterParams::default().face_snap;
+        let raw = predict(&l);
+        let truth = t.steps[8].object;
+        assert!(
+            (raw[2] - truth[2]).abs() < 1e-6 && raw[3].abs() < 1e-9,
+            "{raw:?} against {truth:?}"
+        );
     }
 
     #[test]
