@@ -115,12 +115,14 @@ pub struct FilterParams {
     /// spreads over the three coordinates, so positions take the mean square of the predicted
     /// step; an Euler angle takes its own rate, since a fall turns about one axis. 0 turns it off.
     pub motion_error: [f64; 2],
-    /// A filtered one-step prediction whose tilt is within this angle (rad) of a rest pose of
-    /// the trials lies on that face: its height and tilt are the face's, its x, y and yaw its
-    /// own ([`crate::learning::rest_poses`]). A resting or sliding object keeps its face, and
-    /// the face's height and tilt, averaged over many trials' last poses, are far more precise
-    /// than a jittery track's; clean tracks are never snapped (there the prediction is already
-    /// closer to the truth than the face's mean). 0 turns it off.
+    /// A filtered one-step prediction, or the start of a long-term rollout in a filtered
+    /// scene, whose tilt is within this angle (rad) of a rest pose of the trials lies on that
+    /// face: its height and tilt are the face's, its x, y and yaw its own
+    /// ([`crate::learning::rest_poses`]). A resting or sliding object keeps its face, and the
+    /// face's height and tilt, averaged over many trials' last poses, are far more precise than
+    /// a jittery track's; clean tracks are never snapped (there the prediction is already
+    /// closer to the truth than the face's mean). A rollout's later poses are not: a fall
+    /// starts on its face. 0 turns it off.
     pub face_snap: f64,
 }
 

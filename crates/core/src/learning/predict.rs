@@ -754,11 +754,12 @@ impl Learner {
         })
     }
 
-    /// A one-step prediction from a `filtered` history put on the face it lies near
+    /// `object`, a one-step prediction from a filtered history or the start of a rollout in a
+    /// `noisy` scene, put on the face it lies near
     /// ([`crate::features::filter::FilterParams::face_snap`]).
-    fn on_face(&self, filtered: bool, object: Pose) -> Pose {
+    fn on_face(&self, noisy: bool, object: Pose) -> Pose {
         let tolerance = self.params().filter.face_snap;
-        if !filtered || tolerance <= 0.0 {
+        if !noisy || tolerance <= 0.0 {
             return object;
         }
         self.rest.snap(&object, tolerance).unwrap_or(object)
@@ -807,6 +808,12 @@ impl Learner {
         }
         let (m, scaling) = model(self, motor)?;
         let lm = &self.params().local_maps;
+        // A noisy start lies on its face: every pose of a rollout inherits the start's error.
+        let start = self.on_face(
+            self.params().filter.active(scaling.noise.as_ref()),
+            *initial_object,
+        );
+        let initial_object = &start;
         // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
         let mut rollouts = vec![rollout(
             &m,
@@ -1258,6 +1265,30 @@ mod tests {
             (raw[2] - truth[2]).abs() < 1e-6 && raw[3].abs() < 1e-9,
             "{raw:?} against {truth:?}"
         );
+    }
+
+    #[test]
+    fn a_noisy_rollout_starts_on_its_face_and_a_clean_one_where_it_is_told() {
+        let mut l = trained(20);
+        l.rest = crate::learning::rest_poses::RestPoses::default();
+        for _ in 0..3 {
+            l.rest.add(&[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]);
+        }
+        let t = sliding(23);
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let b0 = t.steps[0].object;
+        let start = |l: &Learner| {
+            l.predict_trajectory(&t.motor_command, &b0, &finger)
+                .unwrap()
+                .objects[0]
+        };
+        l.params.filter.enabled = Some(true);
+        let noisy = start(&l);
+        assert!((noisy[3].to_degrees() - 2.0).abs() < 1e-6, "{noisy:?}");
+        assert!((noisy[2] - 0.001).abs() < 1e-12, "{noisy:?}");
+        assert_eq!((noisy[0], noisy[1]), (b0[0], b0[1]));
+        l.params.filter.enabled = Some(false);
+        assert_eq!(start(&l), b0);
     }
 
     #[test]
