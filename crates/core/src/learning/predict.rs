@@ -1110,6 +1110,14 @@ mod tests {
             .collect()
     }
 
+    /// `l`'s rest poses replaced by `faces`, each seen in three trials (enough to decode).
+    fn rest_on(l: &mut Learner, faces: &[Pose]) {
+        l.rest = crate::learning::rest_poses::RestPoses::default();
+        for _ in 0..3 {
+            faces.iter().for_each(|f| l.rest.add(f));
+        }
+    }
+
     /// A rollout of region `region` whose object moves `speed` along x per step, 10 steps.
     fn moving(region: RegionId, speed: f64) -> TrajectoryForecast {
         TrajectoryForecast {
@@ -1205,10 +1213,7 @@ mod tests {
             .unwrap();
         l.params.local_maps.rest_snap = LocalMapParams::default().rest_snap;
         // The trials ended flat on the table; say instead they rested 2° tilted and 1 mm up.
-        l.rest = crate::learning::rest_poses::RestPoses::default();
-        for _ in 0..3 {
-            l.rest.add(&[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]);
-        }
+        rest_on(&mut l, &[[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]]);
         let snapped = l
             .predict_trajectory(&t.motor_command, &b0, &finger)
             .unwrap();
@@ -1232,12 +1237,14 @@ mod tests {
     #[test]
     fn a_filtered_one_step_prediction_lies_on_the_face_it_is_near_and_a_raw_one_does_not() {
         let mut l = trained(20);
-        // The trials rested 2° tilted and 1 mm up, and a 6° face of as many trials.
-        l.rest = crate::learning::rest_poses::RestPoses::default();
-        for _ in 0..3 {
-            l.rest.add(&[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]);
-            l.rest.add(&[0.0, 0.0, 0.003, 0.0, 6f64.to_radians(), 0.0]);
-        }
+        // The trials rested 2° tilted and 1 mm up, and on a 6° face.
+        rest_on(
+            &mut l,
+            &[
+                [0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0],
+                [0.0, 0.0, 0.003, 0.0, 6f64.to_radians(), 0.0],
+            ],
+        );
         let t = sliding(23);
         let steps = &t.steps[..8];
         let predict = |l: &Learner| l.predict_step(&t.motor_command, steps).unwrap().object;
@@ -1270,10 +1277,7 @@ mod tests {
     #[test]
     fn a_noisy_rollout_starts_on_its_face_and_a_clean_one_where_it_is_told() {
         let mut l = trained(20);
-        l.rest = crate::learning::rest_poses::RestPoses::default();
-        for _ in 0..3 {
-            l.rest.add(&[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]);
-        }
+        rest_on(&mut l, &[[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]]);
         let t = sliding(23);
         let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
         let b0 = t.steps[0].object;
