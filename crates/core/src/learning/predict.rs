@@ -548,6 +548,26 @@ fn filtered_history(
     let lim = crate::features::filter::limits(noise, filter);
     let mut innovations = Innovations::new(noise, filter);
     let mut out = steps.to_vec();
+    if start == 0 && n >= 2 {
+        // The maps' own first step, from b(0) at rest, must leave the object where it is (a
+        // history cut out of a push starts moving).
+        let b0 = out[0].object;
+        let ctx = step_context(
+            scaling,
+            m.q_in,
+            motor,
+            &out[0].finger,
+            &out[1].finger,
+            &b0,
+            &b0,
+        );
+        let first = difference(&b0, &local_linear(scaling, m, &b0, &ctx, None));
+        let still = first[..3].iter().all(|d| d.abs() <= noise.position)
+            && first[3..].iter().all(|d| d.abs() <= noise.angle);
+        if still {
+            at_rest_twice(&mut out, &lim);
+        }
+    }
     let mut rejected = 0;
     // Only the last pose, the one the prediction starts from, is predicted with `m`'s pooled
     // leaves: pooled for every pose the filter took a one-step prediction from 27–47 to
@@ -598,6 +618,34 @@ fn filtered_history(
         };
     }
     Some(out)
+}
+
+/// Every push starts at rest, the finger still approaching (as the training smoother assumes,
+/// [`crate::features::filter`]): a history's first two poses, unless the gate tells them apart,
+/// are one pose tracked twice, and both become their mean. Raw, the filter started from two
+/// independent jitters, whose difference the maps read as a first motion of √2 tracker
+/// deviations; on 150 noisy pushes the one-step error before contact went from 2.40 to 2.18 mm
+/// (fixed scene) and from 2.42 to 2.23 mm (varied) with the maps' first step as the condition
+/// ([`filtered_history`]; 2.14 and 2.18 mm without it), and averaging the first 3 or 4 poses
+/// while they passed a χ² test of rest added nothing (README, "Sixteenth round").
+fn at_rest_twice(steps: &mut [Step], limits: &[f64; 6]) {
+    let [first, second, ..] = steps else {
+        return;
+    };
+    let d = difference(&first.object, &second.object);
+    if d.iter().zip(limits).any(|(d, l)| d.abs() > *l) {
+        return;
+    }
+    let mean: Pose = std::array::from_fn(|k| {
+        let v = first.object[k] + d[k] / 2.0;
+        if k < 3 {
+            v
+        } else {
+            crate::geometry::canonical(v)
+        }
+    });
+    first.object = mean;
+    second.object = mean;
 }
 
 /// `to` − `from` per pose coordinate, angles wrapped.
@@ -1293,6 +1341,39 @@ mod tests {
         assert_eq!((noisy[0], noisy[1]), (b0[0], b0[1]));
         l.params.filter.enabled = Some(false);
         assert_eq!(start(&l), b0);
+    }
+
+    #[test]
+    fn the_first_two_poses_are_one_rest_pose_unless_the_gate_tells_them_apart() {
+        let step = |x: f64, yaw: f64| Step {
+            finger: [0.0; 6],
+            object: [x, 0.0, 0.01, 0.0, 0.0, yaw],
+        };
+        let limits = [0.006, 0.006, 0.006, 0.06, 0.06, 0.06];
+        // Jitter within the gate, across the ±π cut: one pose, the mean of both.
+        let pi = std::f64::consts::PI;
+        let mut steps = vec![
+            step(0.001, pi - 0.01),
+            step(-0.001, -pi + 0.03),
+            step(0.003, 0.0),
+        ];
+        at_rest_twice(&mut steps, &limits);
+        assert_eq!(steps[0].object, steps[1].object);
+        assert!(steps[0].object[0].abs() < 1e-15, "{:?}", steps[0].object);
+        assert!(
+            (steps[0].object[5] - (-pi + 0.01)).abs() < 1e-12,
+            "{:?}",
+            steps[0].object
+        );
+        assert_eq!(steps[2].object, step(0.003, 0.0).object);
+        // 7 mm apart: a motion, left alone.
+        let mut moving = vec![step(0.0, 0.0), step(0.007, 0.0)];
+        at_rest_twice(&mut moving, &limits);
+        assert_eq!(moving[1].object[0], 0.007);
+        // One pose: nothing to average.
+        let mut one = vec![step(0.001, 0.0)];
+        at_rest_twice(&mut one, &limits);
+        assert_eq!(one[0].object[0], 0.001);
     }
 
     #[test]
