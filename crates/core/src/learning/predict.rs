@@ -530,7 +530,8 @@ fn last_residual(
 /// (farther than the gate in some coordinate). Gain and gate adapt to the push's innovations
 /// and to the motion the map predicts for the step ([`Innovations`]). Two outliers in a row mean the track jumped (or the model is wrong): the
 /// estimate is reset to the observation. The filter starts from the raw poses at the window's
-/// start, whose errors decay as (1 − gain)^k.
+/// start, whose errors decay as (1 − gain)^k; a history short enough to start with its push
+/// starts from its first two poses' mean when it rests ([`at_rest_twice`]).
 fn filtered_history(
     l: &Learner,
     m: &Model<'_>,
