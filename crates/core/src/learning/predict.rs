@@ -602,14 +602,7 @@ fn filtered_history(
         out[t].object = if !outlier {
             innovations.update(&d);
             rejected = 0;
-            std::array::from_fn(|k| {
-                let v = pred[k] + innovations.gain(k) * d[k];
-                if k < 3 {
-                    v
-                } else {
-                    crate::geometry::canonical(v)
-                }
-            })
+            shifted(&pred, &d, |k| innovations.gain(k))
         } else if rejected >= 1 {
             rejected = 0;
             obs
@@ -637,16 +630,21 @@ fn at_rest_twice(steps: &mut [Step], limits: &[f64; 6]) {
     if d.iter().zip(limits).any(|(d, l)| d.abs() > *l) {
         return;
     }
-    let mean: Pose = std::array::from_fn(|k| {
-        let v = first.object[k] + d[k] / 2.0;
+    let mean = shifted(&first.object, &d, |_| 0.5);
+    first.object = mean;
+    second.object = mean;
+}
+
+/// `from` moved by `share(k)` of the [`difference`] `d` in each coordinate k, angles wrapped.
+fn shifted(from: &Pose, d: &[f64; 6], share: impl Fn(usize) -> f64) -> Pose {
+    std::array::from_fn(|k| {
+        let v = from[k] + share(k) * d[k];
         if k < 3 {
             v
         } else {
             crate::geometry::canonical(v)
         }
-    });
-    first.object = mean;
-    second.object = mean;
+    })
 }
 
 /// `to` − `from` per pose coordinate, angles wrapped.

@@ -136,9 +136,8 @@ pub fn reward(
 /// uniform candidates that fall in it) whose outcomes ask for `demand` = G
 /// ([`outcome_demand`]): the exploration term counts the region's trials against the
 /// N·share·(1 + κ·G) that random pushes, made denser where the outcome is uncertain, would have
-/// put there, c·sqrt(ln N · N·share·(1 +
-/// κ·G) / n), so a region visited less densely than that comes back into play whatever its
-/// size. Without a share it is UCB1's c·sqrt(ln N / n).
+/// put there, c·sqrt(ln N · N·share·(1 + κ·G) / n), so a region visited less densely than that
+/// comes back into play whatever its size. Without a share it is UCB1's c·sqrt(ln N / n).
 pub fn reward_in_share(
     errors: &[f64],
     demand: f64,
