@@ -57,6 +57,7 @@ use super::prepared::Prepared;
 use super::progress::{self, ProgressParams, RewardKind};
 use super::regions::{RegionId, RegionTree, Split, TrialSummary, best_split_where};
 use super::rest_poses::RestPoses;
+use super::start_poses::StartPoses;
 use crate::features::{
     FeatureScaling, FilterParams, INPUT_DIM, OUTPUT_DIM, OUTPUT_POSITION_DIM, STATE_DIM,
 };
@@ -114,6 +115,9 @@ pub struct Learner {
     /// The poses the trials came to rest in ([`super::rest_poses`]).
     #[serde(default)]
     pub(crate) rest: RestPoses,
+    /// Where the trials began ([`super::start_poses`]).
+    #[serde(default)]
+    pub(crate) start: StartPoses,
     /// Features of the trials the reservoirs name, while they are in memory.
     #[serde(skip)]
     pub(crate) resident: HashMap<TrialKey, Arc<Prepared>>,
@@ -144,6 +148,7 @@ impl PartialEq for Learner {
             && self.motors == other.motors
             && self.carry == other.carry
             && self.rest == other.rest
+            && self.start == other.start
     }
 }
 
@@ -184,6 +189,7 @@ impl Learner {
             motors: Vec::new(),
             carry: CarryStats::default(),
             rest: RestPoses::default(),
+            start: StartPoses::default(),
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::from([0]),
@@ -212,6 +218,7 @@ impl Learner {
             motors: self.motors.clone(),
             carry: self.carry,
             rest: self.rest.clone(),
+            start: self.start.clone(),
         }
     }
 
@@ -241,6 +248,7 @@ impl Learner {
             motors: head.motors,
             carry: head.carry,
             rest: head.rest,
+            start: head.start,
             resident: HashMap::new(),
             references: Arc::new(Vec::new()),
             changed: BTreeSet::new(),
@@ -508,6 +516,9 @@ impl Learner {
         }
         if let Some(last) = trial.steps.last() {
             self.rest.add(&last.object);
+        }
+        if let Some(first) = trial.steps.first() {
+            self.start.add(&first.object);
         }
         let scaling = self
             .scaling

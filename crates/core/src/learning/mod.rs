@@ -12,6 +12,7 @@
 //! - [`carry`]: how much of the maps' error on a push's last step a one-step prediction adds.
 //! - [`predict`]: one-step, long-term (Eq. 38) and concept predictions in physical units.
 //! - [`rest_poses`]: the poses an object comes to rest in, which a rollout at rest lands on.
+//! - [`start_poses`]: where pushes begin, the prior of a noisy push's first pose.
 //! - [`evaluate`], [`stats`]: errors against the persistence and constant-velocity baselines.
 //! - [`reference`](mod@reference): k-NN one-step and nearest-actions long-term references (yardsticks).
 pub mod carry;
@@ -27,6 +28,7 @@ pub mod progress;
 pub mod reference;
 pub mod regions;
 pub mod rest_poses;
+pub mod start_poses;
 pub mod stats;
 pub mod uncertainty;
 

@@ -12,6 +12,7 @@ use super::params::LearnerParams;
 use super::policy::Mode;
 use super::regions::{RegionId, RegionTree};
 use super::rest_poses::RestPoses;
+use super::start_poses::StartPoses;
 use crate::features::FeatureScaling;
 use crate::quantize::RobustGng;
 use crate::ssm::Machine;
@@ -210,4 +211,7 @@ pub struct LearnerHead {
     /// The poses the trials came to rest in ([`super::rest_poses`]).
     #[serde(default)]
     pub rest: RestPoses,
+    /// Where the trials began ([`super::start_poses`]).
+    #[serde(default)]
+    pub start: StartPoses,
 }

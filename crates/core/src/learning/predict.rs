@@ -531,7 +531,8 @@ fn last_residual(
 /// and to the motion the map predicts for the step ([`Innovations`]). Two outliers in a row mean the track jumped (or the model is wrong): the
 /// estimate is reset to the observation. The filter starts from the raw poses at the window's
 /// start, whose errors decay as (1 − gain)^k; a history short enough to start with its push
-/// starts from its first two poses' mean when it rests ([`at_rest_twice`]).
+/// starts from its first two poses' mean when it rests ([`at_rest_twice`]), weighed against
+/// where the trials began ([`super::start_poses`]).
 fn filtered_history(
     l: &Learner,
     m: &Model<'_>,
@@ -551,7 +552,9 @@ fn filtered_history(
     let mut out = steps.to_vec();
     if start == 0 && n >= 2 {
         // The maps' own first step, from b(0) at rest, must leave the object where it is (a
-        // history cut out of a push starts moving).
+        // history cut out of a push starts moving), within two tracker deviations: within one,
+        // 34 of 150 noisy fixed-scene pushes failed it, their maps turning the roll by 1.2–1.6
+        // deviations on the first step (README, "Seventeenth round").
         let b0 = out[0].object;
         let ctx = step_context(
             scaling,
@@ -563,10 +566,13 @@ fn filtered_history(
             &b0,
         );
         let first = difference(&b0, &local_linear(scaling, m, &b0, &ctx, None));
-        let still = first[..3].iter().all(|d| d.abs() <= noise.position)
-            && first[3..].iter().all(|d| d.abs() <= noise.angle);
+        let still = first[..3].iter().all(|d| d.abs() <= 2.0 * noise.position)
+            && first[3..].iter().all(|d| d.abs() <= 2.0 * noise.angle);
         if still {
-            at_rest_twice(&mut out, &lim);
+            let m = at_rest_twice(&mut out, &lim);
+            if let Some(b) = l.start.estimate(&out[0].object, m, noise, filter.gate) {
+                out[..m].iter_mut().for_each(|s| s.object = b);
+            }
         }
     }
     let mut rejected = 0;
@@ -616,23 +622,25 @@ fn filtered_history(
 
 /// Every push starts at rest, the finger still approaching (as the training smoother assumes,
 /// [`crate::features::filter`]): a history's first two poses, unless the gate tells them apart,
-/// are one pose tracked twice, and both become their mean. Raw, the filter started from two
+/// are one pose tracked twice, and both become their mean. Returns how many poses that pose
+/// was tracked in (2, or 1). Raw, the filter started from two
 /// independent jitters, whose difference the maps read as a first motion of √2 tracker
 /// deviations; on 150 noisy pushes the one-step error before contact went from 2.40 to 2.18 mm
 /// (fixed scene) and from 2.42 to 2.23 mm (varied) with the maps' first step as the condition
 /// ([`filtered_history`]; 2.14 and 2.18 mm without it), and averaging the first 3 or 4 poses
 /// while they passed a χ² test of rest added nothing (README, "Sixteenth round").
-fn at_rest_twice(steps: &mut [Step], limits: &[f64; 6]) {
+fn at_rest_twice(steps: &mut [Step], limits: &[f64; 6]) -> usize {
     let [first, second, ..] = steps else {
-        return;
+        return steps.len();
     };
     let d = difference(&first.object, &second.object);
     if d.iter().zip(limits).any(|(d, l)| d.abs() > *l) {
-        return;
+        return 1;
     }
     let mean = shifted(&first.object, &d, |_| 0.5);
     first.object = mean;
     second.object = mean;
+    2
 }
 
 /// `from` moved by `share(k)` of the [`difference`] `d` in each coordinate k, angles wrapped.
@@ -855,11 +863,16 @@ impl Learner {
         }
         let (m, scaling) = model(self, motor)?;
         let lm = &self.params().local_maps;
-        // A noisy start lies on its face: every pose of a rollout inherits the start's error.
-        let start = self.on_face(
-            self.params().filter.active(scaling.noise.as_ref()),
-            *initial_object,
-        );
+        // A noisy start lies on its face, where the trials began: every pose of a rollout
+        // inherits the start's error.
+        let filter = &self.params().filter;
+        let noisy = filter.active(scaling.noise.as_ref());
+        let placed = scaling
+            .noise
+            .as_ref()
+            .filter(|_| noisy)
+            .and_then(|noise| self.start.estimate(initial_object, 1, noise, filter.gate));
+        let start = self.on_face(noisy, placed.unwrap_or(*initial_object));
         let initial_object = &start;
         // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
         let mut rollouts = vec![rollout(
@@ -1325,6 +1338,8 @@ mod tests {
     fn a_noisy_rollout_starts_on_its_face_and_a_clean_one_where_it_is_told() {
         let mut l = trained(20);
         rest_on(&mut l, &[[0.0, 0.0, 0.001, 2f64.to_radians(), 0.0, 0.0]]);
+        // Where the trials began is `a_noisy_push_begins_where_the_trials_began`'s.
+        l.start = Default::default();
         let t = sliding(23);
         let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
         let b0 = t.steps[0].object;
@@ -1343,6 +1358,65 @@ mod tests {
     }
 
     #[test]
+    fn a_noisy_push_begins_where_the_trials_began() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut l = trained(20);
+        l.params.filter.enabled = Some(true);
+        let noise = crate::features::filter::NoiseLevel {
+            position: 0.001,
+            angle: 0.01,
+        };
+        l.scaling.as_mut().unwrap().noise = Some(noise);
+        let t = sliding(23);
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let at = t.steps[0].object;
+        // 200 trials began at `at`, tracked with a 1 mm tracker.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut tracked = |p: &Pose| -> Pose {
+            std::array::from_fn(|k| {
+                let sd = if k < 3 { noise.position } else { noise.angle };
+                p[k] + sd * unit.sample(&mut rng)
+            })
+        };
+        for _ in 0..200 {
+            let p = tracked(&at);
+            l.start.add(&p);
+        }
+        // This push's start tracked 1.5 mm and 1 mm off, twice alike.
+        let b0 = [at[0] + 0.0015, at[1] - 0.001, at[2], 0.0, 0.0, 0.0];
+        let rollout_start = |l: &Learner| {
+            l.predict_trajectory(&t.motor_command, &b0, &finger)
+                .unwrap()
+                .objects[0]
+        };
+        let one_step = |l: &Learner, first: &Pose| {
+            let h = history(&[*first, *first], &finger[..2]);
+            l.predict_step_next(&t.motor_command, &h, Some(&finger[2]))
+                .unwrap()
+                .object
+        };
+        let from_truth = one_step(&l, &at);
+        let started = rollout_start(&l);
+        assert!(pose_distance(&started, &at).0 < 0.3e-3, "{started:?}");
+        // Tracked twice, the start weighs more against the prior: within a quarter of its
+        // offset (1.8 mm).
+        let predicted = one_step(&l, &b0);
+        assert!(
+            pose_distance(&predicted, &from_truth).0 < 0.45e-3,
+            "{predicted:?} against {from_truth:?}"
+        );
+        // Without the trials' starts, or in a clean scene, the tracked start stands.
+        let mut unplaced = l.clone();
+        unplaced.start = Default::default();
+        assert_eq!(rollout_start(&unplaced), b0);
+        assert!(pose_distance(&one_step(&unplaced, &b0), &from_truth).0 > 1.5e-3);
+        l.params.filter.enabled = Some(false);
+        assert_eq!(rollout_start(&l), b0);
+    }
+
+    #[test]
     fn the_first_two_poses_are_one_rest_pose_unless_the_gate_tells_them_apart() {
         let step = |x: f64, yaw: f64| Step {
             finger: [0.0; 6],
@@ -1356,7 +1430,7 @@ mod tests {
             step(-0.001, -pi + 0.03),
             step(0.003, 0.0),
         ];
-        at_rest_twice(&mut steps, &limits);
+        assert_eq!(at_rest_twice(&mut steps, &limits), 2);
         assert_eq!(steps[0].object, steps[1].object);
         assert!(steps[0].object[0].abs() < 1e-15, "{:?}", steps[0].object);
         assert!(
@@ -1367,11 +1441,11 @@ mod tests {
         assert_eq!(steps[2].object, step(0.003, 0.0).object);
         // 7 mm apart: a motion, left alone.
         let mut moving = vec![step(0.0, 0.0), step(0.007, 0.0)];
-        at_rest_twice(&mut moving, &limits);
+        assert_eq!(at_rest_twice(&mut moving, &limits), 1);
         assert_eq!(moving[1].object[0], 0.007);
         // One pose: nothing to average.
         let mut one = vec![step(0.001, 0.0)];
-        at_rest_twice(&mut one, &limits);
+        assert_eq!(at_rest_twice(&mut one, &limits), 1);
         assert_eq!(one[0].object[0], 0.001);
     }
 
