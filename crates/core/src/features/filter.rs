@@ -10,12 +10,17 @@
 //!   against the median of the neighbours' linear predictions (a sample farther than `gate`
 //!   noise deviations from it is replaced by it), then a local quadratic least-squares fit
 //!   (Savitzky–Golay) over a centred window of 2h + 1 poses, shifted inwards at the trial's
-//!   start and end. The width is chosen per trial and
-//!   coordinate by Mallows' Cp (1973) with the scene's
-//!   estimated noise σ²: the h of least RSS(h) + 2σ²·tr H(h), H the smoother's hat matrix, an
-//!   unbiased estimate of the smoothed poses' squared error. A slide's steady motion takes a
-//!   wide window; the few poses of a fall (a polyflap turning up to 18° per step, then
-//!   stopping on the table) a narrow one.
+//!   start and end. The width is chosen per trial and coordinate by the Bayesian information
+//!   criterion (Schwarz 1978) with the scene's estimated noise σ²: the h of least
+//!   RSS(h) + ln(n)·σ²·tr H(h), H the smoother's hat matrix (tr H its degrees of freedom), n
+//!   the trial's poses. A slide's steady motion takes a wide window; the few poses of a fall
+//!   (a polyflap turning up to 18° per step, then stopping on the table) a narrow one. Mallows'
+//!   Cp (1973), the penalty 2 in place of ln(n) ≈ 3.8 and an unbiased estimate of the smoothed
+//!   poses' squared error, chose narrower windows, whose leftover jitter the maps learnt as
+//!   motion: on the issue's protocol with `--noise` the BIC took the one-step error from
+//!   2.060 to 2.033 mm (fixed scene) and from 2.218 to 2.165 mm (varied); Stein's unbiased
+//!   estimate of the smoothed *motions'* error did worse than either (README, "Seventeenth
+//!   round").
 //! - For a query's observed history (causal: only the past is known) the filter needs a model of
 //!   the motion, and the learner has one: `learning::predict` runs a predictor-corrector over the
 //!   last `causal_window` poses, its predictions from the region's local maps, each observation
@@ -27,7 +32,8 @@
 //!   an innovation-based adaptive Kalman filter does (Mehra 1970; Mohamed & Schwarz 1999): the
 //!   innovation d = observation − prediction has variance S = P + R, the model's error P plus
 //!   the tracker's R. S is estimated from the push's own recent innovations, the gain is the
-//!   Kalman gain 1 − R/S (at least `gain`), and the gate is `gate` deviations √S of the
+//!   Kalman gain 1 − R/S once S exceeds R by more than chance (1 − m·R/S, at least `gain`,
+//!   [`FilterParams::innovation_margin`]), and the gate is `gate` deviations √S of the
 //!   innovation (S starts at R/(1 − gain), the variance the minimum gain assumes). Where the
 //!   maps are right (a slide) this is the fixed-gain filter; where they are not (a polyflap
 //!   falling over turns up to 18° per step, far more than a region's handful of trials shows
@@ -96,7 +102,7 @@ pub struct FilterParams {
     /// Position noise (m) above which the filters turn on by themselves.
     pub min_noise: f64,
     /// Largest half-width h of the training smoother's window (2h + 1 poses); the width is
-    /// chosen below it by Mallows' Cp (see the module docs).
+    /// chosen below it by the BIC (see the module docs).
     pub half_window: usize,
     /// Poses of a query's history that the causal filter runs over.
     pub causal_window: usize,
@@ -109,6 +115,12 @@ pub struct FilterParams {
     /// Weight α of the newest squared innovation in the causal filter's estimate of their
     /// variance S (an exponential mean); 0 keeps S at its start, the gain at `gain`.
     pub innovation_weight: f64,
+    /// How far S must exceed the tracker's variance R before it raises the gain above `gain`:
+    /// the gain is 1 − margin·R/S. S is a mean over few innovations (with α = 0.3 about six
+    /// poses of three coordinates, ±34% by chance alone), and a gain of 1 − R/S rose with
+    /// every chance excess, pulling the estimate towards jittery observations; 1.44 is 1.3
+    /// of those deviations. A fall's S is many times R and still trusts the tracker.
+    pub innovation_margin: f64,
     /// β of positions and of angles: the causal filter takes the maps' error deviation on a
     /// step as β times the motion they predict for it, P = β²·ô² ([`Innovations::expect_motion`]),
     /// so S is at least R + P. A position step's error (its direction as much as its length)
@@ -149,6 +161,10 @@ impl Default for FilterParams {
             // the noisy varied scene (300 trials, 150 validation trials) 0.15 / 0.3 / 0.5 gave
             // one-step 2.271° / 2.186° / 2.167° (fixed gain: 2.545°); README, "Sixth round".
             innovation_weight: 0.3,
+            // Session 29 (README, "Seventeenth round"), the issue's protocol with `--noise`:
+            // one-step 2.033 → 1.979 mm (fixed scene), 2.165 → 2.147 mm (varied); a margin of
+            // 2 was worse than 1.44 on 150 noisy varied pushes (2.169 against 2.150 mm).
+            innovation_margin: 1.44,
             // Session 21 (README, "Twelfth round"): the maps' error on a fall (up to 18° per
             // step) is found by its innovations one step late. On the noisy varied scene
             // (`experiment push --trials 300 --repeats 3 --validation-sets 1 --validation-trials
@@ -183,6 +199,8 @@ pub struct Innovations {
     variance: [f64; 2],
     min_gain: f64,
     weight: f64,
+    /// [`FilterParams::innovation_margin`].
+    margin: f64,
     /// β of positions and of angles ([`FilterParams::motion_error`]).
     motion_share: [f64; 2],
     /// The maps' error variance P the current step's predicted motion implies, per coordinate.
@@ -203,6 +221,7 @@ impl Innovations {
             variance: [noise[0] * start, noise[1] * start],
             min_gain,
             weight: params.innovation_weight.clamp(0.0, 1.0),
+            margin: params.innovation_margin.max(0.0),
             motion_share: params.motion_error.map(|b| b.max(0.0)),
             expected: [0.0; 6],
         }
@@ -235,10 +254,11 @@ impl Innovations {
         }
     }
 
-    /// The gain of coordinate k: 1 − R/S, within [`FilterParams::gain`, 1].
+    /// The gain of coordinate k: 1 − m·R/S with m the margin
+    /// ([`FilterParams::innovation_margin`]), within [`FilterParams::gain`, 1].
     pub fn gain(&self, k: usize) -> f64 {
         let g = k / 3;
-        (1.0 - self.noise[g] / self.spread(k)).clamp(self.min_gain, 1.0)
+        (1.0 - self.margin * self.noise[g] / self.spread(k)).clamp(self.min_gain, 1.0)
     }
 
     /// The innovations' spread √S of coordinate k in tracker deviations √R (at least 1): the
@@ -415,7 +435,7 @@ fn savitzky_golay(x: &[f64], h: usize) -> Vec<f64> {
 }
 
 /// The weight of sample t in its own smoothed value (the diagonal of the smoother's hat
-/// matrix, which Mallows' Cp needs): the fit of the indicator of t over its window.
+/// matrix, whose trace the BIC needs): the fit of the indicator of t over its window.
 fn leverage(n: usize, t: usize, h: usize) -> f64 {
     let r = window(n, t, h);
     let u: Vec<f64> = r.clone().map(|k| k as f64).collect();
@@ -445,6 +465,7 @@ pub fn smooth_trial(trial: &Trial, noise: &NoiseLevel, params: &FilterParams) ->
     let traces: Vec<(usize, f64)> = (1..=params.half_window.max(1))
         .map(|h| (h, (0..n).map(|t| leverage(n, t, h)).sum()))
         .collect();
+    let penalty = (n as f64).ln();
     for (k, x) in s.iter_mut().enumerate() {
         gate(x, lim[k], false);
         let variance = (lim[k] / params.gate).powi(2);
@@ -453,7 +474,7 @@ pub fn smooth_trial(trial: &Trial, noise: &NoiseLevel, params: &FilterParams) ->
             .map(|&(h, trace)| {
                 let y = savitzky_golay(x, h);
                 let rss: f64 = y.iter().zip(x.iter()).map(|(a, b)| (a - b).powi(2)).sum();
-                (rss + 2.0 * variance * trace, y)
+                (rss + penalty * variance * trace, y)
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|(_, y)| y)
@@ -583,7 +604,15 @@ mod tests {
         // Maps as good as the minimum gain assumes: innovations of variance R / (1 − gain).
         let spread = 1.0 / (1.0 - params.gain).sqrt();
         let mut good = Innovations::new(&noise, &params);
-        let (mut gain, mut widening) = (0.0, 0.0);
+        // Without the margin every chance excess of S over R raised the gain.
+        let mut eager = Innovations::new(
+            &noise,
+            &FilterParams {
+                innovation_margin: 1.0,
+                ..params
+            },
+        );
+        let (mut gain, mut eager_gain, mut widening) = (0.0, 0.0, 0.0);
         let n = 2000;
         for _ in 0..n {
             let d: [f64; 6] = std::array::from_fn(|k| {
@@ -591,11 +620,15 @@ mod tests {
                 Normal::new(0.0, sd * spread).unwrap().sample(&mut rng)
             });
             good.update(&d);
+            eager.update(&d);
             gain += good.gain(0) + good.gain(3);
+            eager_gain += eager.gain(0) + eager.gain(3);
             widening += good.widening(0) + good.widening(3);
         }
         let (gain, widening) = (gain / (2 * n) as f64, widening / (2 * n) as f64);
-        assert!(gain < params.gain + 0.1, "mean gain {gain}");
+        let eager_gain = eager_gain / (2 * n) as f64;
+        assert!(gain < params.gain + 0.02, "mean gain {gain}");
+        assert!(eager_gain > gain + 0.05, "{eager_gain} against {gain}");
         assert!(
             (widening - spread).abs() < 0.2,
             "mean widening {widening} against {spread}"
@@ -606,7 +639,7 @@ mod tests {
         for _ in 0..20 {
             off.update(&[0.005, -0.005, 0.005, 0.0, 0.0, 0.0]);
         }
-        assert!(off.gain(0) > 0.95, "{}", off.gain(0));
+        assert!(off.gain(0) > 0.93, "{}", off.gain(0));
         assert!((off.widening(1) - 5.0).abs() < 0.05, "{}", off.widening(1));
         assert_eq!(off.gain(4), params.gain);
         assert_eq!(off.widening(4), 1.0);
@@ -636,18 +669,20 @@ mod tests {
         assert_eq!(f.gain(0), params.gain);
         assert_eq!(f.gain(3), params.gain);
         let start = f.widening(3);
-        // A fall predicted to turn the roll by 10° (17 angle deviations) and to move 2 mm along
+        // A fall predicted to turn the roll by 10° (17 angle deviations) and to move 6 mm along
         // x: the roll trusts the tracker, the other angles do not; the position's share is
         // spread over its three coordinates alike.
-        f.expect_motion(&[0.002, 0.0, 0.0, 10f64.to_radians(), 0.0, 0.0]);
+        f.expect_motion(&[0.006, 0.0, 0.0, 10f64.to_radians(), 0.0, 0.0]);
         assert!(f.gain(3) > 0.99, "{}", f.gain(3));
         assert!(f.widening(3) > 10.0 * start, "{}", f.widening(3));
         assert_eq!(f.gain(4), params.gain);
         assert_eq!(f.widening(5), start);
         assert_eq!(f.gain(0), f.gain(1));
-        // P = β²·(2 mm)²/3 against R = (1 mm)²: a gain of P / (P + R) when that beats the start.
-        let p = (params.motion_error[0] * 0.002).powi(2) / 3.0;
-        let expected = (p / (p + 1e-6)).max(params.gain);
+        // P = β²·(6 mm)²/3 against R = (1 mm)²: S = P + R, a gain of 1 − m·R/S when that
+        // beats the start.
+        let p = (params.motion_error[0] * 0.006).powi(2) / 3.0;
+        let expected = (1.0 - params.innovation_margin * 1e-6 / (p + 1e-6)).max(params.gain);
+        assert!(expected > 0.5, "{expected}");
         assert!(
             (f.gain(0) - expected).abs() < 1e-9,
             "{} against {expected}",
