@@ -15,7 +15,7 @@
 //!   RSS(h) + ln(n)·σ²·tr H(h), H the smoother's hat matrix (tr H its degrees of freedom), n
 //!   the trial's poses. A slide's steady motion takes a wide window; the few poses of a fall
 //!   (a polyflap turning up to 18° per step, then stopping on the table) a narrow one. Mallows'
-//!   Cp (1973), the penalty 2 in place of ln(n) ≈ 3.8 and an unbiased estimate of the smoothed
+//!   Cp (1973), the penalty 2 in place of ln(n) ≈ 3.7 and an unbiased estimate of the smoothed
 //!   poses' squared error, chose narrower windows, whose leftover jitter the maps learnt as
 //!   motion: on the protocol with `--noise` the BIC took the one-step error from
 //!   2.060 to 2.033 mm (fixed scene) and from 2.218 to 2.165 mm (varied); Stein's unbiased
