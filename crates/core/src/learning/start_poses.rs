@@ -15,7 +15,10 @@
 //! median absolute deviation find the tracker's outliers, and the mean and variance of the
 //! other poses make the prior. Its variance is never taken below what [`KEPT`] samples can
 //! tell apart from zero (a variance estimated from n poses is off by √(2/n) of itself), plus
-//! the variance of the mean, so that a prior is never trusted beyond its own evidence.
+//! the variance of the mean, so that a prior is never trusted beyond its own evidence. When
+//! the spot moves (the robot's table rearranged), the median of the last [`RECENT`] first poses
+//! leaves the prior's mean by more than [`DRIFT`] of its deviations, and the older poses are
+//! dropped: a prior of where the object used to stand would pull every start back there.
 use serde::{Deserialize, Serialize};
 
 use crate::features::filter::NoiseLevel;
@@ -32,12 +35,17 @@ pub const MIN_POSES: usize = 20;
 /// is a tracker outlier and stays out of the mean and variance.
 const OUTLIER: f64 = 4.0;
 
-/// The trials' first poses and the statistics drawn from them.
+/// The newest first poses whose median tells whether the spot moved.
+pub const RECENT: usize = 16;
+
+/// Deviations of that median from the prior's mean that mean a move: by chance about once in
+/// 16,000 trials and coordinates.
+const DRIFT: f64 = 4.0;
+
+/// The trials' first poses, oldest first, and the statistics drawn from them.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StartPoses {
     recent: Vec<Pose>,
-    /// Where the next pose goes once `recent` is full.
-    next: usize,
     prior: Option<Spread>,
 }
 
@@ -55,13 +63,36 @@ impl StartPoses {
         if !first.iter().all(|v| v.is_finite()) {
             return;
         }
-        if self.recent.len() < KEPT {
-            self.recent.push(*first);
-        } else {
-            self.recent[self.next] = *first;
-            self.next = (self.next + 1) % KEPT;
+        if self.recent.len() == KEPT {
+            self.recent.remove(0);
+        }
+        self.recent.push(*first);
+        if self.moved() {
+            self.recent.drain(..self.recent.len() - RECENT);
         }
         self.prior = spread(&self.recent);
+    }
+
+    /// Whether the median of the last [`RECENT`] first poses left the prior (built before them
+    /// mostly) by more than [`DRIFT`] deviations in some coordinate. The median's variance is
+    /// π/2 times the mean's, and the prior's mean has its own.
+    fn moved(&self) -> bool {
+        let (Some(s), n) = (self.prior.as_ref(), self.recent.len()) else {
+            return false;
+        };
+        if n < 2 * RECENT {
+            return false;
+        }
+        let last = &self.recent[n - RECENT..];
+        let mut column = Vec::with_capacity(RECENT);
+        (0..6).any(|k| {
+            column.clear();
+            column.extend(last.iter().map(|p| offset(k, &s.mean, p)));
+            let median = *column.select_nth_unstable_by(RECENT / 2, f64::total_cmp).1;
+            let var =
+                std::f64::consts::FRAC_PI_2 * s.var[k] / RECENT as f64 + s.var[k] / s.n as f64;
+            median.abs() > DRIFT * var.sqrt()
+        })
     }
 
     /// The estimate of a start pose from `observed`, the mean of `m` tracked poses of it, and the
@@ -206,6 +237,27 @@ mod tests {
         // Put somewhere else: no prior.
         let elsewhere = [0.13, -0.05, 0.02, 0.0, 0.0, 3.1];
         assert_eq!(fixed.estimate(&elsewhere, 1, &NOISE, 6.0), None);
+    }
+
+    #[test]
+    fn a_spot_that_moves_is_followed_within_a_few_trials() {
+        let at = [0.0; 6];
+        let mut s = learnt(at, 0.0, 300);
+        // Put 3 mm further along x from now on, tracked as before.
+        let moved = [0.003, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let track = Normal::new(0.0, NOISE.position).unwrap();
+        for _ in 0..MIN_POSES + RECENT {
+            let mut p = moved;
+            p[0] += track.sample(&mut rng);
+            p[1] += track.sample(&mut rng);
+            s.add(&p);
+        }
+        let seen = [0.0038, 0.0005, 0.0, 0.0, 0.0, 0.0];
+        let e = s.estimate(&seen, 1, &NOISE, 6.0).unwrap();
+        assert!((e[0] - 0.003).abs() < 0.5e-3, "{e:?}");
+        // No move: the prior keeps its poses.
+        assert_eq!(learnt(at, 0.0, 300).recent.len(), KEPT);
     }
 
     #[test]
