@@ -61,6 +61,27 @@ pub fn angle_diff(a: f64, b: f64) -> f64 {
     canonical(b - a)
 }
 
+/// `to` − `from` per pose coordinate (positions, then Euler angles wrapped): what a filter or
+/// an average moves a pose by, unlike [`motion`], which is in the object's frame.
+pub fn pose_difference(from: &Pose, to: &Pose) -> [f64; 6] {
+    std::array::from_fn(|k| {
+        if k < 3 {
+            to[k] - from[k]
+        } else {
+            angle_diff(from[k], to[k])
+        }
+    })
+}
+
+/// `from` moved by `share(k)` of the [`pose_difference`] `d` in each coordinate k, angles
+/// wrapped.
+pub fn pose_shifted(from: &Pose, d: &[f64; 6], share: impl Fn(usize) -> f64) -> Pose {
+    std::array::from_fn(|k| {
+        let v = from[k] + share(k) * d[k];
+        if k < 3 { v } else { canonical(v) }
+    })
+}
+
 pub fn pose_to_isometry(p: &Pose) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(p[0], p[1], p[2]),

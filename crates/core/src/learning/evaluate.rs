@@ -20,7 +20,7 @@ use super::predict::{Anchoring, PredictError};
 use super::reference::{ActionReference, StepReference};
 use super::stats::{Misclassification, PoseErrors, Tail};
 use crate::features::{self, FeatureScaling};
-use crate::geometry::{angle_diff, apply_motion, motion};
+use crate::geometry::{apply_motion, motion, pose_difference};
 use crate::trial::{Pose, Trial};
 
 /// Errors of a learner and of the baselines on one set of validation trials.
@@ -104,16 +104,8 @@ pub fn variant_name(d: Decoding, a: Option<Anchoring>) -> String {
 
 /// The error of a predicted pose in the normalised space, angles wrapped.
 fn normalised_error(scaling: &FeatureScaling, predicted: &Pose, truth: &Pose) -> [f64; 6] {
-    let mut d = [0.0; 6];
-    for k in 0..6 {
-        let raw = if k < 3 {
-            predicted[k] - truth[k]
-        } else {
-            angle_diff(truth[k], predicted[k])
-        };
-        d[k] = raw * scaling.state.scale[k];
-    }
-    d
+    let raw = pose_difference(truth, predicted);
+    std::array::from_fn(|k| raw[k] * scaling.state.scale[k])
 }
 
 pub(crate) fn add(

@@ -49,7 +49,7 @@ use super::prepared::finger_step;
 use super::regions::RegionId;
 use crate::features::filter::Innovations;
 use crate::features::{self, FeatureScaling, INPUT_DIM, OUTPUT_DIM, STATE_DIM, SYMBOLS};
-use crate::geometry::{apply_motion, motion};
+use crate::geometry::{apply_motion, motion, pose_difference, pose_shifted};
 use crate::quantize::RobustGng;
 use crate::ssm::{Machine, StateDist, StepPrediction};
 use crate::trial::{Behavior, Pose, Step, Trial};
@@ -565,7 +565,7 @@ fn filtered_history(
             &b0,
             &b0,
         );
-        let first = difference(&b0, &local_linear(scaling, m, &b0, &ctx, None));
+        let first = pose_difference(&b0, &local_linear(scaling, m, &b0, &ctx, None));
         let still = first[..3].iter().all(|d| d.abs() <= 2.0 * noise.position)
             && first[3..].iter().all(|d| d.abs() <= 2.0 * noise.angle);
         if still {
@@ -598,8 +598,8 @@ fn filtered_history(
         let maps = if t + 1 == n { m } else { &own };
         let pred = local_linear(scaling, maps, &out[t - 1].object, &ctx, None);
         let obs = steps[t].object;
-        innovations.expect_motion(&difference(&out[t - 1].object, &pred));
-        let d = difference(&pred, &obs);
+        innovations.expect_motion(&pose_difference(&out[t - 1].object, &pred));
+        let d = pose_difference(&pred, &obs);
         let outlier = d
             .iter()
             .zip(&lim)
@@ -608,7 +608,7 @@ fn filtered_history(
         out[t].object = if !outlier {
             innovations.update(&d);
             rejected = 0;
-            shifted(&pred, &d, |k| innovations.gain(k))
+            pose_shifted(&pred, &d, |k| innovations.gain(k))
         } else if rejected >= 1 {
             rejected = 0;
             obs
@@ -633,37 +633,14 @@ fn at_rest_twice(steps: &mut [Step], limits: &[f64; 6]) -> usize {
     let [first, second, ..] = steps else {
         return steps.len();
     };
-    let d = difference(&first.object, &second.object);
+    let d = pose_difference(&first.object, &second.object);
     if d.iter().zip(limits).any(|(d, l)| d.abs() > *l) {
         return 1;
     }
-    let mean = shifted(&first.object, &d, |_| 0.5);
+    let mean = pose_shifted(&first.object, &d, |_| 0.5);
     first.object = mean;
     second.object = mean;
     2
-}
-
-/// `from` moved by `share(k)` of the [`difference`] `d` in each coordinate k, angles wrapped.
-fn shifted(from: &Pose, d: &[f64; 6], share: impl Fn(usize) -> f64) -> Pose {
-    std::array::from_fn(|k| {
-        let v = from[k] + share(k) * d[k];
-        if k < 3 {
-            v
-        } else {
-            crate::geometry::canonical(v)
-        }
-    })
-}
-
-/// `to` − `from` per pose coordinate, angles wrapped.
-fn difference(from: &Pose, to: &Pose) -> [f64; 6] {
-    std::array::from_fn(|k| {
-        if k < 3 {
-            to[k] - from[k]
-        } else {
-            crate::geometry::angle_diff(from[k], to[k])
-        }
-    })
 }
 
 impl Learner {

@@ -22,7 +22,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::features::filter::NoiseLevel;
-use crate::geometry::{angle_diff, canonical};
+use crate::geometry::{pose_difference, pose_shifted};
 use crate::trial::Pose;
 
 /// First poses kept, the newest replacing the oldest.
@@ -83,11 +83,14 @@ impl StartPoses {
         if n < 2 * RECENT {
             return false;
         }
-        let last = &self.recent[n - RECENT..];
+        let last: Vec<[f64; 6]> = self.recent[n - RECENT..]
+            .iter()
+            .map(|p| pose_difference(&s.mean, p))
+            .collect();
         let mut column = Vec::with_capacity(RECENT);
         (0..6).any(|k| {
             column.clear();
-            column.extend(last.iter().map(|p| offset(k, &s.mean, p)));
+            column.extend(last.iter().map(|d| d[k]));
             let median = *column.select_nth_unstable_by(RECENT / 2, f64::total_cmp).1;
             let var =
                 std::f64::consts::FRAC_PI_2 * s.var[k] / RECENT as f64 + s.var[k] / s.n as f64;
@@ -107,31 +110,21 @@ impl StartPoses {
     ) -> Option<Pose> {
         let s = self.prior.as_ref()?;
         let floor = (2.0 / s.n as f64).sqrt();
-        let mut out = *observed;
-        for (k, o) in out.iter_mut().enumerate() {
+        let d = pose_difference(&s.mean, observed);
+        let mut share = [0.0; 6];
+        for (k, w) in share.iter_mut().enumerate() {
             let r = if k < 3 { noise.position } else { noise.angle }
                 .max(1e-9)
                 .powi(2);
             let r_mean = r / m.max(1) as f64;
             let placement = (s.var[k] - r).max(floor * s.var[k]) + s.var[k] / s.n as f64;
-            let d = offset(k, &s.mean, observed);
-            if d.abs() > gate * (placement + r_mean).sqrt() {
+            if d[k].abs() > gate * (placement + r_mean).sqrt() {
                 return None;
             }
-            // x̂ = μ + P/(P + R/m)·(ō − μ)
-            let v = s.mean[k] + placement / (placement + r_mean) * d;
-            *o = if k < 3 { v } else { canonical(v) };
+            *w = placement / (placement + r_mean);
         }
-        Some(out)
-    }
-}
-
-/// `to[k]` − `from[k]`, wrapped for angles.
-fn offset(k: usize, from: &Pose, to: &Pose) -> f64 {
-    if k < 3 {
-        to[k] - from[k]
-    } else {
-        angle_diff(from[k], to[k])
+        // x̂ = μ + P/(P + R/m)·(ō − μ)
+        Some(pose_shifted(&s.mean, &d, |k| share[k]))
     }
 }
 
@@ -141,10 +134,7 @@ fn spread(poses: &[Pose]) -> Option<Spread> {
     }
     // Angles are taken relative to the first pose's, so that a yaw near ±π does not split.
     let origin = poses[0];
-    let rel: Vec<[f64; 6]> = poses
-        .iter()
-        .map(|p| std::array::from_fn(|k| offset(k, &origin, p)))
-        .collect();
+    let rel: Vec<[f64; 6]> = poses.iter().map(|p| pose_difference(&origin, p)).collect();
     let mut median = [0.0; 6];
     let mut deviation = [0.0; 6];
     let mut column = Vec::with_capacity(rel.len());
@@ -164,23 +154,23 @@ fn spread(poses: &[Pose]) -> Option<Spread> {
     if n < MIN_POSES {
         return None;
     }
-    let mut mean = [0.0; 6];
+    let mut mu = [0.0; 6];
     let mut var = [0.0; 6];
     for k in 0..6 {
-        let mu = inliers.iter().map(|r| r[k]).sum::<f64>() / n as f64;
-        var[k] = inliers.iter().map(|r| (r[k] - mu).powi(2)).sum::<f64>() / (n - 1) as f64;
-        mean[k] = if k < 3 {
-            origin[k] + mu
-        } else {
-            canonical(origin[k] + mu)
-        };
+        mu[k] = inliers.iter().map(|r| r[k]).sum::<f64>() / n as f64;
+        var[k] = inliers.iter().map(|r| (r[k] - mu[k]).powi(2)).sum::<f64>() / (n - 1) as f64;
     }
-    Some(Spread { mean, var, n })
+    Some(Spread {
+        mean: pose_shifted(&origin, &mu, |_| 1.0),
+        var,
+        n,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::angle_diff;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
