@@ -53,6 +53,14 @@ pub struct LocalMapParams {
     /// rotations keep their own range: widened too, they made long-term orientations 30%
     /// worse, clean and noisy.
     pub clamp_min_events: usize,
+    /// In a long-term rollout on clean tracks every clamp on a displacement is widened on each
+    /// side by this share of the region's range of displacements (rotations keep their ranges;
+    /// one-step predictions and noisy scenes keep `clamp_margin`'s). A cell's range is that of
+    /// the pushes it saw, and a
+    /// rollout of a push between them held at its edge drifts off step after step: a push at
+    /// 90.8° whose neighbours were pushed at other angles kept a sideways motion of +0.20 mm
+    /// per step where the truth moved −0.04 mm, for six steps.
+    pub rollout_clamp_margin: f64,
     /// Bandwidth h of the event correction (see [`LocalMaps::bandwidth`]), in normalised
     /// regressor units; 0 turns it off.
     pub bandwidth: f64,
@@ -111,6 +119,12 @@ impl Default for LocalMapParams {
             // 0.2265. At 10 with the displacements only: 0.1916 mm, 0.80° (0.79° at 0, 0.98°
             // with every output widened). README, "Fourth round".
             clamp_min_events: 10,
+            // Session 30 (README, "Eighteenth round"), fixed scene, clean, long-term:
+            // `check predictions`' sets (seeds 1 / 2 / 3) 0.1854 / 0.1770 / 0.1672 mm at 0 →
+            // 0.1613 / 0.1467 / 0.1592 at 0.05 (0.1692 / 0.1750 / 0.1598 at 0.02); the
+            // issue's protocol (3 × 300) seeds 1 / 2 / 3 0.1660 / 0.1667 / 0.1915 → 0.1621 /
+            // 0.1628 / 0.1761 mm; the rotations widened too made the orientations 12–19% worse.
+            rollout_clamp_margin: 0.05,
             bandwidth: 0.02,
             first_steps: true,
             // The varied scene's falls: a query near its cell's edge may be nearer the events
@@ -372,7 +386,13 @@ impl Cell<'_> {
     /// kernel weight (see [`LocalMapRow::at_rest`]),
     /// ô = (1 − ρ)(c + A(z − z̄)) + Σ_{moving} w_e r_e / W + Σ_{rest} w_e o_e / W, the
     /// affine map plus the correction when no event is at rest.
-    fn apply(&self, z: &[f64], h: f64, region_slope: &[f64]) -> [f64; OUTPUT_DIM] {
+    fn apply(
+        &self,
+        z: &[f64],
+        h: f64,
+        region_slope: &[f64],
+        widen: &[f64; OUTPUT_DIM],
+    ) -> [f64; OUTPUT_DIM] {
         let mut o = self.affine(z, region_slope);
         let (c, still, rho) = event_correction(self.events, self.residuals, self.at_rest, z, h);
         if rho > 0.0 {
@@ -384,7 +404,7 @@ impl Cell<'_> {
                 *ok += ck;
             }
         }
-        self.finish(o)
+        self.finish(o, widen)
     }
 
     /// c + A(z − z̄), A the cell's slope (with a low-rank one, `region_slope` plus its
@@ -428,7 +448,8 @@ impl Cell<'_> {
         o
     }
 
-    fn finish(&self, mut o: [f64; OUTPUT_DIM]) -> [f64; OUTPUT_DIM] {
+    /// `o` made finite and clamped to the cell's range, widened on each side by `widen`.
+    fn finish(&self, mut o: [f64; OUTPUT_DIM], widen: &[f64; OUTPUT_DIM]) -> [f64; OUTPUT_DIM] {
         // A query far outside anything seen (a pose of 1e308 m reaches the API as a finite
         // number) overflows the affine part to ±inf or NaN: fall back to the cell's mean motion.
         for (ok, ck) in o.iter_mut().zip(self.offset) {
@@ -437,8 +458,8 @@ impl Cell<'_> {
             }
         }
         if let (Some(lo), Some(hi)) = (self.lo, self.hi) {
-            for ((ok, lo), hi) in o.iter_mut().zip(lo).zip(hi) {
-                *ok = ok.clamp(*lo, *hi);
+            for (((ok, lo), hi), w) in o.iter_mut().zip(lo).zip(hi).zip(widen) {
+                *ok = ok.clamp(lo - w, hi + w);
             }
         }
         o
@@ -875,7 +896,21 @@ impl LocalMaps {
 
     /// ô(t) (normalised) for an event whose input falls in node `x`.
     pub fn predict(&self, x: usize, z: &[f64]) -> [f64; OUTPUT_DIM] {
-        self.predict_pooled(x, z, &[])
+        self.predict_pooled(x, z, &[], 0.0)
+    }
+
+    /// How far a clamp is widened on each side for `share`: that share of the region's range of
+    /// displacements (rotations are not widened).
+    fn widening(&self, share: f64) -> [f64; OUTPUT_DIM] {
+        let mut w = [0.0; OUTPUT_DIM];
+        if share > 0.0
+            && let (Some(lo), Some(hi)) = (&self.region.lo, &self.region.hi)
+        {
+            for j in 0..OUTPUT_POSITION_DIM {
+                w[j] = share * (hi[j] - lo[j]);
+            }
+        }
+        w
     }
 
     /// Node `x`'s map and those of its graph neighbours, each with its region's slope (a
@@ -891,19 +926,23 @@ impl LocalMaps {
 
     /// [`Self::predict`] with the event correction also weighing the events of other regions'
     /// maps: `pooled` pairs each with the node its own input quantizer gives the query, whose
-    /// cell and neighbours are weighed as this region's are.
+    /// cell and neighbours are weighed as this region's are. Every clamp is widened on each
+    /// side by `widen` of the region's range of displacements
+    /// ([`LocalMapParams::rollout_clamp_margin`]; 0 for a one-step prediction).
     pub fn predict_pooled(
         &self,
         x: usize,
         z: &[f64],
         pooled: &[(&LocalMaps, usize)],
+        widen: f64,
     ) -> [f64; OUTPUT_DIM] {
+        let widen = self.widening(widen);
         let Some(Some(own)) = self.nodes.get(x) else {
-            return self.cell(&self.region).apply(z, 0.0, &[]);
+            return self.cell(&self.region).apply(z, 0.0, &[], &widen);
         };
         let own = self.cell(own);
         if self.bandwidth <= 0.0 || self.neighbours.get(x).is_none() {
-            return own.apply(z, self.bandwidth, &self.region.slope);
+            return own.apply(z, self.bandwidth, &self.region.slope, &widen);
         }
         // The events of the node and of its neighbours (and of the pooled regions' cells), each
         // from its own node's map: Σ w_e (c_{x_e} + A_{x_e}(z − z̄_{x_e}) + r_e) / Σ w_e, clamped
@@ -915,7 +954,7 @@ impl LocalMaps {
         }
         cells.retain(|(m, _)| !m.events.is_empty());
         if cells.is_empty() {
-            return own.apply(z, self.bandwidth, &self.region.slope);
+            return own.apply(z, self.bandwidth, &self.region.slope, &widen);
         }
         let mut d2: Vec<(usize, usize, f64)> = Vec::with_capacity(16);
         let mut min = f64::INFINITY;
@@ -927,7 +966,7 @@ impl LocalMaps {
             }
         }
         if !min.is_finite() {
-            return own.apply(z, self.bandwidth, &self.region.slope);
+            return own.apply(z, self.bandwidth, &self.region.slope, &widen);
         }
         let inv = 1.0 / (2.0 * self.bandwidth * self.bandwidth);
         let affine: Vec<[f64; OUTPUT_DIM]> =
@@ -965,7 +1004,7 @@ impl LocalMaps {
                 o[j] = own.offset[j];
             }
             if lo[j] <= hi[j] {
-                o[j] = o[j].clamp(lo[j], hi[j]);
+                o[j] = o[j].clamp(lo[j] - widen[j], hi[j] + widen[j]);
             }
         }
         o
@@ -1117,10 +1156,16 @@ mod tests {
         let mut z = vec![0.0; REGRESSOR_DIM];
         z[0] = f64::MAX;
         z[1] = f64::MAX;
-        assert_eq!(map.cell().apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
+        assert_eq!(
+            map.cell().apply(&z, 0.0, &[], &[0.0; OUTPUT_DIM]),
+            [0.5; OUTPUT_DIM]
+        );
         z[0] = -f64::MAX;
         z[1] = -f64::MAX;
-        assert_eq!(map.cell().apply(&z, 0.0, &[]), [0.5; OUTPUT_DIM]);
+        assert_eq!(
+            map.cell().apply(&z, 0.0, &[], &[0.0; OUTPUT_DIM]),
+            [0.5; OUTPUT_DIM]
+        );
     }
 
     #[test]
@@ -1138,13 +1183,14 @@ mod tests {
                 z[1] = i as f64 / 25.0 - 1.0;
                 let mut o = vec![0.0; OUTPUT_DIM];
                 o[0] = z[1];
+                o[OUTPUT_POSITION_DIM] = z[1];
                 (z, o)
             })
             .collect();
         let mut z = vec![0.0; REGRESSOR_DIM];
         z[0] = 1.0;
         z[1] = 0.3;
-        data.push((z.clone(), vec![0.3, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        data.push((z.clone(), vec![0.3, 0.0, 0.0, 0.3, 0.0, 0.0]));
         let maps = LocalMaps::fit(
             &q,
             data.iter().map(|(z, o)| (z.as_slice(), o.as_slice())),
@@ -1175,9 +1221,18 @@ mod tests {
         };
         assert!((few(10).predict(1, &z)[0] - 0.5).abs() < 0.02);
         assert_eq!(few(1).predict(1, &z)[0], 0.3);
+        // A rollout's clamp is widened by its share of the region's range of displacements
+        // (−1 to 0.96), a rotation's is not.
+        let widened = few(1).predict_pooled(1, &z, &[], 0.05);
+        assert!(
+            (widened[0] - (0.3 + 0.05 * 1.96)).abs() < 1e-12,
+            "{widened:?}"
+        );
+        assert_eq!(widened[OUTPUT_POSITION_DIM], 0.3);
         // The region's range still bounds it: o[0] never exceeded 0.96 in the region.
         z[1] = 5.0;
         assert!((few(10).predict(1, &z)[0] - 0.96).abs() < 1e-12);
+        assert!((few(10).predict_pooled(1, &z, &[], 0.05)[0] - (0.96 + 0.098)).abs() < 1e-12);
     }
 
     #[test]
@@ -1275,10 +1330,10 @@ mod tests {
         let z = query(1.0);
         let pooled = [(&b, qb.quantize(&z[..INPUT_DIM]))];
         assert!(a.predict(0, &z)[0].abs() < 1e-9);
-        assert!((a.predict_pooled(0, &z, &pooled)[0] - 1.0).abs() < 1e-3);
+        assert!((a.predict_pooled(0, &z, &pooled, 0.0)[0] - 1.0).abs() < 1e-3);
         // A query like the region's own events keeps their answer.
         let z = query(-1.0);
-        assert!(a.predict_pooled(0, &z, &pooled)[0].abs() < 1e-3);
+        assert!(a.predict_pooled(0, &z, &pooled, 0.0)[0].abs() < 1e-3);
     }
 
     #[test]
@@ -1413,7 +1468,7 @@ mod tests {
         for (z, _) in &data {
             for x in 0..2 {
                 let cell = row.nodes[x].as_ref().unwrap().cell();
-                let own = cell.apply(z, params.bandwidth, &row.region.slope);
+                let own = cell.apply(z, params.bandwidth, &row.region.slope, &[0.0; OUTPUT_DIM]);
                 assert_eq!(no_neighbours.predict(x, z), own);
             }
         }

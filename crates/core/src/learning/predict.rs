@@ -153,6 +153,11 @@ struct Model<'a> {
     ///
     /// [`LocalMapParams::pooled_cuts`]: super::decode::LocalMapParams::pooled_cuts
     pooled: Vec<(&'a RobustGng, &'a LocalMaps)>,
+    /// The share of the region's range of displacements every clamp is widened by: 0 for a
+    /// one-step prediction, [`LocalMapParams::rollout_clamp_margin`] in a rollout.
+    ///
+    /// [`LocalMapParams::rollout_clamp_margin`]: super::decode::LocalMapParams::rollout_clamp_margin
+    widen: f64,
 }
 
 impl<'a> Model<'a> {
@@ -173,17 +178,22 @@ impl<'a> Model<'a> {
         self
     }
 
+    /// The model of a rollout: its clamps widened by `share` (see [`Model::widen`]).
+    fn widened(self, share: f64) -> Model<'a> {
+        Model {
+            widen: share,
+            ..self
+        }
+    }
+
     /// The maps' ô(t) (normalised) for an event in node `x` of this region's input quantizer.
     fn map_output(&self, maps: &LocalMaps, x: usize, z: &[f64]) -> [f64; OUTPUT_DIM] {
-        if self.pooled.is_empty() {
-            return maps.predict(x, z);
-        }
         let pooled: Vec<(&LocalMaps, usize)> = self
             .pooled
             .iter()
             .map(|(q, m)| (*m, q.quantize(&z[..INPUT_DIM])))
             .collect();
-        maps.predict_pooled(x, z, &pooled)
+        maps.predict_pooled(x, z, &pooled, self.widen)
     }
 }
 
@@ -226,6 +236,7 @@ fn region_model(
                 concept,
                 maps: m.local_maps.as_deref(),
                 pooled: Vec::new(),
+                widen: 0.0,
             },
             scaling,
         )),
@@ -852,6 +863,10 @@ impl Learner {
         let start = self.on_face(noisy, placed.unwrap_or(*initial_object));
         let initial_object = &start;
         // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
+        // Noisy cells' ranges hold the tracker's residue already: widened, the noisy varied
+        // scene's rollouts were 0.1–0.8% worse through the service (README, eighteenth round).
+        let margin = if noisy { 0.0 } else { lm.rollout_clamp_margin };
+        let m = m.widened(margin);
         let mut rollouts = vec![rollout(
             &m,
             scaling,
@@ -863,7 +878,7 @@ impl Learner {
         for id in self.tree().across_cuts(m.region, motor, lm.rollout_cuts) {
             if let Ok((other, _)) = region_model(self, id) {
                 rollouts.push(rollout(
-                    &other,
+                    &other.widened(margin),
                     scaling,
                     motor,
                     initial_object,
@@ -1205,7 +1220,9 @@ mod tests {
 
     #[test]
     fn long_term_feeds_its_own_predictions_back_eq_38() {
-        let l = trained(20);
+        let mut l = trained(20);
+        // A rollout's clamps are wider than a one-step prediction's; the same, the two agree.
+        l.params.local_maps.rollout_clamp_margin = 0.0;
         let t = sliding(23);
         let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
         let b0 = t.steps[0].object;
