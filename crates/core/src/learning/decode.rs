@@ -56,10 +56,9 @@ pub struct LocalMapParams {
     /// In a long-term rollout on clean tracks every clamp on a displacement is widened on each
     /// side by this share of the region's range of displacements (rotations keep their ranges;
     /// one-step predictions and noisy scenes keep `clamp_margin`'s). A cell's range is that of
-    /// the pushes it saw, and a
-    /// rollout of a push between them held at its edge drifts off step after step: a push at
-    /// 90.8° whose neighbours were pushed at other angles kept a sideways motion of +0.20 mm
-    /// per step where the truth moved −0.04 mm, for six steps.
+    /// the pushes it saw, and a rollout of a push between them held at its edge drifts off step
+    /// after step: a push at 90.8° whose neighbours were pushed at other angles kept a sideways
+    /// motion of +0.20 mm per step where the truth moved −0.04 mm, for six steps.
     pub rollout_clamp_margin: f64,
     /// Bandwidth h of the event correction (see [`LocalMaps::bandwidth`]), in normalised
     /// regressor units; 0 turns it off.
