@@ -862,11 +862,11 @@ impl Learner {
             .and_then(|noise| self.start.estimate(initial_object, 1, noise, filter.gate));
         let start = self.on_face(noisy, placed.unwrap_or(*initial_object));
         let initial_object = &start;
-        // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
         // Noisy cells' ranges hold the tracker's residue already: widened, the noisy varied
         // scene's rollouts were 0.1–0.8% worse through the service (README, eighteenth round).
         let margin = if noisy { 0.0 } else { lm.rollout_clamp_margin };
         let m = m.widened(margin);
+        // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
         let mut rollouts = vec![rollout(
             &m,
             scaling,
