@@ -100,6 +100,10 @@ pub struct LocalMapParams {
     /// one-step prediction adds (the learner chooses its ρ up to it, [`super::carry`]); 0 turns
     /// the carry off.
     pub residual_carry: f64,
+    /// A clean long-term rollout moves its object out of the finger's way where the finger
+    /// first reaches it ([`super::contact`]), on the contact points of a region whose pushes
+    /// all slid.
+    pub contact_push: bool,
 }
 
 impl Default for LocalMapParams {
@@ -164,6 +168,11 @@ impl Default for LocalMapParams {
             // Session 11, 300 trials seed 3, 200 validation trials: varied scene one-step
             // 0.2637 → 0.1108 mm (k-NN 0.1407), fixed 0.0276 → 0.0285 mm; README.
             residual_carry: 1.0,
+            // Session 31 (README, issue 12's nineteenth round): clean fixed scene, long-term,
+            // `check predictions`' sets seeds 1 / 2 / 3 0.1613 / 0.1467 / 0.1592 → 0.1543 /
+            // 0.1431 / 0.1578 mm, three others 0.1477 / 0.1728 / 0.1647 → 0.1428 / 0.1728 /
+            // 0.1617; varied, seed 1 3.795 → 3.739 mm.
+            contact_push: true,
         }
     }
 }
@@ -485,6 +494,9 @@ pub struct LocalMaps {
     /// published model keeps its maps for as long as it serves.
     pool: Vec<f32>,
     rest: Vec<bool>,
+    /// Where the region's fingers touched their objects ([`super::contact::contact_points`],
+    /// [`super::contact::CONTACT_POINT_DIM`] numbers each); empty: no contact is checked.
+    pub contact: Vec<f32>,
 }
 
 /// [`LocalMaps`] as a store's rows keep it.
@@ -496,6 +508,9 @@ struct LocalMapsRow {
     bandwidth: f64,
     #[serde(default)]
     neighbours: Vec<Vec<u32>>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[serde(with = "crate::io::packed32")]
+    contact: Vec<f32>,
 }
 
 impl From<LocalMapsRow> for LocalMaps {
@@ -546,6 +561,7 @@ impl From<LocalMapsRow> for LocalMaps {
             neighbours: row.neighbours,
             pool,
             rest,
+            contact: row.contact,
         }
     }
 }
@@ -578,6 +594,7 @@ impl From<&LocalMaps> for LocalMapsRow {
             region: unpack(&maps.region),
             bandwidth: maps.bandwidth,
             neighbours: maps.neighbours.clone(),
+            contact: maps.contact.clone(),
         }
     }
 }
@@ -845,6 +862,7 @@ impl LocalMaps {
             region,
             bandwidth,
             neighbours,
+            contact: Vec::new(),
         }))
     }
 
@@ -1460,6 +1478,13 @@ mod tests {
         assert_eq!(bytes, rmp_serde::to_vec_named(&row).unwrap());
         let back: LocalMaps = rmp_serde::from_slice(&bytes).unwrap();
         assert_eq!(back, maps);
+        // Contact points are written only where there are some, and read back as written.
+        let touched = LocalMaps {
+            contact: vec![0.25; 12],
+            ..maps.clone()
+        };
+        let bytes = rmp_serde::to_vec_named(&touched).unwrap();
+        assert_eq!(rmp_serde::from_slice::<LocalMaps>(&bytes).unwrap(), touched);
         let no_neighbours = LocalMaps {
             neighbours: Vec::new(),
             ..maps.clone()

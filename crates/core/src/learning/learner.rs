@@ -47,6 +47,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::carry::CarryStats;
+use super::contact;
 use super::decode::{self, LocalMapParams, LocalMaps};
 use super::model::{
     ActionRecord, LearnerHead, RegionMachines, RegionModel, RewardPoint, TrialKey, compact,
@@ -63,7 +64,7 @@ use crate::features::{
 };
 use crate::quantize::{self, Points, RobustGng};
 use crate::ssm::{self, Sequence};
-use crate::trial::{Action, Pose, Trial};
+use crate::trial::{Action, Behavior, Pose, Trial};
 
 /// Why the learner refused a trial or a request.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -964,12 +965,30 @@ impl Learner {
             )
             .collect();
         let rest = self.rest_events();
-        Ok(LocalMaps::fit_with_rest(
+        let mut maps = LocalMaps::fit_with_rest(
             q_in,
             events.iter().map(|(z, o)| (z.as_slice(), *o)),
             &self.params.local_maps,
             rest.as_ref(),
-        ))
+        );
+        // Filtered tracks place the finger a tracker's error from where it touched. Where
+        // some of a region's pushes flip or tilt, the finger may tip the object instead of
+        // pushing it along: with every region's points the varied scene's clean rollouts were
+        // 2.8% worse (3.739 → 3.843 mm), its flips 11% (README, issue 12's nineteenth round).
+        if let (Some(maps), Some(scaling)) = (maps.as_mut(), self.scaling.as_ref())
+            && self.params.local_maps.contact_push
+            && !self.params.filter.active(scaling.noise.as_ref())
+            && prepared.iter().all(|p| p.behavior == Behavior::Sliding)
+        {
+            maps.contact = prepared
+                .iter()
+                .flat_map(|p| {
+                    let (fingers, objects) = p.poses(scaling);
+                    contact::contact_points(&fingers, &objects)
+                })
+                .collect();
+        }
+        Ok(maps)
     }
 
     /// The largest motion per step (m) of an object at rest: [`LocalMapParams::rest_tolerance`],
@@ -1234,7 +1253,6 @@ mod tests {
     use crate::learning::params::{Decoding, WARM_T_M};
     use crate::learning::predict::Anchoring;
     use crate::learning::testdata::{STEPS, sliding};
-    use crate::trial::Behavior;
 
     #[test]
     fn a_noisy_tracker_widens_the_rest_tolerance_to_its_jitter() {

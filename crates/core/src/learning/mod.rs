@@ -10,12 +10,14 @@
 //! - [`model`]: what a learner is made of as a store keeps it: region models and the head.
 //! - [`decode`]: local linear maps of the output per input node (the precise decoding).
 //! - [`carry`]: how much of the maps' error on a push's last step a one-step prediction adds.
+//! - [`contact`]: where fingers touched objects, which a rollout's object is moved out of.
 //! - [`predict`]: one-step, long-term (Eq. 38) and concept predictions in physical units.
 //! - [`rest_poses`]: the poses an object comes to rest in, which a rollout at rest lands on.
 //! - [`start_poses`]: where pushes begin, the prior of a noisy push's first pose.
 //! - [`evaluate`], [`stats`]: errors against the persistence and constant-velocity baselines.
 //! - [`reference`](mod@reference): k-NN one-step and nearest-actions long-term references (yardsticks).
 pub mod carry;
+pub mod contact;
 pub mod decode;
 pub mod evaluate;
 pub mod learner;

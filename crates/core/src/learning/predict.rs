@@ -41,6 +41,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::carry::{self, StepError};
+use super::contact;
 use super::decode::{self, LocalMaps, REGRESSOR_DIM};
 use super::learner::{CONCEPT_SYMBOLS, Learner};
 use super::model::RegionModel;
@@ -158,6 +159,11 @@ struct Model<'a> {
     ///
     /// [`LocalMapParams::rollout_clamp_margin`]: super::decode::LocalMapParams::rollout_clamp_margin
     widen: f64,
+    /// Whether a rollout's object is moved out of the finger's way at its first contact
+    /// ([`super::contact`]): in a clean rollout with [`LocalMapParams::contact_push`].
+    ///
+    /// [`LocalMapParams::contact_push`]: super::decode::LocalMapParams::contact_push
+    contact: bool,
 }
 
 impl<'a> Model<'a> {
@@ -178,10 +184,13 @@ impl<'a> Model<'a> {
         self
     }
 
-    /// The model of a rollout: its clamps widened by `share` (see [`Model::widen`]).
-    fn widened(self, share: f64) -> Model<'a> {
+    /// The model of a rollout: its clamps widened by `share` (see [`Model::widen`]), its
+    /// object moved out of the finger's way at first contact when `contact` (see
+    /// [`Model::contact`]).
+    fn for_rollout(self, share: f64, contact: bool) -> Model<'a> {
         Model {
             widen: share,
+            contact,
             ..self
         }
     }
@@ -237,6 +246,7 @@ fn region_model(
                 maps: m.local_maps.as_deref(),
                 pooled: Vec::new(),
                 widen: 0.0,
+                contact: false,
             },
             scaling,
         )),
@@ -864,8 +874,12 @@ impl Learner {
         let initial_object = &start;
         // Noisy cells' ranges hold the tracker's residue already: widened, the noisy varied
         // scene's rollouts were 0.1–0.8% worse through the service (README, eighteenth round).
-        let margin = if noisy { 0.0 } else { lm.rollout_clamp_margin };
-        let m = m.widened(margin);
+        let (margin, contact) = if noisy {
+            (0.0, false)
+        } else {
+            (lm.rollout_clamp_margin, lm.contact_push)
+        };
+        let m = m.for_rollout(margin, contact);
         // With `rollout_cuts` = 0 there are no neighbours and the medoid is the own rollout.
         let mut rollouts = vec![rollout(
             &m,
@@ -878,7 +892,7 @@ impl Learner {
         for id in self.tree().across_cuts(m.region, motor, lm.rollout_cuts) {
             if let Ok((other, _)) = region_model(self, id) {
                 rollouts.push(rollout(
-                    &other.widened(margin),
+                    &other.for_rollout(margin, contact),
                     scaling,
                     motor,
                     initial_object,
@@ -963,6 +977,7 @@ fn rollout(
     let mut current = *initial_object;
     let mut d = m.trajectory.start(&normalised_state(scaling, &current));
     let mut reanchored = 0;
+    let mut touched = false;
     for (k, a) in finger[..finger.len() - 1].iter().enumerate() {
         let ctx = step_context(scaling, m.q_in, motor, a, &finger[k + 1], &prev, &current);
         let x = ctx.x;
@@ -975,6 +990,19 @@ fn rollout(
             (Some(p), ..) => decode(decoding, scaling, m, &current, &ctx, p, None),
             (None, ..) => current,
         };
+        let mut next = next;
+        // Only the first contact: see `contact`'s module docs.
+        if m.contact
+            && !touched
+            && let Some(shift) = m.maps.and_then(|maps| {
+                contact::push_out(&maps.contact, a, &finger[k + 1], &current, &next)
+            })
+        {
+            for (p, d) in next.iter_mut().zip(shift.iter()) {
+                *p += d;
+            }
+        }
+        touched |= contact::pushed(a, &finger[k + 1], &current, &next);
         entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
         if let Some(p) = pred {
             d = p.next;
@@ -1564,6 +1592,50 @@ mod tests {
             s.object[0] *= share;
         }
         t
+    }
+
+    #[test]
+    fn a_rollout_s_object_is_moved_out_of_the_finger_s_way_at_first_contact() {
+        // Trained on objects resting at x = 0 until the finger reaches them, asked about one 1 cm
+        // nearer the finger: maps of the scene's poses expect it to move where the others did, two
+        // steps late, while the finger is in it.
+        let mut t = sliding(13);
+        for s in &mut t.steps {
+            s.finger[0] -= 0.01;
+            s.object[0] -= 0.01;
+        }
+        t.motor_command[0] -= 0.01;
+        let finger: Vec<Pose> = t.steps.iter().map(|s| s.finger).collect();
+        let touch = t.steps.iter().position(|s| s.finger[0] > -0.01).unwrap();
+        let at_contact = |contact_push: bool| {
+            let l = trained_with(
+                12,
+                sliding,
+                LocalMapParams {
+                    contact_push,
+                    ..LocalMapParams::default()
+                },
+            );
+            let region = l.tree().route(&t.motor_command);
+            let points = l
+                .region(region)
+                .unwrap()
+                .local_maps
+                .as_ref()
+                .unwrap()
+                .contact
+                .len();
+            let traj = l
+                .predict_trajectory(&t.motor_command, &t.steps[0].object, &finger)
+                .unwrap();
+            // Where the rollout's object is on the step the finger first reached it.
+            (points, traj.objects[touch][0] - t.steps[touch].object[0])
+        };
+        let (points, moved_out) = at_contact(true);
+        let (none, left_behind) = at_contact(false);
+        assert!(points > 0 && none == 0, "{points} {none}");
+        assert!(moved_out.abs() < 1e-6, "{moved_out}");
+        assert!(left_behind < -0.5 * speed(13), "{left_behind}");
     }
 
     #[test]

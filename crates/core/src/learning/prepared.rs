@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::regions::{STEP_VECTOR_DIM, TrialSummary};
 use crate::features::{
-    self, FeatureScaling, FilterParams, INPUT_DIM, LabelThresholds, TrialFeatures,
+    self, FeatureScaling, FilterParams, INPUT_DIM, LabelThresholds, STATE_DIM, TrialFeatures,
 };
 use crate::trial::{Behavior, Pose, Trial};
 
@@ -101,6 +101,46 @@ impl Prepared {
 
     pub fn events(&self) -> usize {
         self.inputs.len() / INPUT_DIM
+    }
+
+    /// The finger's and the object's poses a(0..n), b(0..n) the features were made from (the
+    /// filtered ones in a noisy scene), undone from their normalisation; empty for a trial
+    /// without events.
+    pub fn poses(&self, scaling: &FeatureScaling) -> (Vec<Pose>, Vec<Pose>) {
+        let events = self.events();
+        if events == 0 || self.first_regressor.len() < INPUT_DIM + STATE_DIM {
+            return (Vec::new(), Vec::new());
+        }
+        let pose = |v: &[f64]| -> Pose { std::array::from_fn(|k| v[k]) };
+        let first = &self.first_regressor;
+        let mut objects = vec![pose(
+            &scaling
+                .state
+                .invert(&first[INPUT_DIM..INPUT_DIM + STATE_DIM]),
+        )];
+        objects.extend(
+            self.states
+                .chunks_exact(STATE_DIM)
+                .map(|s| pose(&scaling.state.invert(s))),
+        );
+        let finger = |i: &[f64]| pose(&scaling.input.invert(i)[6..12]);
+        let mut fingers = vec![finger(&first[..INPUT_DIM])];
+        fingers.extend(self.inputs.chunks_exact(INPUT_DIM).map(finger));
+        // a(n) = a(n−1) + δa(n−1).
+        let last = fingers[events];
+        let step = self
+            .finger_steps
+            .get(events - 1)
+            .copied()
+            .unwrap_or([0.0; 3]);
+        fingers.push(std::array::from_fn(|k| {
+            if k < 3 {
+                last[k] + step[k] / scaling.output.scale[k]
+            } else {
+                last[k]
+            }
+        }));
+        (fingers, objects)
     }
 }
 

@@ -1,0 +1,243 @@
+//! Where the finger touched the object, in the object's frame: a clean long-term rollout
+//! (Eq. 38) whose object the finger reaches moves it out of the finger's way.
+//!
+//! The local maps know the finger and the object by their poses in the scene; whether the finger
+//! has reached the object is a matter of where the finger is in the object's frame. A rollout
+//! that predicts no motion on the step the truth begins to move has its finger a step deep in
+//! the object from then on, ~2 mm behind the truth; the maps, fitted on pushes in contact, then
+//! move it too fast and it catches up over ten steps, most of the error of its push. Every
+//! training step in which the finger pushed the object (moved it along the finger's step by at
+//! least [`PUSHING_SHARE`] of the step, turning it by at most [`MAX_TURN`]) leaves a point of
+//! the surface the finger touches: the finger's position in the object's frame at the step's
+//! end, with the push's direction in that frame ([`contact_points`]). Until a rollout's object
+//! is first pushed, every predicted pose is checked against the surface through the points
+//! nearest the finger across the push ([`push_out`]: a plane; through points along one line,
+//! the plane containing it that faces the push most): where the finger's next position lies
+//! more than [`DEPTH_FLOOR`] of its step beyond it, the object is moved along the push by the
+//! depth. After the first contact the maps answer alone: a fitted plane runs on past the end of
+//! a face, and where the finger slides off it (the maps slow the object) it would push on.
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+
+use crate::geometry::{pose_distance, rotation_matrix};
+use crate::trial::Pose;
+
+/// Numbers per contact point: the finger's position in the object's frame, then the push's
+/// direction there (a unit vector).
+pub const CONTACT_POINT_DIM: usize = 6;
+
+/// A step pushes when the object moves along the finger's step by at least this share of it.
+pub const PUSHING_SHARE: f64 = 0.5;
+
+/// A step whose object turns by more than this (rad, 1°) leaves no contact point and is not
+/// checked: the finger of a fall touches the object where it tips, and a fallen object shows
+/// the finger another shape.
+pub const MAX_TURN: f64 = 0.0175;
+
+/// Least depth, as a share of the finger's step, that moves the object. The maps' own steps
+/// leave the finger a little inside the fitted surface; moving the object by every such depth
+/// made the fixed scene's clean rollouts 5% worse (README, issue 12's nineteenth round), and
+/// 0.1–0.4 of the step did alike.
+pub const DEPTH_FLOOR: f64 = 0.25;
+
+/// Contact points of one push nearer each other than this share of the finger's step are one.
+const SAME_SPOT: f64 = 0.1;
+
+/// Points that make the local surface.
+const NEAREST: usize = 8;
+
+/// Least cosine between a point's push direction and the query's.
+const SAME_DIRECTION: f64 = 0.9;
+
+/// Least cosine between the push and the surface's normal for a depth along the push to mean
+/// anything (a push that grazes the surface is left alone).
+const FACING: f64 = 0.3;
+
+/// A depth beyond this many finger steps is another part of the object, not a contact the
+/// rollout missed.
+const MAX_STEPS_DEEP: f64 = 2.0;
+
+fn position(p: &Pose) -> Vector3<f64> {
+    Vector3::new(p[0], p[1], p[2])
+}
+
+/// The finger's step from `finger` to `next_finger`, its length and direction; `None` for a
+/// finger that stays.
+fn finger_step(finger: &Pose, next_finger: &Pose) -> Option<(f64, Vector3<f64>)> {
+    let step = position(next_finger) - position(finger);
+    let len = step.norm();
+    (len > f64::EPSILON).then(|| (len, step / len))
+}
+
+/// Whether the finger stepping from `finger` to `next_finger` pushed the object from `from` to
+/// `to`: moved it along the step by at least [`PUSHING_SHARE`] of it.
+pub fn pushed(finger: &Pose, next_finger: &Pose, from: &Pose, to: &Pose) -> bool {
+    finger_step(finger, next_finger)
+        .is_some_and(|(len, u)| (position(to) - position(from)).dot(&u) >= PUSHING_SHARE * len)
+}
+
+/// The contact points of one push, [`CONTACT_POINT_DIM`] numbers each: `fingers[t]` and
+/// `objects[t]` are the poses of step t.
+pub fn contact_points(fingers: &[Pose], objects: &[Pose]) -> Vec<f32> {
+    let mut out = Vec::new();
+    let mut last: Option<Vector3<f64>> = None;
+    for t in 0..fingers.len().min(objects.len()).saturating_sub(1) {
+        let (a, b) = (&fingers[t + 1], &objects[t + 1]);
+        if !pushed(&fingers[t], a, &objects[t], b) || pose_distance(&objects[t], b).1 > MAX_TURN {
+            continue;
+        }
+        let Some((len, u)) = finger_step(&fingers[t], a) else {
+            continue;
+        };
+        let r = rotation_matrix(b).inverse();
+        let c = r * (position(a) - position(b));
+        // A finger that pushes without sliding along the face touches one spot step after
+        // step: one point of it, so that the nearest points of a query span the face.
+        if last.is_some_and(|l| (c - l).norm() < SAME_SPOT * len) {
+            continue;
+        }
+        last = Some(c);
+        let d = r * u;
+        out.extend(c.iter().chain(d.iter()).map(|&v| v as f32));
+    }
+    out
+}
+
+/// The displacement (world frame) that moves `object`, predicted from `current`, out of the way
+/// of the finger stepping from `finger` to `next_finger`: the depth, along the push, of the
+/// finger's next position beyond the surface of the `points` nearest it across the push, when
+/// it exceeds [`DEPTH_FLOOR`] of the step. `None` when the finger is not that deep, the object
+/// turns, or no surface faces the push.
+pub fn push_out(
+    points: &[f32],
+    finger: &Pose,
+    next_finger: &Pose,
+    current: &Pose,
+    object: &Pose,
+) -> Option<Vector3<f64>> {
+    if points.is_empty() || pose_distance(current, object).1 > MAX_TURN {
+        return None;
+    }
+    let (len, u) = finger_step(finger, next_finger)?;
+    let r = rotation_matrix(object).inverse();
+    let q = r * (position(next_finger) - position(object));
+    let uq = r * u;
+    let mut near: Vec<(f64, Vector3<f64>)> = points
+        .chunks_exact(CONTACT_POINT_DIM)
+        .filter_map(|p| {
+            let v = |k: usize| f64::from(p[k]);
+            let (c, d) = (
+                Vector3::new(v(0), v(1), v(2)),
+                Vector3::new(v(3), v(4), v(5)),
+            );
+            let off = q - c;
+            (d.dot(&uq) >= SAME_DIRECTION).then(|| ((off - uq * off.dot(&uq)).norm(), c))
+        })
+        .collect();
+    if near.is_empty() {
+        return None;
+    }
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    near.truncate(NEAREST);
+    let n = near.len() as f64;
+    let mean = near.iter().map(|(_, c)| c).sum::<Vector3<f64>>() / n;
+    let cov = near
+        .iter()
+        .map(|(_, c)| (c - mean) * (c - mean).transpose())
+        .sum::<Matrix3<f64>>()
+        / n;
+    let eig = SymmetricEigen::new(cov);
+    let mut order = [0, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let axis = |k: usize| -> Vector3<f64> { eig.eigenvectors.column(order[k]).into() };
+    let spread = |k: usize| eig.eigenvalues[order[k]].max(0.0).sqrt();
+    // Points spread in two directions span a plane; along one line, the plane containing it
+    // that faces the push; a single point (spread by less than a hundredth of the finger's
+    // step: rounding), the plane across the push.
+    let point = 0.01 * len;
+    let normal = if spread(1) > point.max(0.1 * spread(0)) {
+        axis(2)
+    } else if spread(0) > point {
+        uq - axis(0) * axis(0).dot(&uq)
+    } else {
+        uq
+    };
+    let normal = normal.try_normalize(f64::EPSILON)?;
+    let facing = normal.dot(&uq);
+    if facing.abs() < FACING {
+        return None;
+    }
+    let depth = (q - mean).dot(&normal) / facing;
+    (depth > DEPTH_FLOOR * len && depth <= MAX_STEPS_DEEP * len).then(|| u * depth)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A block whose face x = 0 (its frame; the block lies at x > 0) the finger pushes along
+    /// +x: the object starts at `start` turned by `yaw`, the finger 3 steps of `v` short of it
+    /// at `y` across, both then moving together.
+    fn push(y: f64, yaw: f64, v: f64) -> (Vec<Pose>, Vec<Pose>) {
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let world = |x: f64, y: f64| (c * x - s * y, s * x + c * y);
+        let mut fingers = Vec::new();
+        let mut objects = Vec::new();
+        for t in 0..10 {
+            let fx = v * (t as f64 - 3.0);
+            let (ox, oy) = world(fx.max(0.0), 0.0);
+            let (ax, ay) = world(fx, y);
+            objects.push([0.1 + ox, 0.2 + oy, 0.01, 0.0, 0.0, yaw]);
+            fingers.push([0.1 + ax, 0.2 + ay, 0.01, 0.0, 0.0, 0.0]);
+        }
+        (fingers, objects)
+    }
+
+    #[test]
+    fn a_push_leaves_the_points_where_its_finger_touched_in_the_object_s_frame() {
+        let (fingers, objects) = push(0.004, 0.5, 0.002);
+        let points = contact_points(&fingers, &objects);
+        // Steps 3→4 .. 8→9 push (the object at rest until step 3), the finger on one spot.
+        assert_eq!(points.len(), CONTACT_POINT_DIM);
+        for p in points.chunks_exact(CONTACT_POINT_DIM) {
+            // On the face x = 0, 4 mm across, pushed along the object's own +x.
+            assert!(p[0].abs() < 1e-6 && (p[1] - 0.004).abs() < 1e-6 && p[2].abs() < 1e-6);
+            assert!((p[3] - 1.0).abs() < 1e-6 && p[4].abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn an_object_the_finger_steps_into_is_moved_out_by_the_depth_and_one_short_of_it_is_not() {
+        // The face seen by two pushes across it: a plane of points.
+        let mut points = Vec::new();
+        for y in [-0.006, 0.0, 0.006] {
+            let (f, o) = push(y, 0.5, 0.002);
+            points.extend(contact_points(&f, &o));
+        }
+        let object: Pose = [0.1, 0.2, 0.01, 0.0, 0.0, 0.5];
+        let (c, s) = (0.5f64.cos(), 0.5f64.sin());
+        // The finger 3 mm across, from 1 mm short of the face to 1.5 mm into it.
+        let at = |x: f64| -> Pose {
+            [
+                0.1 + c * x - s * 0.003,
+                0.2 + s * x + c * 0.003,
+                0.01,
+                0.0,
+                0.0,
+                0.0,
+            ]
+        };
+        let shift = push_out(&points, &at(-0.001), &at(0.0015), &object, &object).unwrap();
+        assert!((shift.norm() - 0.0015).abs() < 1e-6, "{shift:?}");
+        assert!((shift.x - c * 0.0015).abs() < 1e-6 && (shift.y - s * 0.0015).abs() < 1e-6);
+        // 0.4 mm in, less than a quarter of the 2.5 mm step: left to the maps.
+        assert!(push_out(&points, &at(-0.0021), &at(0.0004), &object, &object).is_none());
+        // Short of the face, or the object turning on this step: nothing to push.
+        assert!(push_out(&points, &at(-0.004), &at(-0.0015), &object, &object).is_none());
+        let mut turned = object;
+        turned[5] += 0.05;
+        assert!(push_out(&points, &at(-0.001), &at(0.0015), &turned, &object).is_none());
+        // A push along the face, not into it: no point pushed in that direction.
+        let along = |y: f64| -> Pose { [0.1 - s * y, 0.2 + c * y, 0.01, 0.0, 0.0, 0.0] };
+        assert!(push_out(&points, &along(0.0), &along(0.003), &object, &object).is_none());
+    }
+}
