@@ -991,18 +991,16 @@ fn rollout(
             (None, ..) => current,
         };
         let mut next = next;
-        // Only the first contact: see `contact`'s module docs.
-        if m.contact
-            && !touched
-            && let Some(shift) = m.maps.and_then(|maps| {
-                contact::push_out(&maps.contact, a, &finger[k + 1], &current, &next)
-            })
-        {
-            for (p, d) in next.iter_mut().zip(shift.iter()) {
-                *p += d;
+        // Only up to the first contact: see `contact`'s module docs.
+        if m.contact && !touched {
+            let maps = m.maps.map_or(&[][..], |maps| maps.contact.as_slice());
+            if let Some(shift) = contact::push_out(maps, a, &finger[k + 1], &current, &next) {
+                for (p, d) in next.iter_mut().zip(shift.iter()) {
+                    *p += d;
+                }
             }
+            touched = contact::pushed(a, &finger[k + 1], &current, &next);
         }
-        touched |= contact::pushed(a, &finger[k + 1], &current, &next);
         entropy.push(pred.as_ref().map_or(0.0, |p| p.output_entropy()));
         if let Some(p) = pred {
             d = p.next;
