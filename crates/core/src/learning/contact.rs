@@ -35,8 +35,8 @@ pub const MAX_TURN: f64 = 0.0175;
 
 /// Least depth, as a share of the finger's step, that moves the object. The maps' own steps
 /// leave the finger a little inside the fitted surface; moving the object by every such depth
-/// made the fixed scene's clean rollouts 5% worse (README, issue 12's nineteenth round), and
-/// 0.1–0.4 of the step did alike.
+/// made the fixed scene's clean rollouts worse (0.1565 → 0.1641 mm in an earlier version,
+/// README, issue 12's nineteenth round), and 0.1–0.4 of the step did alike.
 pub const DEPTH_FLOOR: f64 = 0.25;
 
 /// Contact points of one push nearer each other than this share of the finger's step are one.
@@ -71,8 +71,13 @@ fn finger_step(finger: &Pose, next_finger: &Pose) -> Option<(f64, Vector3<f64>)>
 /// Whether the finger stepping from `finger` to `next_finger` pushed the object from `from` to
 /// `to`: moved it along the step by at least [`PUSHING_SHARE`] of it.
 pub fn pushed(finger: &Pose, next_finger: &Pose, from: &Pose, to: &Pose) -> bool {
-    finger_step(finger, next_finger)
-        .is_some_and(|(len, u)| (position(to) - position(from)).dot(&u) >= PUSHING_SHARE * len)
+    finger_step(finger, next_finger).is_some_and(|(len, u)| pushes(len, &u, from, to))
+}
+
+/// Whether a finger step of `len` along `u` moved the object from `from` to `to` along it by at
+/// least [`PUSHING_SHARE`] of the step.
+fn pushes(len: f64, u: &Vector3<f64>, from: &Pose, to: &Pose) -> bool {
+    (position(to) - position(from)).dot(u) >= PUSHING_SHARE * len
 }
 
 /// The contact points of one push, [`CONTACT_POINT_DIM`] numbers each: `fingers[t]` and
@@ -82,12 +87,12 @@ pub fn contact_points(fingers: &[Pose], objects: &[Pose]) -> Vec<f32> {
     let mut last: Option<Vector3<f64>> = None;
     for t in 0..fingers.len().min(objects.len()).saturating_sub(1) {
         let (a, b) = (&fingers[t + 1], &objects[t + 1]);
-        if !pushed(&fingers[t], a, &objects[t], b) || pose_distance(&objects[t], b).1 > MAX_TURN {
-            continue;
-        }
         let Some((len, u)) = finger_step(&fingers[t], a) else {
             continue;
         };
+        if !pushes(len, &u, &objects[t], b) || pose_distance(&objects[t], b).1 > MAX_TURN {
+            continue;
+        }
         let r = rotation_matrix(b).inverse();
         let c = r * (position(a) - position(b));
         // A finger that pushes without sliding along the face touches one spot step after
