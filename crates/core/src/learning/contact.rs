@@ -16,6 +16,12 @@
 //! more than [`DEPTH_FLOOR`] of its step beyond it, the object is moved along the push by the
 //! depth. After the first contact the maps answer alone: a fitted plane runs on past the end of
 //! a face, and where the finger slides off it (the maps slow the object) it would push on.
+//!
+//! The points also judge whole rollouts ([`implausibility`]): one that pushes the object with
+//! the finger where no training push touched (past the end of a face), or leaves the finger
+//! inside the object where pushes did touch, departs from what the trials showed. Of a push's
+//! rollouts across the region's cuts, one clearly more plausible than their medoid answers
+//! (`predict`'s `most_plausible`).
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::geometry::{pose_distance, rotation_matrix};
@@ -55,6 +61,98 @@ const FACING: f64 = 0.3;
 /// A depth beyond this many finger steps is another part of the object, not a contact the
 /// rollout missed.
 const MAX_STEPS_DEEP: f64 = 2.0;
+
+/// A pushing step whose finger ends farther than this many of its steps from every point the
+/// training pushes touched in its direction pushes where no push did: past the end of a face.
+/// Nearer, a step that leaves the finger inside the object misses a contact.
+const OFF_CONTACT_STEPS: f64 = 1.0;
+
+/// Contact points, of one region or gathered from many to judge rollouts ([`implausibility`]),
+/// each coordinate in a column of its own: every step of every rollout judged runs over all of
+/// them (4,000 points at 500 trials), and a column at a time it runs in vector registers.
+pub struct ContactSet {
+    columns: [Vec<f32>; CONTACT_POINT_DIM],
+}
+
+impl ContactSet {
+    /// The points of `slices`, [`CONTACT_POINT_DIM`] numbers each, as the regions keep them.
+    pub fn new(slices: &[&[f32]]) -> ContactSet {
+        let mut columns: [Vec<f32>; CONTACT_POINT_DIM] = Default::default();
+        for p in slices
+            .iter()
+            .flat_map(|s| s.chunks_exact(CONTACT_POINT_DIM))
+        {
+            for (c, &v) in columns.iter_mut().zip(p) {
+                c.push(v);
+            }
+        }
+        ContactSet { columns }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.columns[0].is_empty()
+    }
+
+    /// The distance from `q` to the nearest point pushed in about `u`'s direction (cosine at
+    /// least [`SAME_DIRECTION`]); `None` when no point was. In the points' own precision,
+    /// squared, with eight running minima (one would chain every comparison on the last).
+    fn nearest_in_direction(&self, q: &Vector3<f64>, u: &Vector3<f64>) -> Option<f64> {
+        const LANES: usize = 8;
+        let (q, u) = (q.cast::<f32>(), u.cast::<f32>());
+        let d2 = |p: [f32; CONTACT_POINT_DIM]| {
+            let facing = p[3] * u.x + p[4] * u.y + p[5] * u.z;
+            let (dx, dy, dz) = (q.x - p[0], q.y - p[1], q.z - p[2]);
+            let d2 = dx * dx + dy * dy + dz * dz;
+            if facing >= SAME_DIRECTION as f32 {
+                d2
+            } else {
+                f32::INFINITY
+            }
+        };
+        let [x, y, z, ux, uy, uz] = &self.columns;
+        let mut least = [f32::INFINITY; LANES];
+        for (((((x, y), z), ux), uy), uz) in x
+            .chunks_exact(LANES)
+            .zip(y.chunks_exact(LANES))
+            .zip(z.chunks_exact(LANES))
+            .zip(ux.chunks_exact(LANES))
+            .zip(uy.chunks_exact(LANES))
+            .zip(uz.chunks_exact(LANES))
+        {
+            for k in 0..LANES {
+                least[k] = least[k].min(d2([x[k], y[k], z[k], ux[k], uy[k], uz[k]]));
+            }
+        }
+        for i in x.len() / LANES * LANES..x.len() {
+            least[0] = least[0].min(d2([x[i], y[i], z[i], ux[i], uy[i], uz[i]]));
+        }
+        let least = least.into_iter().fold(f32::INFINITY, f32::min);
+        least.is_finite().then(|| f64::from(least).sqrt())
+    }
+
+    /// The [`NEAREST`] points pushed in about `u`'s direction nearest `q` across it (in the
+    /// plane normal to `u`), with their distances, nearest first.
+    fn nearest_across(&self, q: &Vector3<f64>, u: &Vector3<f64>) -> Vec<(f64, Vector3<f64>)> {
+        let mut near: Vec<(f64, Vector3<f64>)> = Vec::with_capacity(NEAREST + 1);
+        let [x, y, z, ux, uy, uz] = &self.columns;
+        for i in 0..x.len() {
+            let d = Vector3::new(ux[i], uy[i], uz[i]).cast::<f64>();
+            if d.dot(u) < SAME_DIRECTION {
+                continue;
+            }
+            let c = Vector3::new(x[i], y[i], z[i]).cast::<f64>();
+            let off = q - c;
+            let across = (off - u * off.dot(u)).norm();
+            if near.len() == NEAREST && across >= near[NEAREST - 1].0 {
+                continue;
+            }
+            let at = near.partition_point(|(a, _)| *a <= across);
+            near.insert(at, (across, c));
+            near.truncate(NEAREST);
+        }
+        near
+    }
+}
 
 fn position(p: &Pose) -> Vector3<f64> {
     Vector3::new(p[0], p[1], p[2])
@@ -113,36 +211,23 @@ pub fn contact_points(fingers: &[Pose], objects: &[Pose]) -> Vec<f32> {
 /// it exceeds [`DEPTH_FLOOR`] of the step. `None` when the finger is not that deep, the object
 /// turns, or no surface faces the push.
 pub fn push_out(
-    points: &[f32],
+    points: &ContactSet,
     finger: &Pose,
     next_finger: &Pose,
     current: &Pose,
     object: &Pose,
 ) -> Option<Vector3<f64>> {
-    if points.is_empty() || pose_distance(current, object).1 > MAX_TURN {
+    if pose_distance(current, object).1 > MAX_TURN {
         return None;
     }
     let (len, u) = finger_step(finger, next_finger)?;
     let r = rotation_matrix(object).inverse();
     let q = r * (position(next_finger) - position(object));
     let uq = r * u;
-    let mut near: Vec<(f64, Vector3<f64>)> = points
-        .chunks_exact(CONTACT_POINT_DIM)
-        .filter_map(|p| {
-            let v = |k: usize| f64::from(p[k]);
-            let (c, d) = (
-                Vector3::new(v(0), v(1), v(2)),
-                Vector3::new(v(3), v(4), v(5)),
-            );
-            let off = q - c;
-            (d.dot(&uq) >= SAME_DIRECTION).then(|| ((off - uq * off.dot(&uq)).norm(), c))
-        })
-        .collect();
+    let near = points.nearest_across(&q, &uq);
     if near.is_empty() {
         return None;
     }
-    near.sort_by(|a, b| a.0.total_cmp(&b.0));
-    near.truncate(NEAREST);
     let n = near.len() as f64;
     let mean = near.iter().map(|(_, c)| c).sum::<Vector3<f64>>() / n;
     let cov = near
@@ -173,6 +258,57 @@ pub fn push_out(
     }
     let depth = (q - mean).dot(&normal) / facing;
     (depth > DEPTH_FLOOR * len && depth <= MAX_STEPS_DEEP * len).then(|| u * depth)
+}
+
+/// How far a rollout's pushes depart from the training pushes (metres, summed over its steps),
+/// `None` when its object turns on some step (a fall: its contacts are not on the points'
+/// surface). Where the finger ends a step more than [`OFF_CONTACT_STEPS`] from every point
+/// touched in its direction, a step that pushes counts that distance beyond it; where it ends
+/// within it, a step that leaves the object where the finger steps into it counts the depth
+/// ([`push_out`]). Beyond the points a fitted surface runs on past the end of a face: the
+/// finger that slides off it passes the object by. `fingers[t]` and `objects[t]` are the poses
+/// of step t. Once the sum exceeds `stop_above` it is returned as it stands (a rival that cannot
+/// win need not be scored to the end).
+pub fn implausibility(
+    points: &ContactSet,
+    fingers: &[Pose],
+    objects: &[Pose],
+    stop_above: f64,
+) -> Option<f64> {
+    let mut sum = 0.0;
+    for t in 0..fingers.len().min(objects.len()).saturating_sub(1) {
+        if sum > stop_above {
+            break;
+        }
+        let (current, next) = (&objects[t], &objects[t + 1]);
+        if pose_distance(current, next).1 > MAX_TURN {
+            return None;
+        }
+        let Some((len, u)) = finger_step(&fingers[t], &fingers[t + 1]) else {
+            continue;
+        };
+        let r = rotation_matrix(next).inverse();
+        let q = r * (position(&fingers[t + 1]) - position(next));
+        let uq = r * u;
+        let Some(nearest) = points.nearest_in_direction(&q, &uq) else {
+            continue;
+        };
+        let beyond = nearest - OFF_CONTACT_STEPS * len;
+        sum += if pushes(len, &u, current, next) {
+            beyond.max(0.0)
+        } else if beyond <= 0.0 {
+            use std::sync::atomic::{AtomicU64, Ordering};
+            static N: AtomicU64 = AtomicU64::new(0);
+            let n = N.fetch_add(1, Ordering::Relaxed);
+            if std::env::var("PL_T").is_ok() && n % 1000 == 999 {
+                eprintln!("push_out calls {}", n);
+            }
+            push_out(points, &fingers[t], &fingers[t + 1], current, next).map_or(0.0, |d| d.norm())
+        } else {
+            0.0
+        };
+    }
+    Some(sum)
 }
 
 #[cfg(test)]
@@ -231,18 +367,122 @@ mod tests {
                 0.0,
             ]
         };
-        let shift = push_out(&points, &at(-0.001), &at(0.0015), &object, &object).unwrap();
+        let shift = push_out(
+            &ContactSet::new(&[&points]),
+            &at(-0.001),
+            &at(0.0015),
+            &object,
+            &object,
+        )
+        .unwrap();
         assert!((shift.norm() - 0.0015).abs() < 1e-6, "{shift:?}");
         assert!((shift.x - c * 0.0015).abs() < 1e-6 && (shift.y - s * 0.0015).abs() < 1e-6);
         // 0.4 mm in, less than a quarter of the 2.5 mm step: left to the maps.
-        assert!(push_out(&points, &at(-0.0021), &at(0.0004), &object, &object).is_none());
+        assert!(
+            push_out(
+                &ContactSet::new(&[&points]),
+                &at(-0.0021),
+                &at(0.0004),
+                &object,
+                &object
+            )
+            .is_none()
+        );
         // Short of the face, or the object turning on this step: nothing to push.
-        assert!(push_out(&points, &at(-0.004), &at(-0.0015), &object, &object).is_none());
+        assert!(
+            push_out(
+                &ContactSet::new(&[&points]),
+                &at(-0.004),
+                &at(-0.0015),
+                &object,
+                &object
+            )
+            .is_none()
+        );
         let mut turned = object;
         turned[5] += 0.05;
-        assert!(push_out(&points, &at(-0.001), &at(0.0015), &turned, &object).is_none());
+        assert!(
+            push_out(
+                &ContactSet::new(&[&points]),
+                &at(-0.001),
+                &at(0.0015),
+                &turned,
+                &object
+            )
+            .is_none()
+        );
         // A push along the face, not into it: no point pushed in that direction.
         let along = |y: f64| -> Pose { [0.1 - s * y, 0.2 + c * y, 0.01, 0.0, 0.0, 0.0] };
-        assert!(push_out(&points, &along(0.0), &along(0.003), &object, &object).is_none());
+        assert!(
+            push_out(
+                &ContactSet::new(&[&points]),
+                &along(0.0),
+                &along(0.003),
+                &object,
+                &object
+            )
+            .is_none()
+        );
+    }
+
+    #[test]
+    fn a_rollout_that_pushes_where_no_push_touched_or_steps_into_the_object_is_implausible() {
+        // The face seen across 12 mm by three pushes along +x.
+        let mut points = Vec::new();
+        for y in [-0.006, 0.0, 0.006] {
+            let (f, o) = push(y, 0.5, 0.002);
+            points.extend(contact_points(&f, &o));
+        }
+        let score = |fingers: &[Pose], objects: &[Pose]| {
+            implausibility(
+                &ContactSet::new(&[&points]),
+                fingers,
+                objects,
+                f64::INFINITY,
+            )
+            .unwrap()
+        };
+        // On the face and pushed along, as the training pushes were: nothing to count.
+        let (fingers, objects) = push(0.0, 0.5, 0.002);
+        assert!(score(&fingers, &objects) < 1e-9);
+        // The first pushed step moves the object by 0.3 of the finger's 2 mm: the finger ends
+        // it 1.4 mm into the object, where the pushes touched; pushed along from there on.
+        let behind: Vec<Pose> = objects
+            .iter()
+            .enumerate()
+            .map(|(t, o)| {
+                let lag = if t >= 4 { 0.0014 } else { 0.0 };
+                [
+                    o[0] - lag * 0.5f64.cos(),
+                    o[1] - lag * 0.5f64.sin(),
+                    o[2],
+                    o[3],
+                    o[4],
+                    o[5],
+                ]
+            })
+            .collect();
+        let lagging = score(&fingers, &behind);
+        assert!((lagging - 0.0014).abs() < 1e-6, "{lagging}");
+        // 20 mm across, past the face's end: pushed along, the object is pushed where no push
+        // touched, 14 mm from the nearest point less one step, each of its six pushed steps.
+        let (fingers, objects) = push(0.02, 0.5, 0.002);
+        let pushed_past = score(&fingers, &objects);
+        assert!((pushed_past - 6.0 * 0.012).abs() < 1e-4, "{pushed_past}");
+        // Left where it is, the finger passes it by: plausible.
+        let resting = vec![objects[0]; objects.len()];
+        assert!(score(&fingers, &resting) < 1e-9);
+        // An object that turns is not judged.
+        let mut turned = objects.clone();
+        turned[5][5] += 0.05;
+        assert_eq!(
+            implausibility(
+                &ContactSet::new(&[&points]),
+                &fingers,
+                &turned,
+                f64::INFINITY
+            ),
+            None
+        );
     }
 }

@@ -104,6 +104,11 @@ pub struct LocalMapParams {
     /// first reaches it ([`super::contact`]), on the contact points of a region whose pushes
     /// all slid.
     pub contact_push: bool,
+    /// Of a clean push's rollouts across the region's cuts (`rollout_cuts`), the one the
+    /// training pushes' contact points explain best answers instead of the medoid, when one
+    /// explains them strictly better ([`super::contact::implausibility`]; the points are those
+    /// `contact_push` keeps).
+    pub contact_choice: bool,
 }
 
 impl Default for LocalMapParams {
@@ -173,6 +178,11 @@ impl Default for LocalMapParams {
             // 0.1431 / 0.1578 mm, three others 0.1477 / 0.1728 / 0.1647 → 0.1428 / 0.1728 /
             // 0.1617; varied, seed 1 3.795 → 3.739 mm.
             contact_push: true,
+            // Session 32 (README, issue 12's twentieth round): clean fixed scene, long-term,
+            // `check predictions`' sets seeds 1 / 2 / 3 0.1543 / 0.1431 / 0.1578 → 0.1477 /
+            // 0.1394 / 0.1528 mm, three others 0.1428 / 0.1728 / 0.1617 → 0.1437 / 0.1648 /
+            // 0.1511; varied, seed 1 3.739 → 3.701 mm.
+            contact_choice: true,
         }
     }
 }

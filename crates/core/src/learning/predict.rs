@@ -18,7 +18,9 @@
 //!   rollout pools no events; it is run in each of those leaves too, and the medoid of the
 //!   rollouts answers, the region's own weighing three votes
 //!   ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome of a push is
-//!   uncertain, a region of a handful of trials has seen few of its outcomes.
+//!   uncertain, a region of a handful of trials has seen few of its outcomes. On clean tracks
+//!   a rollout that the training pushes' contact points explain clearly better answers instead
+//!   ([`super::decode::LocalMapParams::contact_choice`], [`super::contact::implausibility`]).
 //! - Rest poses: a pose of the answering rollout that no longer moves, within
 //!   [`super::decode::LocalMapParams::rest_snap`] of a pose the trials came to rest in, is
 //!   decoded onto it ([`super::rest_poses`]): the most likely mode of a landing, not the
@@ -901,7 +903,11 @@ impl Learner {
                 ));
             }
         }
-        let mut traj = medoid(rollouts);
+        let mut best = medoid(&rollouts);
+        if !noisy && lm.contact_choice {
+            best = most_plausible(self, &rollouts, best, finger);
+        }
+        let mut traj = rollouts.swap_remove(best);
         self.rest.snap_rollout(
             &mut traj.objects,
             self.rest_tolerance(),
@@ -978,6 +984,10 @@ fn rollout(
     let mut d = m.trajectory.start(&normalised_state(scaling, &current));
     let mut reanchored = 0;
     let mut touched = false;
+    let own_points = m
+        .maps
+        .filter(|_| m.contact)
+        .map(|maps| contact::ContactSet::new(&[&maps.contact]));
     for (k, a) in finger[..finger.len() - 1].iter().enumerate() {
         let ctx = step_context(scaling, m.q_in, motor, a, &finger[k + 1], &prev, &current);
         let x = ctx.x;
@@ -992,9 +1002,8 @@ fn rollout(
         };
         let mut next = next;
         // Only up to the first contact: see `contact`'s module docs.
-        if m.contact && !touched {
-            let maps = m.maps.map_or(&[][..], |maps| maps.contact.as_slice());
-            if let Some(shift) = contact::push_out(maps, a, &finger[k + 1], &current, &next) {
+        if let Some(points) = own_points.as_ref().filter(|_| !touched) {
+            if let Some(shift) = contact::push_out(points, a, &finger[k + 1], &current, &next) {
                 for (p, d) in next.iter_mut().zip(shift.iter()) {
                     *p += d;
                 }
@@ -1031,7 +1040,7 @@ const OWN_ROLLOUT_VOTES: f64 = 3.0;
 /// own) counted [`OWN_ROLLOUT_VOTES`] times and winning ties: distances summed over the
 /// steps, a turn counted as the displacement of a point [`decode::REST_RADIUS`] from the
 /// centre.
-fn medoid(rollouts: Vec<TrajectoryForecast>) -> TrajectoryForecast {
+fn medoid(rollouts: &[TrajectoryForecast]) -> usize {
     let distance = |a: &TrajectoryForecast, b: &TrajectoryForecast| -> f64 {
         a.objects
             .iter()
@@ -1052,11 +1061,77 @@ fn medoid(rollouts: Vec<TrajectoryForecast>) -> TrajectoryForecast {
             total[j] += w(i) * d;
         }
     }
-    let best = (0..n).fold(0, |b, i| if total[i] < total[b] { i } else { b });
-    rollouts
-        .into_iter()
-        .nth(best)
-        .expect("at least one rollout")
+    (0..n).fold(0, |b, i| if total[i] < total[b] { i } else { b })
+}
+
+/// The rollout whose pushes the training pushes' contact points explain best
+/// ([`contact::implausibility`], over every region's points: a region is a part of the action
+/// space, the faces the finger touches are the one object's): `medoid` unless another one is
+/// more plausible by a finger's mean step ([`clearly_more_plausible`]). The medoid follows the
+/// majority, and on the fixed scene the neighbours across a cut are other start poses: a push
+/// whose finger slides off the end of its face went on being pushed with theirs (README, issue
+/// 12's twentieth round).
+fn most_plausible(
+    l: &Learner,
+    rollouts: &[TrajectoryForecast],
+    medoid: usize,
+    finger: &[Pose],
+) -> usize {
+    let slices: Vec<&[f32]> = l
+        .tree()
+        .leaves()
+        .filter_map(|id| l.region(id)?.local_maps.as_deref())
+        .map(|maps| maps.contact.as_slice())
+        .collect();
+    let points = contact::ContactSet::new(&slices);
+    let steps: Vec<f64> = finger
+        .windows(2)
+        .map(|w| crate::geometry::pose_distance(&w[0], &w[1]).0)
+        .filter(|&d| d > 0.0)
+        .collect();
+    let margin = steps.iter().sum::<f64>() / steps.len().max(1) as f64;
+    if points.is_empty() {
+        return medoid;
+    }
+    let score = |r: &TrajectoryForecast, stop_above: f64| {
+        contact::implausibility(&points, finger, &r.objects, stop_above)
+    };
+    // Scores are never negative: a medoid within the margin stands, its rivals unscored; a
+    // rival is scored only as far as the medoid's score less the margin.
+    let own = score(&rollouts[medoid], f64::INFINITY);
+    let Some(bar) = own.map(|s| s - margin).filter(|&bar| bar > 0.0) else {
+        return medoid;
+    };
+    let scores: Vec<Option<f64>> = (0..rollouts.len())
+        .map(|i| {
+            if i == medoid {
+                own
+            } else {
+                score(&rollouts[i], bar)
+            }
+        })
+        .collect();
+    clearly_more_plausible(&scores, medoid, margin)
+}
+
+/// The least implausible of `scores` when it is below the medoid's by more than `margin`, else
+/// the medoid; the medoid too when it has no score (its object turns: the contact points know
+/// only pushes that slide). Smaller differences are the maps' own lag at the onset and the
+/// gaps between the training pushes. Fixed scene, `check predictions`' sets seeds 1 / 2 / 3,
+/// 0.1543 / 0.1431 / 0.1578 mm without a choice, with the points of the rollouts' own regions:
+/// on any difference 0.1450 / 0.1511 / –, at one step's margin 0.1456 / 0.1394 / 0.1528, at two
+/// 0.1456 / 0.1431 / 0.1578 (every region's points, one step: 0.1477 / 0.1394 / 0.1528).
+fn clearly_more_plausible(scores: &[Option<f64>], medoid: usize, margin: f64) -> usize {
+    let Some(bar) = scores[medoid].map(|s| s - margin) else {
+        return medoid;
+    };
+    scores
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| s.map(|s| (i, s)))
+        .filter(|&(_, s)| s < bar)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(medoid, |(i, _)| i)
 }
 
 /// The behaviour whose probabilities are the largest.
@@ -1214,34 +1289,48 @@ mod tests {
     fn a_rollout_follows_its_neighbours_only_when_they_outvote_its_own_three_votes() {
         let slide = 0.002;
         // Three of four neighbours see the object stay: the region's own slide still answers.
-        let r = medoid(vec![
+        let r = medoid(&[
             moving(0, slide),
             moving(1, 0.0),
             moving(2, 0.0),
             moving(3, 0.0),
             moving(4, slide),
         ]);
-        assert_eq!(r.region, 0);
+        assert_eq!(r, 0);
         // All four do: the first of them answers.
-        let r = medoid(vec![
+        let r = medoid(&[
             moving(0, slide),
             moving(1, 0.0),
             moving(2, 0.0),
             moving(3, 0.0),
             moving(4, 0.0),
         ]);
-        assert_eq!(r.region, 1);
+        assert_eq!(r, 1);
         // A runaway neighbour is never the answer.
-        let r = medoid(vec![
+        let r = medoid(&[
             moving(0, 0.0025),
             moving(1, 0.002),
             moving(2, 0.0021),
             moving(3, 0.0019),
             moving(4, 0.05),
         ]);
-        assert!(r.region != 4);
+        assert!(r != 4);
         // One neighbour: the own rollout, whatever it says.
-        assert_eq!(medoid(vec![moving(0, slide), moving(1, 0.0)]).region, 0);
+        assert_eq!(medoid(&[moving(0, slide), moving(1, 0.0)]), 0);
+    }
+
+    #[test]
+    fn a_rollout_replaces_the_medoid_only_when_clearly_more_plausible() {
+        let scores = [Some(0.010), Some(0.004), Some(0.001), None];
+        // Both others beat the medoid by more than the margin: the least answers.
+        assert_eq!(clearly_more_plausible(&scores, 0, 0.005), 2);
+        // Only the least does.
+        assert_eq!(clearly_more_plausible(&scores, 0, 0.007), 2);
+        // None does: the medoid.
+        assert_eq!(clearly_more_plausible(&scores, 0, 0.01), 0);
+        // A medoid no rollout beats, and one whose object turns (no score), answer themselves.
+        assert_eq!(clearly_more_plausible(&scores, 2, 0.0), 2);
+        assert_eq!(clearly_more_plausible(&scores, 3, 0.0), 3);
     }
 
     #[test]
