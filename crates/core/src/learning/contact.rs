@@ -333,6 +333,18 @@ mod tests {
         (fingers, objects)
     }
 
+    /// The face x = 0 as three pushes along +x touched it, 6 mm apart across: one point each,
+    /// on one line.
+    fn face_points() -> Vec<f32> {
+        [-0.006, 0.0, 0.006]
+            .into_iter()
+            .flat_map(|y| {
+                let (f, o) = push(y, 0.5, 0.002);
+                contact_points(&f, &o)
+            })
+            .collect()
+    }
+
     #[test]
     fn a_push_leaves_the_points_where_its_finger_touched_in_the_object_s_frame() {
         let (fingers, objects) = push(0.004, 0.5, 0.002);
@@ -348,12 +360,7 @@ mod tests {
 
     #[test]
     fn an_object_the_finger_steps_into_is_moved_out_by_the_depth_and_one_short_of_it_is_not() {
-        // The face seen by two pushes across it: a plane of points.
-        let mut points = Vec::new();
-        for y in [-0.006, 0.0, 0.006] {
-            let (f, o) = push(y, 0.5, 0.002);
-            points.extend(contact_points(&f, &o));
-        }
+        let points = face_points();
         let object: Pose = [0.1, 0.2, 0.01, 0.0, 0.0, 0.5];
         let (c, s) = (0.5f64.cos(), 0.5f64.sin());
         // The finger 3 mm across, from 1 mm short of the face to 1.5 mm into it.
@@ -427,12 +434,7 @@ mod tests {
 
     #[test]
     fn a_rollout_that_pushes_where_no_push_touched_or_steps_into_the_object_is_implausible() {
-        // The face seen across 12 mm by three pushes along +x.
-        let mut points = Vec::new();
-        for y in [-0.006, 0.0, 0.006] {
-            let (f, o) = push(y, 0.5, 0.002);
-            points.extend(contact_points(&f, &o));
-        }
+        let points = face_points();
         let score = |fingers: &[Pose], objects: &[Pose]| {
             implausibility(
                 &ContactSet::new(&[&points]),

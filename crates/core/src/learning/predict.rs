@@ -1084,15 +1084,15 @@ fn most_plausible(
         .map(|maps| maps.contact.as_slice())
         .collect();
     let points = contact::ContactSet::new(&slices);
+    if points.is_empty() {
+        return medoid;
+    }
     let steps: Vec<f64> = finger
         .windows(2)
         .map(|w| crate::geometry::pose_distance(&w[0], &w[1]).0)
         .filter(|&d| d > 0.0)
         .collect();
     let margin = steps.iter().sum::<f64>() / steps.len().max(1) as f64;
-    if points.is_empty() {
-        return medoid;
-    }
     let score = |r: &TrajectoryForecast, stop_above: f64| {
         contact::implausibility(&points, finger, &r.objects, stop_above)
     };
