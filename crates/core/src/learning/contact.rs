@@ -297,12 +297,6 @@ pub fn implausibility(
         sum += if pushes(len, &u, current, next) {
             beyond.max(0.0)
         } else if beyond <= 0.0 {
-            use std::sync::atomic::{AtomicU64, Ordering};
-            static N: AtomicU64 = AtomicU64::new(0);
-            let n = N.fetch_add(1, Ordering::Relaxed);
-            if std::env::var("PL_T").is_ok() && n % 1000 == 999 {
-                eprintln!("push_out calls {}", n);
-            }
             push_out(points, &fingers[t], &fingers[t + 1], current, next).map_or(0.0, |d| d.norm())
         } else {
             0.0
@@ -335,14 +329,15 @@ mod tests {
 
     /// The face x = 0 as three pushes along +x touched it, 6 mm apart across: one point each,
     /// on one line.
-    fn face_points() -> Vec<f32> {
-        [-0.006, 0.0, 0.006]
+    fn face() -> ContactSet {
+        let points: Vec<f32> = [-0.006, 0.0, 0.006]
             .into_iter()
             .flat_map(|y| {
                 let (f, o) = push(y, 0.5, 0.002);
                 contact_points(&f, &o)
             })
-            .collect()
+            .collect();
+        ContactSet::new(&[&points])
     }
 
     #[test]
@@ -360,7 +355,7 @@ mod tests {
 
     #[test]
     fn an_object_the_finger_steps_into_is_moved_out_by_the_depth_and_one_short_of_it_is_not() {
-        let points = face_points();
+        let face = face();
         let object: Pose = [0.1, 0.2, 0.01, 0.0, 0.0, 0.5];
         let (c, s) = (0.5f64.cos(), 0.5f64.sin());
         // The finger 3 mm across, from 1 mm short of the face to 1.5 mm into it.
@@ -374,75 +369,26 @@ mod tests {
                 0.0,
             ]
         };
-        let shift = push_out(
-            &ContactSet::new(&[&points]),
-            &at(-0.001),
-            &at(0.0015),
-            &object,
-            &object,
-        )
-        .unwrap();
+        let shift = push_out(&face, &at(-0.001), &at(0.0015), &object, &object).unwrap();
         assert!((shift.norm() - 0.0015).abs() < 1e-6, "{shift:?}");
         assert!((shift.x - c * 0.0015).abs() < 1e-6 && (shift.y - s * 0.0015).abs() < 1e-6);
         // 0.4 mm in, less than a quarter of the 2.5 mm step: left to the maps.
-        assert!(
-            push_out(
-                &ContactSet::new(&[&points]),
-                &at(-0.0021),
-                &at(0.0004),
-                &object,
-                &object
-            )
-            .is_none()
-        );
+        assert!(push_out(&face, &at(-0.0021), &at(0.0004), &object, &object).is_none());
         // Short of the face, or the object turning on this step: nothing to push.
-        assert!(
-            push_out(
-                &ContactSet::new(&[&points]),
-                &at(-0.004),
-                &at(-0.0015),
-                &object,
-                &object
-            )
-            .is_none()
-        );
+        assert!(push_out(&face, &at(-0.004), &at(-0.0015), &object, &object).is_none());
         let mut turned = object;
         turned[5] += 0.05;
-        assert!(
-            push_out(
-                &ContactSet::new(&[&points]),
-                &at(-0.001),
-                &at(0.0015),
-                &turned,
-                &object
-            )
-            .is_none()
-        );
+        assert!(push_out(&face, &at(-0.001), &at(0.0015), &turned, &object).is_none());
         // A push along the face, not into it: no point pushed in that direction.
         let along = |y: f64| -> Pose { [0.1 - s * y, 0.2 + c * y, 0.01, 0.0, 0.0, 0.0] };
-        assert!(
-            push_out(
-                &ContactSet::new(&[&points]),
-                &along(0.0),
-                &along(0.003),
-                &object,
-                &object
-            )
-            .is_none()
-        );
+        assert!(push_out(&face, &along(0.0), &along(0.003), &object, &object).is_none());
     }
 
     #[test]
     fn a_rollout_that_pushes_where_no_push_touched_or_steps_into_the_object_is_implausible() {
-        let points = face_points();
+        let face = face();
         let score = |fingers: &[Pose], objects: &[Pose]| {
-            implausibility(
-                &ContactSet::new(&[&points]),
-                fingers,
-                objects,
-                f64::INFINITY,
-            )
-            .unwrap()
+            implausibility(&face, fingers, objects, f64::INFINITY).unwrap()
         };
         // On the face and pushed along, as the training pushes were: nothing to count.
         let (fingers, objects) = push(0.0, 0.5, 0.002);
@@ -478,12 +424,7 @@ mod tests {
         let mut turned = objects.clone();
         turned[5][5] += 0.05;
         assert_eq!(
-            implausibility(
-                &ContactSet::new(&[&points]),
-                &fingers,
-                &turned,
-                f64::INFINITY
-            ),
+            implausibility(&face, &fingers, &turned, f64::INFINITY),
             None
         );
     }
