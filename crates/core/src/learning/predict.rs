@@ -16,11 +16,12 @@
 //! - Pooling: a one-step prediction's event correction also weighs the events of the leaves
 //!   across the region's last cuts ([`super::decode::LocalMapParams::pooled_cuts`]). A long-term
 //!   rollout pools no events; it is run in each of those leaves too, and the medoid of the
-//!   rollouts answers, the region's own weighing three votes
-//!   ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome of a push is
-//!   uncertain, a region of a handful of trials has seen few of its outcomes. On clean tracks
-//!   a rollout that the training pushes' contact points explain clearly better answers instead
-//!   ([`super::decode::LocalMapParams::contact_choice`], [`super::contact::implausibility`]).
+//!   rollouts answers, the region's own weighing three votes, two where its recent trials did
+//!   not all behave alike ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome
+//!   of a push is uncertain, a region of a handful of trials has seen few of its outcomes. On
+//!   clean tracks a rollout that the training pushes' contact points explain clearly better
+//!   answers instead ([`super::decode::LocalMapParams::contact_choice`],
+//!   [`super::contact::implausibility`]).
 //! - Rest poses: a pose of the answering rollout that no longer moves, within
 //!   [`super::decode::LocalMapParams::rest_snap`] of a pose the trials came to rest in, is
 //!   decoded onto it ([`super::rest_poses`]): the most likely mode of a landing, not the
@@ -903,7 +904,10 @@ impl Learner {
                 ));
             }
         }
-        let mut best = medoid(&rollouts);
+        let own_votes = self
+            .region(m.region)
+            .map_or(OWN_ROLLOUT_VOTES, |r| own_rollout_votes(&r.behaviors));
+        let mut best = medoid(&rollouts, own_votes);
         if !noisy && lm.contact_choice {
             best = most_plausible(self, &rollouts, best, finger);
         }
@@ -1028,19 +1032,37 @@ fn rollout(
     }
 }
 
-/// How many of the neighbours' votes the region's own rollout weighs in [`medoid`]: with four
-/// neighbours, a two-outcome push follows theirs only when all four agree against it. On the
-/// fixed scene, where the action alone decides the outcome and a neighbour across a cut is
-/// another start pose, 1 and 2 votes made the long-term error 2.1× and 1.1× worse (300
-/// trials, seed 3: 0.296 → 0.633 and 0.326 mm), 3 tied it (0.292 mm); on the varied scene 3
-/// votes took it from 5.669 to 4.945 mm (2 votes: 4.722). README, "Tenth round".
+/// How many of the neighbours' votes the region's own rollout weighs in [`medoid`] when the
+/// region's recent trials all behaved alike: with four neighbours, a two-outcome push follows
+/// theirs only when all four agree against it. On the fixed scene, where the action alone
+/// decides the outcome and a neighbour across a cut is another start pose, 1 and 2 votes made
+/// the long-term error 2.1× and 1.1× worse (300 trials, seed 3: 0.296 → 0.633 and 0.326 mm),
+/// 3 tied it (0.292 mm); on the varied scene 3 votes took it from 5.669 to 4.945 mm (2 votes:
+/// 4.722). README, "Tenth round".
 const OWN_ROLLOUT_VOTES: f64 = 3.0;
 
+/// The own rollout's votes in a region whose recent trials showed more than one behaviour
+/// (any Gini impurity, [`super::progress::impurity`]): there the region's handful of trials is a small
+/// sample of the push's outcomes, and its neighbours' rollouts are more of it. README, issue
+/// 12's twenty-first round: on the varied scene, through the service, 3 → 2 votes took the
+/// long-term error 0.1–8% lower on each of six training sets (mean 5.11 → 4.93 mm), the fixed
+/// scene's tied; 1.5 and 1 vote did better on the varied scene (4.82, 4.87 mm) and made the
+/// fixed scene's 4% worse, where a mixed region sits on a boundary the action decides.
+const MIXED_OWN_ROLLOUT_VOTES: f64 = 2.0;
+
+/// The votes of a region's own rollout in [`medoid`], from the behaviours of its recent trials.
+fn own_rollout_votes(behaviors: &[Behavior]) -> f64 {
+    if super::progress::impurity(behaviors) > 0.0 {
+        MIXED_OWN_ROLLOUT_VOTES
+    } else {
+        OWN_ROLLOUT_VOTES
+    }
+}
+
 /// The rollout whose summed distance to the others is the least, the first one (the region's
-/// own) counted [`OWN_ROLLOUT_VOTES`] times and winning ties: distances summed over the
-/// steps, a turn counted as the displacement of a point [`decode::REST_RADIUS`] from the
-/// centre.
-fn medoid(rollouts: &[TrajectoryForecast]) -> usize {
+/// own) counted `own_votes` times and winning ties: distances summed over the steps, a turn
+/// counted as the displacement of a point [`decode::REST_RADIUS`] from the centre.
+fn medoid(rollouts: &[TrajectoryForecast], own_votes: f64) -> usize {
     let distance = |a: &TrajectoryForecast, b: &TrajectoryForecast| -> f64 {
         a.objects
             .iter()
@@ -1052,7 +1074,7 @@ fn medoid(rollouts: &[TrajectoryForecast]) -> usize {
             .sum()
     };
     let n = rollouts.len();
-    let w = |i: usize| if i == 0 { OWN_ROLLOUT_VOTES } else { 1.0 };
+    let w = |i: usize| if i == 0 { own_votes } else { 1.0 };
     let mut total = vec![0.0; n];
     for i in 0..n {
         for j in i + 1..n {
@@ -1273,9 +1295,14 @@ mod tests {
 
     /// A rollout of region `region` whose object moves `speed` along x per step, 10 steps.
     fn moving(region: RegionId, speed: f64) -> TrajectoryForecast {
+        moving_along(region, speed, 0.0)
+    }
+
+    /// A rollout of region `region` whose object moves (`vx`, `vy`) per step, 10 steps.
+    fn moving_along(region: RegionId, vx: f64, vy: f64) -> TrajectoryForecast {
         TrajectoryForecast {
             objects: (0..10)
-                .map(|t| [speed * t as f64, 0.0, 0.0, 0.0, 0.0, 0.0])
+                .map(|t| [vx * t as f64, vy * t as f64, 0.0, 0.0, 0.0, 0.0])
                 .collect(),
             entropy: Vec::new(),
             region,
@@ -1286,37 +1313,52 @@ mod tests {
     }
 
     #[test]
-    fn a_rollout_follows_its_neighbours_only_when_they_outvote_its_own_three_votes() {
+    fn a_rollout_follows_its_neighbours_only_when_they_outvote_its_own_votes() {
         let slide = 0.002;
-        // Three of four neighbours see the object stay: the region's own slide still answers.
-        let r = medoid(&[
+        let sure = own_rollout_votes(&[Behavior::Sliding; 20]);
+        assert_eq!(sure, OWN_ROLLOUT_VOTES);
+        // Three of four neighbours see the object stay, the fourth slide another way: the
+        // region's own slide still answers.
+        let three_stay = [
             moving(0, slide),
             moving(1, 0.0),
             moving(2, 0.0),
             moving(3, 0.0),
-            moving(4, slide),
-        ]);
-        assert_eq!(r, 0);
+            moving_along(4, slide, slide),
+        ];
+        assert_eq!(medoid(&three_stay, sure), 0);
         // All four do: the first of them answers.
-        let r = medoid(&[
-            moving(0, slide),
-            moving(1, 0.0),
-            moving(2, 0.0),
-            moving(3, 0.0),
-            moving(4, 0.0),
-        ]);
+        let r = medoid(
+            &[
+                moving(0, slide),
+                moving(1, 0.0),
+                moving(2, 0.0),
+                moving(3, 0.0),
+                moving(4, 0.0),
+            ],
+            sure,
+        );
         assert_eq!(r, 1);
+        // In a region whose trials slid and flipped, the three neighbours outvote it.
+        let mut mixed = vec![Behavior::Sliding; 19];
+        mixed.push(Behavior::Flipping);
+        let mixed = own_rollout_votes(&mixed);
+        assert_eq!(mixed, MIXED_OWN_ROLLOUT_VOTES);
+        assert_eq!(medoid(&three_stay, mixed), 1);
         // A runaway neighbour is never the answer.
-        let r = medoid(&[
-            moving(0, 0.0025),
-            moving(1, 0.002),
-            moving(2, 0.0021),
-            moving(3, 0.0019),
-            moving(4, 0.05),
-        ]);
+        let r = medoid(
+            &[
+                moving(0, 0.0025),
+                moving(1, 0.002),
+                moving(2, 0.0021),
+                moving(3, 0.0019),
+                moving(4, 0.05),
+            ],
+            mixed,
+        );
         assert!(r != 4);
         // One neighbour: the own rollout, whatever it says.
-        assert_eq!(medoid(&[moving(0, slide), moving(1, 0.0)]), 0);
+        assert_eq!(medoid(&[moving(0, slide), moving(1, 0.0)], mixed), 0);
     }
 
     #[test]
