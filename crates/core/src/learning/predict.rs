@@ -17,8 +17,9 @@
 //!   across the region's last cuts ([`super::decode::LocalMapParams::pooled_cuts`]). A long-term
 //!   rollout pools no events; it is run in each of those leaves too, and the medoid of the
 //!   rollouts answers, the region's own weighing three votes, two where its recent trials did
-//!   not all behave alike ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome
-//!   of a push is uncertain, a region of a handful of trials has seen few of its outcomes. On
+//!   not all behave alike, a neighbour of fewer than three trials their share of one
+//!   ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome of a push is
+//!   uncertain, a region of a handful of trials has seen few of its outcomes. On
 //!   clean tracks a rollout that the training pushes' contact points explain clearly better
 //!   answers instead ([`super::decode::LocalMapParams::contact_choice`],
 //!   [`super::contact::implausibility`]).
@@ -904,10 +905,13 @@ impl Learner {
                 ));
             }
         }
-        let own_votes = self
-            .region(m.region)
-            .map_or(OWN_ROLLOUT_VOTES, |r| own_rollout_votes(&r.behaviors));
-        let mut best = medoid(&rollouts, own_votes);
+        let votes = rollout_votes(
+            self.region(m.region).map_or(&[][..], |r| &r.behaviors),
+            rollouts[1..]
+                .iter()
+                .map(|r| self.region(r.region).map_or(0, |x| x.trial_count)),
+        );
+        let mut best = medoid(&rollouts, &votes);
         if !noisy && lm.contact_choice {
             best = most_plausible(self, &rollouts, best, finger);
         }
@@ -1050,19 +1054,38 @@ const OWN_ROLLOUT_VOTES: f64 = 3.0;
 /// fixed scene's 4% worse, where a mixed region sits on a boundary the action decides.
 const MIXED_OWN_ROLLOUT_VOTES: f64 = 2.0;
 
-/// The votes of a region's own rollout in [`medoid`], from the behaviours of its recent trials.
-fn own_rollout_votes(behaviors: &[Behavior]) -> f64 {
-    if super::progress::impurity(behaviors) > 0.0 {
+/// Trials a neighbour's leaf must have seen for its rollout to weigh a full vote in [`medoid`];
+/// a leaf that has seen fewer weighs their share. A leaf just split off holds one or two trials,
+/// and its maps and machine are fitted on them alone. README, issue 12's twenty-first round: 3
+/// took the fixed scene's clean long-term error through the service from 0.1475 to 0.1400 mm
+/// and the varied scene's, over six training sets, from 4.931 to 4.896 mm (2: 0.1485, 4.889;
+/// 4: 0.1427, 4.916; 5: worse with `--noise` by up to 14%).
+const FULL_VOTE_TRIALS: f64 = 3.0;
+
+/// The votes of a push's rollouts in [`medoid`]: the region's own from the behaviours of its
+/// recent trials, then one per neighbour from the trials its leaf has seen.
+fn rollout_votes(
+    own_behaviors: &[Behavior],
+    neighbour_trials: impl IntoIterator<Item = usize>,
+) -> Vec<f64> {
+    let own = if super::progress::impurity(own_behaviors) > 0.0 {
         MIXED_OWN_ROLLOUT_VOTES
     } else {
         OWN_ROLLOUT_VOTES
-    }
+    };
+    std::iter::once(own)
+        .chain(
+            neighbour_trials
+                .into_iter()
+                .map(|n| (n as f64 / FULL_VOTE_TRIALS).min(1.0)),
+        )
+        .collect()
 }
 
-/// The rollout whose summed distance to the others is the least, the first one (the region's
-/// own) counted `own_votes` times and winning ties: distances summed over the steps, a turn
+/// The rollout whose summed distance to the others, each weighed by its `votes`, is the least;
+/// the first one (the region's own) wins ties. Distances are summed over the steps, a turn
 /// counted as the displacement of a point [`decode::REST_RADIUS`] from the centre.
-fn medoid(rollouts: &[TrajectoryForecast], own_votes: f64) -> usize {
+fn medoid(rollouts: &[TrajectoryForecast], votes: &[f64]) -> usize {
     let distance = |a: &TrajectoryForecast, b: &TrajectoryForecast| -> f64 {
         a.objects
             .iter()
@@ -1074,7 +1097,7 @@ fn medoid(rollouts: &[TrajectoryForecast], own_votes: f64) -> usize {
             .sum()
     };
     let n = rollouts.len();
-    let w = |i: usize| if i == 0 { own_votes } else { 1.0 };
+    let w = |i: usize| votes[i];
     let mut total = vec![0.0; n];
     for i in 0..n {
         for j in i + 1..n {
@@ -1315,8 +1338,9 @@ mod tests {
     #[test]
     fn a_rollout_follows_its_neighbours_only_when_they_outvote_its_own_votes() {
         let slide = 0.002;
-        let sure = own_rollout_votes(&[Behavior::Sliding; 20]);
-        assert_eq!(sure, OWN_ROLLOUT_VOTES);
+        let grown = [10, 10, 10, 10];
+        let sure = rollout_votes(&[Behavior::Sliding; 20], grown);
+        assert_eq!(sure, [OWN_ROLLOUT_VOTES, 1.0, 1.0, 1.0, 1.0]);
         // Three of four neighbours see the object stay, the fourth slide another way: the
         // region's own slide still answers.
         let three_stay = [
@@ -1326,25 +1350,26 @@ mod tests {
             moving(3, 0.0),
             moving_along(4, slide, slide),
         ];
-        assert_eq!(medoid(&three_stay, sure), 0);
+        assert_eq!(medoid(&three_stay, &sure), 0);
         // All four do: the first of them answers.
-        let r = medoid(
-            &[
-                moving(0, slide),
-                moving(1, 0.0),
-                moving(2, 0.0),
-                moving(3, 0.0),
-                moving(4, 0.0),
-            ],
-            sure,
-        );
-        assert_eq!(r, 1);
+        let four_stay = [
+            moving(0, slide),
+            moving(1, 0.0),
+            moving(2, 0.0),
+            moving(3, 0.0),
+            moving(4, 0.0),
+        ];
+        assert_eq!(medoid(&four_stay, &sure), 1);
+        // Unless they are leaves just split off, of a trial each.
+        let young = rollout_votes(&[Behavior::Sliding; 20], [1, 1, 1, 1]);
+        assert_eq!(young[1], 1.0 / FULL_VOTE_TRIALS);
+        assert_eq!(medoid(&four_stay, &young), 0);
         // In a region whose trials slid and flipped, the three neighbours outvote it.
-        let mut mixed = vec![Behavior::Sliding; 19];
-        mixed.push(Behavior::Flipping);
-        let mixed = own_rollout_votes(&mixed);
-        assert_eq!(mixed, MIXED_OWN_ROLLOUT_VOTES);
-        assert_eq!(medoid(&three_stay, mixed), 1);
+        let mut behaviors = vec![Behavior::Sliding; 19];
+        behaviors.push(Behavior::Flipping);
+        let mixed = rollout_votes(&behaviors, grown);
+        assert_eq!(mixed[0], MIXED_OWN_ROLLOUT_VOTES);
+        assert_eq!(medoid(&three_stay, &mixed), 1);
         // A runaway neighbour is never the answer.
         let r = medoid(
             &[
@@ -1354,11 +1379,11 @@ mod tests {
                 moving(3, 0.0019),
                 moving(4, 0.05),
             ],
-            mixed,
+            &mixed,
         );
         assert!(r != 4);
         // One neighbour: the own rollout, whatever it says.
-        assert_eq!(medoid(&[moving(0, slide), moving(1, 0.0)], mixed), 0);
+        assert_eq!(medoid(&[moving(0, slide), moving(1, 0.0)], &mixed[..2]), 0);
     }
 
     #[test]
