@@ -19,10 +19,9 @@
 //!   rollouts answers, the region's own weighing three votes, two where its recent trials did
 //!   not all behave alike, a neighbour of fewer than three trials their share of one
 //!   ([`super::decode::LocalMapParams::rollout_cuts`]): where the outcome of a push is
-//!   uncertain, a region of a handful of trials has seen few of its outcomes. On
-//!   clean tracks a rollout that the training pushes' contact points explain clearly better
-//!   answers instead ([`super::decode::LocalMapParams::contact_choice`],
-//!   [`super::contact::implausibility`]).
+//!   uncertain, a region of a handful of trials has seen few of its outcomes. On clean tracks a
+//!   rollout that the training pushes' contact points explain clearly better answers instead
+//!   ([`super::decode::LocalMapParams::contact_choice`], [`super::contact::implausibility`]).
 //! - Rest poses: a pose of the answering rollout that no longer moves, within
 //!   [`super::decode::LocalMapParams::rest_snap`] of a pose the trials came to rest in, is
 //!   decoded onto it ([`super::rest_poses`]): the most likely mode of a landing, not the
@@ -1046,9 +1045,9 @@ fn rollout(
 const OWN_ROLLOUT_VOTES: f64 = 3.0;
 
 /// The own rollout's votes in a region whose recent trials showed more than one behaviour
-/// (any Gini impurity, [`super::progress::impurity`]): there the region's handful of trials is a small
-/// sample of the push's outcomes, and its neighbours' rollouts are more of it. README, issue
-/// 12's twenty-first round: on the varied scene, through the service, 3 → 2 votes took the
+/// (any Gini impurity, [`super::progress::impurity`]): there the region's handful of trials is
+/// a small sample of the push's outcomes, and its neighbours' rollouts are more of it. README,
+/// issue 12's twenty-first round: on the varied scene, through the service, 3 → 2 votes took the
 /// long-term error 0.1–8% lower on each of six training sets (mean 5.11 → 4.93 mm), the fixed
 /// scene's tied; 1.5 and 1 vote did better on the varied scene (4.82, 4.87 mm) and made the
 /// fixed scene's 4% worse, where a mixed region sits on a boundary the action decides.
@@ -1097,13 +1096,12 @@ fn medoid(rollouts: &[TrajectoryForecast], votes: &[f64]) -> usize {
             .sum()
     };
     let n = rollouts.len();
-    let w = |i: usize| votes[i];
     let mut total = vec![0.0; n];
     for i in 0..n {
         for j in i + 1..n {
             let d = distance(&rollouts[i], &rollouts[j]);
-            total[i] += w(j) * d;
-            total[j] += w(i) * d;
+            total[i] += votes[j] * d;
+            total[j] += votes[i] * d;
         }
     }
     (0..n).fold(0, |b, i| if total[i] < total[b] { i } else { b })
