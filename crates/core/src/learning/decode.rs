@@ -79,9 +79,10 @@ pub struct LocalMapParams {
     /// A long-term rollout is also run in each leaf across the region's last `rollout_cuts`
     /// cuts, each with its own maps and machine, and the medoid of the rollouts answers (the
     /// one nearest the others, summed over the steps, the region's own weighing three votes,
-    /// two where its recent trials did not all behave alike, a leaf of fewer than three trials
-    /// their share of one): where a push's outcome is uncertain, one region has seen a handful
-    /// of its outcomes and its neighbours vote on which to follow. 0: the region's own.
+    /// two where its recent trials did not all behave alike, each neighbour one, and a leaf of
+    /// fewer than three trials their share of its votes): where a push's outcome is uncertain,
+    /// one region has seen a handful of its outcomes and its neighbours vote on which to
+    /// follow. 0: the region's own.
     pub rollout_cuts: usize,
     /// Largest displacement per step (metres) of an object left to itself: an event whose
     /// previous and own motions are both within it (positions, and angles times

@@ -904,8 +904,10 @@ impl Learner {
                 ));
             }
         }
+        let own = self.region(m.region);
         let votes = rollout_votes(
-            self.region(m.region).map_or(&[][..], |r| &r.behaviors),
+            own.map_or(&[][..], |r| &r.behaviors),
+            own.map_or(0, |r| r.trial_count),
             rollouts[1..]
                 .iter()
                 .map(|r| self.region(r.region).map_or(0, |x| x.trial_count)),
@@ -1053,31 +1055,32 @@ const OWN_ROLLOUT_VOTES: f64 = 3.0;
 /// fixed scene's 4% worse, where a mixed region sits on a boundary the action decides.
 const MIXED_OWN_ROLLOUT_VOTES: f64 = 2.0;
 
-/// Trials a neighbour's leaf must have seen for its rollout to weigh a full vote in [`medoid`];
-/// a leaf that has seen fewer weighs their share. A leaf just split off holds one or two trials,
-/// and its maps and machine are fitted on them alone. README, issue 12's twenty-first round: 3
-/// took the fixed scene's clean long-term error through the service from 0.1475 to 0.1400 mm
-/// and the varied scene's, over six training sets, from 4.931 to 4.896 mm (2: 0.1485, 4.889;
-/// 4: 0.1427, 4.916; 5: worse with `--noise` by up to 14%).
+/// Trials a leaf must have seen for its rollout to weigh its full votes in [`medoid`]; a leaf
+/// that has seen fewer weighs their share. A leaf just split off holds one or two trials, and
+/// its maps and machine are fitted on them alone. README, issue 12's twenty-first round: for the
+/// neighbours, 3 took the fixed scene's clean long-term error through the service from 0.1475
+/// to 0.1400 mm and the varied scene's, over six training sets, from 4.931 to 4.896 mm (2:
+/// 0.1485, 4.889; 4: 0.1427, 4.916; 5: worse with `--noise` by up to 14%); the twenty-second
+/// round scaled the region's own votes alike (fixed 0.1400 → 0.1384 mm, varied 4.896 → 4.788).
 const FULL_VOTE_TRIALS: f64 = 3.0;
 
 /// The votes of a push's rollouts in [`medoid`]: the region's own from the behaviours of its
-/// recent trials, then one per neighbour from the trials its leaf has seen.
+/// recent trials, then one per neighbour; each scaled by the share of [`FULL_VOTE_TRIALS`] its
+/// leaf has seen.
 fn rollout_votes(
     own_behaviors: &[Behavior],
+    own_trials: usize,
     neighbour_trials: impl IntoIterator<Item = usize>,
 ) -> Vec<f64> {
+    let share = |n: usize| (n as f64 / FULL_VOTE_TRIALS).min(1.0);
     let own = if super::progress::impurity(own_behaviors) > 0.0 {
         MIXED_OWN_ROLLOUT_VOTES
     } else {
         OWN_ROLLOUT_VOTES
     };
+    let own = own * share(own_trials);
     std::iter::once(own)
-        .chain(
-            neighbour_trials
-                .into_iter()
-                .map(|n| (n as f64 / FULL_VOTE_TRIALS).min(1.0)),
-        )
+        .chain(neighbour_trials.into_iter().map(share))
         .collect()
 }
 
@@ -1337,7 +1340,7 @@ mod tests {
     fn a_rollout_follows_its_neighbours_only_when_they_outvote_its_own_votes() {
         let slide = 0.002;
         let grown = [10, 10, 10, 10];
-        let sure = rollout_votes(&[Behavior::Sliding; 20], grown);
+        let sure = rollout_votes(&[Behavior::Sliding; 20], 10, grown);
         assert_eq!(sure, [OWN_ROLLOUT_VOTES, 1.0, 1.0, 1.0, 1.0]);
         // Three of four neighbours see the object stay, the fourth slide another way: the
         // region's own slide still answers.
@@ -1359,13 +1362,18 @@ mod tests {
         ];
         assert_eq!(medoid(&four_stay, &sure), 1);
         // Unless they are leaves just split off, of a trial each.
-        let young = rollout_votes(&[Behavior::Sliding; 20], [1, 1, 1, 1]);
+        let young = rollout_votes(&[Behavior::Sliding; 20], 10, [1, 1, 1, 1]);
         assert_eq!(young[1], 1.0 / FULL_VOTE_TRIALS);
         assert_eq!(medoid(&four_stay, &young), 0);
+        // A region just split off itself, of a trial, weighs a third of its votes: three
+        // grown neighbours that agree against it answer.
+        let split_off = rollout_votes(&[Behavior::Sliding; 20], 1, grown);
+        assert_eq!(split_off[0], OWN_ROLLOUT_VOTES / FULL_VOTE_TRIALS);
+        assert_eq!(medoid(&three_stay, &split_off), 1);
         // In a region whose trials slid and flipped, the three neighbours outvote it.
         let mut behaviors = vec![Behavior::Sliding; 19];
         behaviors.push(Behavior::Flipping);
-        let mixed = rollout_votes(&behaviors, grown);
+        let mixed = rollout_votes(&behaviors, 10, grown);
         assert_eq!(mixed[0], MIXED_OWN_ROLLOUT_VOTES);
         assert_eq!(medoid(&three_stay, &mixed), 1);
         // A runaway neighbour is never the answer.
