@@ -998,8 +998,10 @@ impl LocalMaps {
             return own.apply(z, self.bandwidth, &self.region.slope, &widen);
         }
         let inv = 1.0 / (2.0 * self.bandwidth * self.bandwidth);
-        let affine: Vec<[f64; OUTPUT_DIM]> =
-            cells.iter().map(|(m, slope)| m.affine(z, slope)).collect();
+        // A cell's affine map only for the cells one of whose moving events weighs: most of the
+        // neighbours' events are far from the query (a third of a rollout's time went to maps
+        // whose weight was nil).
+        let mut affine: Vec<Option<[f64; OUTPUT_DIM]>> = vec![None; cells.len()];
         let mut o = [0.0; OUTPUT_DIM];
         let mut total = 0.0;
         let mut lo = [f64::INFINITY; OUTPUT_DIM];
@@ -1016,8 +1018,10 @@ impl LocalMaps {
                     o[j] += w * f64::from(r[j]);
                 }
             } else {
+                let (m, slope) = &cells[c];
+                let a = affine[c].get_or_insert_with(|| m.affine(z, slope));
                 for j in 0..OUTPUT_DIM {
-                    o[j] += w * (affine[c][j] + f64::from(r[j]));
+                    o[j] += w * (a[j] + f64::from(r[j]));
                 }
             }
             if let (Some(clo), Some(chi)) = (cells[c].0.lo, cells[c].0.hi) {

@@ -137,6 +137,28 @@ impl Columns {
         two_nearest_hinted_body(self, x, hints)
     }
 
+    /// Index of the nearest vector to `x` and its squared distance: exactly what
+    /// `mdl::nearest` returns on the row-major copy, ties to the lower index, (0, +∞) when no
+    /// distance is finite. A block of vectors whose partial sums all exceed the nearest
+    /// distance so far is skipped every [`SEGMENT`] components, as in
+    /// [`Columns::two_nearest_hinted`]. Prediction's nearest-node search (one per input and
+    /// output quantizer and step of a rollout) takes this path.
+    #[inline]
+    pub(super) fn nearest(&self, x: &[f64]) -> (usize, f64) {
+        debug_assert_eq!(x.len(), self.dim);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { nearest_avx512(self, x) };
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { nearest_avx2(self, x) };
+        }
+        nearest_body(self, x)
+    }
+
     /// Eq. 15 with the offset, for a node at `w`: the harmonic mean of the offset distances
     /// from every vector of this set, summed in index order as
     /// `formulas::initial_restricting_distance` sums them on the row-major copy.
@@ -348,6 +370,67 @@ fn hinted_dyn(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, 
 }
 
 #[inline(always)]
+fn nearest_body(c: &Columns, x: &[f64]) -> (usize, f64) {
+    match c.dim {
+        2 => nearest_d::<2>(c, x),
+        6 => nearest_d::<6>(c, x),
+        18 => nearest_d::<18>(c, x),
+        _ => nearest_dyn(c, x),
+    }
+}
+
+/// The nearest of the block's valid lanes, kept only when strictly nearer (NaN never is): in
+/// index order, as the row-major scan keeps it.
+#[inline(always)]
+fn offer_nearest(best: &mut (usize, f64), c: &Columns, acc: &[f64; LANES], i0: usize) {
+    for (l, &d) in acc.iter().enumerate().take((c.len - i0).min(LANES)) {
+        if d < best.1 {
+            *best = (i0 + l, d);
+        }
+    }
+}
+
+#[inline(always)]
+fn nearest_d<const D: usize>(c: &Columns, x: &[f64]) -> (usize, f64) {
+    let x: &[f64; D] = x.try_into().expect("dimension D");
+    let s = c.stride;
+    let data = &c.data[..D * s];
+    let mut best = (0, f64::INFINITY);
+    let mut i0 = 0;
+    'blocks: while i0 < c.len {
+        let mut acc = [0.0f64; LANES];
+        let mut k = 0;
+        while k < D {
+            let col: &[f64; LANES] = data[k * s + i0..k * s + i0 + LANES]
+                .try_into()
+                .expect("a block of LANES");
+            for l in 0..LANES {
+                let t = x[k] - col[l];
+                acc[l] += t * t;
+            }
+            k += 1;
+            if k % SEGMENT == 0 && k < D && all_beyond(&acc, best.1) {
+                i0 += LANES;
+                continue 'blocks;
+            }
+        }
+        offer_nearest(&mut best, c, &acc, i0);
+        i0 += LANES;
+    }
+    best
+}
+
+fn nearest_dyn(c: &Columns, x: &[f64]) -> (usize, f64) {
+    let mut best = (0, f64::INFINITY);
+    let mut i0 = 0;
+    while i0 < c.len {
+        offer_nearest(&mut best, c, &block_sq_dists(c, x, i0), i0);
+        i0 += LANES;
+    }
+    best
+}
+
+#[inline(always)]
 fn harmonic_mean_distance_body(c: &Columns, w: &[f64], offset: f64) -> f64 {
     let mut sum = 0.0;
     let mut j0 = 0;
@@ -390,6 +473,12 @@ fn two_nearest_hinted_avx2(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize,
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
+fn nearest_avx2(c: &Columns, x: &[f64]) -> (usize, f64) {
+    nearest_body(c, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
 fn harmonic_mean_distance_avx2(c: &Columns, w: &[f64], offset: f64) -> f64 {
     harmonic_mean_distance_body(c, w, offset)
 }
@@ -412,6 +501,12 @@ fn two_nearest_hinted_avx512(
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
+fn nearest_avx512(c: &Columns, x: &[f64]) -> (usize, f64) {
+    nearest_body(c, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
 fn harmonic_mean_distance_avx512(c: &Columns, w: &[f64], offset: f64) -> f64 {
     harmonic_mean_distance_body(c, w, offset)
 }
@@ -419,7 +514,7 @@ fn harmonic_mean_distance_avx512(c: &Columns, w: &[f64], offset: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::super::formulas::initial_restricting_distance;
-    use super::super::mdl::two_nearest;
+    use super::super::mdl::{nearest, two_nearest};
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -432,6 +527,7 @@ mod tests {
         two_nearest: unsafe fn(&Columns, &[f64]) -> Found,
         hinted: unsafe fn(&Columns, &[f64], [usize; 2]) -> Found,
         harmonic: unsafe fn(&Columns, &[f64], f64) -> f64,
+        nearest: unsafe fn(&Columns, &[f64]) -> (usize, f64),
     }
 
     /// The SIMD builds this CPU can run (the dispatch picks only the widest).
@@ -445,6 +541,7 @@ mod tests {
                     two_nearest: two_nearest_avx2,
                     hinted: two_nearest_hinted_avx2,
                     harmonic: harmonic_mean_distance_avx2,
+                    nearest: nearest_avx2,
                 });
             }
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -453,10 +550,36 @@ mod tests {
                     two_nearest: two_nearest_avx512,
                     hinted: two_nearest_hinted_avx512,
                     harmonic: harmonic_mean_distance_avx512,
+                    nearest: nearest_avx512,
                 });
             }
         }
         builds
+    }
+
+    /// A query that gives no finite distance (NaN, or so far that the squares overflow)
+    /// finds what the row-major scan finds: index 0 at +∞; one that overflows for some
+    /// vectors only, the nearest of the others.
+    #[test]
+    fn the_nearest_of_no_finite_distance_is_the_row_major_scans() {
+        for dim in [2, 5, 18] {
+            let w: Vec<f64> = (0..11 * dim).map(|k| (k % 7) as f64 - 3.0).collect();
+            let c = Columns::from_rows(&w, dim);
+            let mut far = vec![1e200; dim];
+            far[0] = f64::NAN;
+            for x in [vec![f64::NAN; dim], vec![1e200; dim], far] {
+                let want = nearest(&w, dim, &x);
+                assert_eq!(want.0, 0);
+                assert_eq!(c.nearest(&x).0, want.0);
+                assert_eq!(c.nearest(&x).1.to_bits(), want.1.to_bits());
+            }
+            let mut w = w;
+            w[3 * dim..4 * dim].fill(1e200);
+            let c = Columns::from_rows(&w, dim);
+            let x = vec![1e200; dim];
+            assert_eq!(c.nearest(&x), nearest(&w, dim, &x));
+            assert_eq!(c.nearest(&x).0, 3);
+        }
     }
 
     /// The kernels, in every build (AVX-512F and AVX2 when the CPU has them, portable
@@ -480,6 +603,15 @@ mod tests {
                     } else {
                         (0..dim).map(|_| rng.random_range(-1.2..1.2)).collect()
                     };
+                    let one = |r: (usize, f64)| (r.0, r.1.to_bits());
+                    let want = one(nearest(&w, dim, &x));
+                    assert_eq!(one(c.nearest(&x)), want, "dim {dim}, m {m}");
+                    assert_eq!(one(nearest_body(&c, &x)), want);
+                    for build in simd_builds() {
+                        // SAFETY: `simd_builds` lists only what the CPU has.
+                        let got = unsafe { (build.nearest)(&c, &x) };
+                        assert_eq!(one(got), want, "{}", build.name);
+                    }
                     let want = two_nearest(&w, dim, &x);
                     let bits =
                         |r: (usize, f64, usize, f64)| (r.0, r.1.to_bits(), r.2, r.3.to_bits());

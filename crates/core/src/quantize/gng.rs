@@ -902,8 +902,19 @@ mod tests {
         stripped.strip_training();
         assert!(!stripped.has_training_state());
         assert!(serde_json::to_string(&stripped).unwrap().len() * 2 < stored.len());
+        // Stripped, trained or just read back, a quantizer finds each point's nearest node by
+        // column exactly as the row-major scan does.
+        let read: RobustGng = serde_json::from_str(&stored).unwrap();
+        let exact = |q: &RobustGng, x: &[f64]| {
+            let (i, d2) = mdl::nearest(&q.graph.w, q.graph.dim, x);
+            (i, d2.sqrt().to_bits())
+        };
         for x in more.rows() {
             assert_eq!(stripped.quantize(x), full.quantize(x));
+            for q in [&stripped, &full, &read] {
+                let (i, d) = q.quantize_with_distance(x);
+                assert_eq!((i, d.to_bits()), exact(q, x));
+            }
         }
         // Training refuses it, and leaves it as it was.
         let before = stripped.clone();
@@ -922,6 +933,11 @@ mod tests {
         reference.refit(&more).unwrap();
         stripped.refit(&more).unwrap();
         assert_eq!(stripped, reference);
+        // Its prototypes have moved since its first queries: they answer, not the old ones.
+        for x in data.rows() {
+            let (i, d) = stripped.quantize_with_distance(x);
+            assert_eq!((i, d.to_bits()), exact(&stripped, x));
+        }
     }
 
     #[test]

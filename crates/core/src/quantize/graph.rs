@@ -12,6 +12,7 @@ use super::columns::Columns;
 use super::formulas::{harmonic_mean_error, learning_quality, rate_factor};
 use super::mdl;
 use serde::{Deserialize, Serialize};
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Points used for Eq. 15 (see `Graph::reinit_restrict`).
@@ -72,6 +73,10 @@ pub(super) struct Derived {
     /// (0: none, or the node has moved since).
     eq15: Vec<f64>,
     eq15_of: Vec<u64>,
+    /// The prototypes by column for [`Graph::nearest`] where `cols` is not in step (a graph
+    /// deserialised or stripped of its training state, which predicts through `&self`):
+    /// built at its first query, dropped when the graph next changes (`Graph::sync`).
+    queries: OnceLock<Columns>,
 }
 
 impl PartialEq for Derived {
@@ -190,6 +195,7 @@ impl Graph {
         let d = &mut self.derived;
         let m = self.restrict.len();
         if d.cols.len != m || d.cols.dim != self.dim || d.eq15.len() != m {
+            d.queries = OnceLock::new();
             d.cols.assign(&self.w, self.dim);
             d.eq15.clear();
             d.eq15.resize(m, f64::NAN);
@@ -438,10 +444,26 @@ impl Graph {
         self.derived.cols.two_nearest_hinted(x, hints)
     }
 
-    /// Index of the nearest prototype and its squared distance.
+    /// Index of the nearest prototype and its squared distance, exactly `mdl::nearest`'s,
+    /// scanned by column (`Columns::nearest`): a third of a one-step prediction's time went
+    /// to the row-major scan.
     #[inline]
     pub(super) fn nearest(&self, x: &[f64]) -> (usize, f64) {
-        mdl::nearest(&self.w, self.dim, x)
+        #[cfg(test)]
+        if REFERENCE_PATH.get() {
+            return mdl::nearest(&self.w, self.dim, x);
+        }
+        let d = &self.derived;
+        let m = self.len();
+        if m == 0 {
+            return mdl::nearest(&self.w, self.dim, x);
+        }
+        if d.cols.len == m && d.cols.dim == self.dim && d.eq15.len() == m {
+            return d.cols.nearest(x);
+        }
+        d.queries
+            .get_or_init(|| Columns::from_rows(&self.w, self.dim))
+            .nearest(x)
     }
 }
 
