@@ -128,10 +128,15 @@ pub fn rotation_angle(o: &Pose) -> f64 {
 /// Component-wise distance between two poses: position error (m) and rotation angle between
 /// the two orientations (rad). Used by tests and the evaluation.
 pub fn pose_distance(a: &Pose, b: &Pose) -> (f64, f64) {
-    let dp = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    let dp = position_distance(a, b);
     let ra = rotation_from_euler(a[3], a[4], a[5]);
     let rb = rotation_from_euler(b[3], b[4], b[5]);
     (dp, ra.angle_to(&rb))
+}
+
+/// The Euclidean distance between two poses' positions (the first of [`pose_distance`]).
+pub fn position_distance(a: &Pose, b: &Pose) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// A rotation matrix from our Euler angles (for rendering and tests).

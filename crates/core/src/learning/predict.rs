@@ -1088,13 +1088,24 @@ fn rollout_votes(
 /// the first one (the region's own) wins ties. Distances are summed over the steps, a turn
 /// counted as the displacement of a point [`decode::REST_RADIUS`] from the centre.
 fn medoid(rollouts: &[TrajectoryForecast], votes: &[f64]) -> usize {
-    let distance = |a: &TrajectoryForecast, b: &TrajectoryForecast| -> f64 {
-        a.objects
-            .iter()
-            .zip(&b.objects)
-            .map(|(p, q)| {
-                let (dp, angle) = crate::geometry::pose_distance(p, q);
-                dp + decode::REST_RADIUS * angle
+    // Each pose's rotation once, not once per pair of rollouts: the same numbers as
+    // `geometry::pose_distance`, which builds both rotations on every call.
+    let rotations: Vec<Vec<_>> = rollouts
+        .iter()
+        .map(|r| {
+            r.objects
+                .iter()
+                .map(|p| crate::geometry::rotation_from_euler(p[3], p[4], p[5]))
+                .collect()
+        })
+        .collect();
+    let distance = |a: usize, b: usize| -> f64 {
+        let (pa, pb) = (&rollouts[a].objects, &rollouts[b].objects);
+        pa.iter()
+            .zip(pb)
+            .zip(rotations[a].iter().zip(&rotations[b]))
+            .map(|((p, q), (rp, rq))| {
+                crate::geometry::position_distance(p, q) + decode::REST_RADIUS * rp.angle_to(rq)
             })
             .sum()
     };
@@ -1102,7 +1113,7 @@ fn medoid(rollouts: &[TrajectoryForecast], votes: &[f64]) -> usize {
     let mut total = vec![0.0; n];
     for i in 0..n {
         for j in i + 1..n {
-            let d = distance(&rollouts[i], &rollouts[j]);
+            let d = distance(i, j);
             total[i] += votes[j] * d;
             total[j] += votes[i] * d;
         }
