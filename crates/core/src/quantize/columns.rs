@@ -319,30 +319,44 @@ fn all_beyond(acc: &[f64; LANES], bound: f64) -> bool {
 fn hinted<const D: usize>(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
     let x: &[f64; D] = x.try_into().expect("dimension D");
     let (mut top, h0, h1) = start_top2(c, x, hints);
-    let s = c.stride;
-    let data = &c.data[..D * s];
     let mut i0 = 0;
-    'blocks: while i0 < c.len {
-        let mut acc = [0.0f64; LANES];
-        let mut k = 0;
-        while k < D {
-            let col: &[f64; LANES] = data[k * s + i0..k * s + i0 + LANES]
-                .try_into()
-                .expect("a block of LANES");
-            for l in 0..LANES {
-                let t = x[k] - col[l];
-                acc[l] += t * t;
-            }
-            k += 1;
-            if k % SEGMENT == 0 && k < D && all_beyond(&acc, top.d2) {
-                i0 += LANES;
-                continue 'blocks;
-            }
+    while i0 < c.len {
+        if let Some(acc) = pruned_block::<D>(c, x, i0, top.d2) {
+            finish_block(&mut top, c, &acc, i0, (h0, h1));
         }
-        finish_block(&mut top, c, &acc, i0, (h0, h1));
         i0 += LANES;
     }
     (top.b1, top.d1, top.b2, top.d2)
+}
+
+/// The squared distances from `x` to the block of vectors at `i0`, summed over k = 0..D in
+/// order; `None` once, at a [`SEGMENT`] boundary, every partial sum exceeds `bound` (the block
+/// holds no vector nearer than it).
+#[inline(always)]
+fn pruned_block<const D: usize>(
+    c: &Columns,
+    x: &[f64; D],
+    i0: usize,
+    bound: f64,
+) -> Option<[f64; LANES]> {
+    let s = c.stride;
+    let data = &c.data[..D * s];
+    let mut acc = [0.0f64; LANES];
+    let mut k = 0;
+    while k < D {
+        let col: &[f64; LANES] = data[k * s + i0..k * s + i0 + LANES]
+            .try_into()
+            .expect("a block of LANES");
+        for l in 0..LANES {
+            let t = x[k] - col[l];
+            acc[l] += t * t;
+        }
+        k += 1;
+        if k % SEGMENT == 0 && k < D && all_beyond(&acc, bound) {
+            return None;
+        }
+    }
+    Some(acc)
 }
 
 fn hinted_dyn(c: &Columns, x: &[f64], hints: [usize; 2]) -> (usize, f64, usize, f64) {
@@ -393,28 +407,12 @@ fn offer_nearest(best: &mut (usize, f64), c: &Columns, acc: &[f64; LANES], i0: u
 #[inline(always)]
 fn nearest_d<const D: usize>(c: &Columns, x: &[f64]) -> (usize, f64) {
     let x: &[f64; D] = x.try_into().expect("dimension D");
-    let s = c.stride;
-    let data = &c.data[..D * s];
     let mut best = (0, f64::INFINITY);
     let mut i0 = 0;
-    'blocks: while i0 < c.len {
-        let mut acc = [0.0f64; LANES];
-        let mut k = 0;
-        while k < D {
-            let col: &[f64; LANES] = data[k * s + i0..k * s + i0 + LANES]
-                .try_into()
-                .expect("a block of LANES");
-            for l in 0..LANES {
-                let t = x[k] - col[l];
-                acc[l] += t * t;
-            }
-            k += 1;
-            if k % SEGMENT == 0 && k < D && all_beyond(&acc, best.1) {
-                i0 += LANES;
-                continue 'blocks;
-            }
+    while i0 < c.len {
+        if let Some(acc) = pruned_block::<D>(c, x, i0, best.1) {
+            offer_nearest(&mut best, c, &acc, i0);
         }
-        offer_nearest(&mut best, c, &acc, i0);
         i0 += LANES;
     }
     best
