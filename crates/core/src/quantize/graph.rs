@@ -10,6 +10,7 @@
 use super::Points;
 use super::columns::Columns;
 use super::formulas::{harmonic_mean_error, learning_quality, rate_factor};
+#[cfg(test)]
 use super::mdl;
 use serde::{Deserialize, Serialize};
 use std::sync::OnceLock;
@@ -192,9 +193,9 @@ impl Graph {
     /// graph); every method that changes the prototypes keeps it in step otherwise.
     #[inline]
     pub(super) fn sync(&mut self) {
-        let d = &mut self.derived;
-        let m = self.restrict.len();
-        if d.cols.len != m || d.cols.dim != self.dim || d.eq15.len() != m {
+        if !self.derived_in_step() {
+            let d = &mut self.derived;
+            let m = self.restrict.len();
             d.queries = OnceLock::new();
             d.cols.assign(&self.w, self.dim);
             d.eq15.clear();
@@ -202,6 +203,13 @@ impl Graph {
             d.eq15_of.clear();
             d.eq15_of.resize(m, 0);
         }
+    }
+
+    /// Whether the derived data describes this graph: false only for a fresh, deserialised or
+    /// stripped one, since every method that changes the prototypes keeps it in step.
+    fn derived_in_step(&self) -> bool {
+        let (d, m) = (&self.derived, self.restrict.len());
+        d.cols.len == m && d.cols.dim == self.dim && d.eq15.len() == m
     }
 
     /// w_i ← w_i + f·(x − w_i) (Eq. 12's step).
@@ -453,15 +461,11 @@ impl Graph {
         if REFERENCE_PATH.get() {
             return mdl::nearest(&self.w, self.dim, x);
         }
-        let d = &self.derived;
-        let m = self.len();
-        if m == 0 {
-            return mdl::nearest(&self.w, self.dim, x);
+        if self.derived_in_step() {
+            return self.derived.cols.nearest(x);
         }
-        if d.cols.len == m && d.cols.dim == self.dim && d.eq15.len() == m {
-            return d.cols.nearest(x);
-        }
-        d.queries
+        self.derived
+            .queries
             .get_or_init(|| Columns::from_rows(&self.w, self.dim))
             .nearest(x)
     }
